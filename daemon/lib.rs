@@ -1,0 +1,11 @@
+//! spanwatch: vibration-serviceability monitoring of lightweight footbridges.
+//!
+//! Pure numerics (`dsp`, `oma`, `model`, `identify`, `comfort`) know nothing of
+//! files, sockets or tokio; the shell (`record`, `ingest`, `service`) is thin.
+//! See ARCHITECTURE.md for the map.
+
+pub mod block;
+pub mod campaign;
+pub mod comfort;
+pub mod config;
+pub mod pipeline;

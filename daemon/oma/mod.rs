@@ -1,0 +1,258 @@
+//! Operational modal analysis: automated SSI-data (Peeters & De Roeck, as MACEC
+//! implements it), stabilization diagram, automated mode selection, free-decay
+//! damping, a sliding window for the daemon and mode tracking over time.
+//!
+//! Pure numerics: no I/O, no threads, no clocks. The daemon feeds an
+//! [`OmaWindow`] with decimated blocks, takes a [`Record`] snapshot when
+//! [`OmaWindow::due`] says so, runs [`run_oma`] off the ingest path and hands the
+//! modes to a [`ModeTracker`].
+//!
+//! Paper: sec. 3.2 of the seed paper (SSI-data, orders up to 160, band up to
+//! 20 Hz, free-decay log decrement of mode 1).
+
+mod decay;
+mod select;
+mod ssi;
+mod tracker;
+mod window;
+
+#[cfg(test)]
+mod synthetic;
+
+pub use decay::{free_decay, FreeDecayConfig, FreeDecayFit};
+pub use select::{select_modes, Mode, SelectionConfig, Shape, StabilityCriteria};
+pub use ssi::{ssi_data, ssi_data_with_timings, Pole, SsiTimings, StabilizationDiagram};
+pub use tracker::{ModeTracker, Track, TrackPoint, TrackerConfig};
+pub use window::{OmaWindow, PushOutcome, WindowConfig};
+
+use serde::{Deserialize, Serialize};
+
+/// Everything that can go wrong in this module; no function here panics on bad input.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum OmaError {
+    #[error("data length {len} is not a multiple of the channel count {channels}")]
+    RaggedData { len: usize, channels: usize },
+    #[error("no channels")]
+    NoChannels,
+    #[error("sample rate must be positive and finite, got {0}")]
+    BadSampleRate(f64),
+    #[error("non-finite sample in channel {channel}")]
+    NonFinite { channel: usize },
+    #[error("reference channel index {0} out of range")]
+    BadReference(usize),
+    #[error("invalid configuration: {0}")]
+    BadConfig(String),
+    #[error("not enough data: {columns} Hankel columns, need at least {needed}")]
+    NotEnoughData { columns: usize, needed: usize },
+    #[error("channel set changed: expected {expected} channels, got {got}")]
+    ChannelMismatch { expected: usize, got: usize },
+    #[error("linear algebra failed: {0}")]
+    Numerical(String),
+}
+
+/// SSI-data settings. Defaults follow sec. 3.2 of the paper (MACEC, i = 20
+/// block rows, orders up to 160, band up to 20 Hz).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SsiConfig {
+    /// Block rows i of the Hankel matrix (past and future each have i blocks).
+    pub block_rows: usize,
+    pub min_order: usize,
+    pub max_order: usize,
+    pub order_step: usize,
+    /// Band of interest: poles outside it are not kept in the diagram.
+    pub freq_min_hz: f64,
+    pub freq_max_hz: f64,
+    /// Reference channels (indices into the channel list) for the past rows;
+    /// `None` = all channels.
+    pub reference_channels: Option<Vec<usize>>,
+}
+
+impl Default for SsiConfig {
+    fn default() -> Self {
+        SsiConfig {
+            block_rows: 20,
+            min_order: 2,
+            max_order: 160,
+            order_step: 2,
+            freq_min_hz: 0.0,
+            freq_max_hz: 20.0,
+            reference_channels: None,
+        }
+    }
+}
+
+/// Full OMA settings: identification plus automated selection.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OmaConfig {
+    pub ssi: SsiConfig,
+    pub stability: StabilityCriteria,
+    pub selection: SelectionConfig,
+}
+
+/// Decimated multichannel data made of one or more gap-free segments. A gap
+/// between segments is never bridged: each segment contributes its own Hankel
+/// columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Record {
+    sample_rate_hz: f64,
+    channels: Vec<String>,
+    /// Column-major per segment: channel c is `seg[c * n .. (c + 1) * n]`.
+    segments: Vec<Vec<f64>>,
+}
+
+impl Record {
+    pub fn new(sample_rate_hz: f64, channels: Vec<String>) -> Result<Record, OmaError> {
+        if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
+            return Err(OmaError::BadSampleRate(sample_rate_hz));
+        }
+        if channels.is_empty() {
+            return Err(OmaError::NoChannels);
+        }
+        Ok(Record { sample_rate_hz, channels, segments: Vec::new() })
+    }
+
+    /// A single gap-free record from row-major interleaved samples
+    /// (`data[k * n_channels + c]`).
+    pub fn from_interleaved(
+        sample_rate_hz: f64,
+        channels: Vec<String>,
+        data: &[f64],
+    ) -> Result<Record, OmaError> {
+        let mut r = Record::new(sample_rate_hz, channels)?;
+        r.push_segment_interleaved(data)?;
+        Ok(r)
+    }
+
+    /// Appends a gap-free segment given row-major interleaved.
+    pub fn push_segment_interleaved(&mut self, data: &[f64]) -> Result<(), OmaError> {
+        let l = self.channels.len();
+        if data.len() % l != 0 {
+            return Err(OmaError::RaggedData { len: data.len(), channels: l });
+        }
+        let n = data.len() / l;
+        let mut col = vec![0.0; data.len()];
+        for (k, row) in data.chunks_exact(l).enumerate() {
+            for (c, &v) in row.iter().enumerate() {
+                col[c * n + k] = v;
+            }
+        }
+        self.push_segment_columns(col)
+    }
+
+    /// Appends a gap-free segment given column-major (channel after channel).
+    pub fn push_segment_columns(&mut self, data: Vec<f64>) -> Result<(), OmaError> {
+        let l = self.channels.len();
+        if data.len() % l != 0 {
+            return Err(OmaError::RaggedData { len: data.len(), channels: l });
+        }
+        let n = data.len() / l;
+        for c in 0..l {
+            if data[c * n..(c + 1) * n].iter().any(|v| !v.is_finite()) {
+                return Err(OmaError::NonFinite { channel: c });
+            }
+        }
+        if n > 0 {
+            self.segments.push(data);
+        }
+        Ok(())
+    }
+
+    pub fn sample_rate_hz(&self) -> f64 {
+        self.sample_rate_hz
+    }
+    pub fn channels(&self) -> &[String] {
+        &self.channels
+    }
+    pub fn n_segments(&self) -> usize {
+        self.segments.len()
+    }
+    /// Samples per channel, all segments together.
+    pub fn n_samples(&self) -> usize {
+        self.segments.iter().map(|s| s.len() / self.channels.len()).sum()
+    }
+    /// Segment `s`, column-major.
+    pub fn segment(&self, s: usize) -> Option<&[f64]> {
+        self.segments.get(s).map(|v| v.as_slice())
+    }
+}
+
+/// What `spanwatch oma` and the daemon get from one analysis.
+#[derive(Debug, Clone, Serialize)]
+pub struct OmaResult {
+    pub modes: Vec<Mode>,
+    pub stabilization: StabilizationDiagram,
+}
+
+/// SSI-data, stabilization and automated selection in one call.
+pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaError> {
+    let mut diagram = ssi_data(record, &config.ssi)?;
+    diagram.mark_stability(&config.stability);
+    let modes = select_modes(&diagram, &config.stability, &config.selection);
+    Ok(OmaResult { modes, stabilization: diagram })
+}
+
+/// Modal assurance criterion of two complex vectors, in [0, 1].
+pub fn mac_complex(a: &[faer::c64], b: &[faer::c64]) -> f64 {
+    let mut cross = faer::c64::new(0.0, 0.0);
+    let (mut na, mut nb) = (0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        cross += x.conj() * y;
+        na += x.norm_sqr();
+        nb += y.norm_sqr();
+    }
+    if na == 0.0 || nb == 0.0 {
+        return 0.0;
+    }
+    cross.norm_sqr() / (na * nb)
+}
+
+/// Modal assurance criterion of two real vectors, in [0, 1].
+pub fn mac_real(a: &[f64], b: &[f64]) -> f64 {
+    let (mut c, mut na, mut nb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        c += x * y;
+        na += x * x;
+        nb += y * y;
+    }
+    if na == 0.0 || nb == 0.0 {
+        return 0.0;
+    }
+    c * c / (na * nb)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn record_rejects_bad_input() {
+        let ch = vec!["a".to_string(), "b".to_string()];
+        assert_eq!(
+            Record::from_interleaved(80.0, ch.clone(), &[1.0, 2.0, 3.0]).unwrap_err(),
+            OmaError::RaggedData { len: 3, channels: 2 }
+        );
+        assert_eq!(
+            Record::from_interleaved(0.0, ch.clone(), &[]).unwrap_err(),
+            OmaError::BadSampleRate(0.0)
+        );
+        assert_eq!(
+            Record::from_interleaved(80.0, ch.clone(), &[1.0, f64::NAN]).unwrap_err(),
+            OmaError::NonFinite { channel: 1 }
+        );
+        let r = Record::from_interleaved(80.0, ch, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]).unwrap();
+        assert_eq!(r.segment(0).unwrap(), &[1.0, 3.0, 5.0, 2.0, 4.0, 6.0]);
+        assert_eq!(r.n_samples(), 3);
+    }
+
+    #[test]
+    fn mac_is_scale_and_phase_invariant() {
+        let a = [faer::c64::new(1.0, 0.0), faer::c64::new(2.0, 0.0)];
+        let rot = faer::c64::new(0.6, 0.8) * faer::c64::new(3.0, 0.0);
+        let b = [a[0] * rot, a[1] * rot];
+        assert!((mac_complex(&a, &b) - 1.0).abs() < 1e-12);
+        assert!(mac_real(&[1.0, 0.0], &[0.0, 1.0]).abs() < 1e-15);
+        assert!((mac_real(&[1.0, 1.0], &[1.0, 0.0]) - 0.5).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,487 @@
+//! Reference-based SSI-data (Peeters & De Roeck 1999, UPC weighting as in MACEC).
+//!
+//! The block Hankel matrix H = [Y_p; Y_f] / sqrt(j) (past: i blocks of the
+//! reference channels, future: i blocks of all channels) is never formed. The
+//! projection O_i = Y_f / Y_p only needs R21 of the LQ factorisation H = R Q^T,
+//! and R21 R21^T = G21 G11^-1 G12 with G = H H^T, so R21 = G21 L11^-T where
+//! L11 is the Cholesky factor of the past-past Gram block G11. The Gram blocks
+//! are lagged output correlations: one (l x j)(j x l) product per lag for the
+//! first block row, then the rank-2 recursion
+//! C(a+1,b+1) = C(a,b) + y(a+j) y(b+j)^T - y(a) y(b)^T for every other block.
+//! This costs O(2i l^2 N) instead of the O(N (2il)^2) of a QR of H.
+//!
+//! Every order comes from one SVD: Gamma = U1 S1^1/2, A_n from the shift
+//! structure Gamma_up A = Gamma_down solved with a single QR of the largest
+//! Gamma_up (its leading n columns are Q_n R_nn), C_n = first block row.
+
+use super::{mac_complex, OmaError, Record, SsiConfig};
+use faer::linalg::matmul::matmul;
+use faer::{c64, Accum, Mat, MatRef, Par, Side};
+use serde::Serialize;
+use std::time::Instant;
+
+/// One pole of the identified model at one order, inside the band.
+#[derive(Debug, Clone, Serialize)]
+pub struct Pole {
+    pub order: usize,
+    pub frequency_hz: f64,
+    /// Fraction of critical (0.014 = 1.4 %).
+    pub damping_ratio: f64,
+    /// Complex mode shape C psi, unit Euclidean norm, phase arbitrary.
+    #[serde(skip)]
+    pub shape: Vec<c64>,
+    /// Stability against the nearest pole of the previous order.
+    pub stable_frequency: bool,
+    pub stable_damping: bool,
+    pub stable_shape: bool,
+    /// All three criteria and a physical damping ratio.
+    pub stable: bool,
+}
+
+/// All poles of all orders, as a stabilization diagram shows them.
+#[derive(Debug, Clone, Serialize)]
+pub struct StabilizationDiagram {
+    pub sample_rate_hz: f64,
+    pub channels: Vec<String>,
+    pub orders: Vec<usize>,
+    /// Poles of `orders[k]` in `poles[k]`, sorted by frequency.
+    pub poles: Vec<Vec<Pole>>,
+    /// Singular values of the projection (the usual order-selection plot).
+    pub singular_values: Vec<f64>,
+}
+
+/// Wall time of each stage of [`ssi_data_with_timings`], seconds.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct SsiTimings {
+    pub correlations_s: f64,
+    pub factorization_s: f64,
+    pub svd_s: f64,
+    pub poles_s: f64,
+}
+
+/// SSI-data on `record`; every pole of every order inside the band.
+/// Stability flags are all false until [`StabilizationDiagram::mark_stability`].
+pub fn ssi_data(record: &Record, cfg: &SsiConfig) -> Result<StabilizationDiagram, OmaError> {
+    ssi_data_with_timings(record, cfg).map(|(d, _)| d)
+}
+
+pub fn ssi_data_with_timings(
+    record: &Record,
+    cfg: &SsiConfig,
+) -> Result<(StabilizationDiagram, SsiTimings), OmaError> {
+    let mut t = SsiTimings::default();
+    let l = record.channels.len();
+    let refs: Vec<usize> = match &cfg.reference_channels {
+        Some(r) => {
+            if let Some(&bad) = r.iter().find(|&&c| c >= l) {
+                return Err(OmaError::BadReference(bad));
+            }
+            if r.is_empty() {
+                return Err(OmaError::BadConfig("empty reference channel list".into()));
+            }
+            r.clone()
+        }
+        None => (0..l).collect(),
+    };
+    let i = cfg.block_rows;
+    check_config(cfg, l, refs.len())?;
+
+    let t0 = Instant::now();
+    let (g11, g21) = gram_blocks(record, i, &refs)?;
+    t.correlations_s = t0.elapsed().as_secs_f64();
+
+    let t0 = Instant::now();
+    let r21 = projection_factor(g11, g21)?;
+    t.factorization_s = t0.elapsed().as_secs_f64();
+
+    let t0 = Instant::now();
+    let svd = r21.thin_svd().map_err(|e| OmaError::Numerical(format!("SVD: {e:?}")))?;
+    t.svd_s = t0.elapsed().as_secs_f64();
+
+    let t0 = Instant::now();
+    let sv: Vec<f64> = (0..svd.S().dim()).map(|k| svd.S()[k]).collect();
+    let orders: Vec<usize> = (cfg.min_order..=cfg.max_order).step_by(cfg.order_step).collect();
+    let poles = poles_all_orders(svd.U(), &sv, l, i, &orders, record.sample_rate_hz, cfg)?;
+    t.poles_s = t0.elapsed().as_secs_f64();
+
+    Ok((
+        StabilizationDiagram {
+            sample_rate_hz: record.sample_rate_hz,
+            channels: record.channels.clone(),
+            orders,
+            poles,
+            singular_values: sv,
+        },
+        t,
+    ))
+}
+
+fn check_config(cfg: &SsiConfig, l: usize, r: usize) -> Result<(), OmaError> {
+    let i = cfg.block_rows;
+    if i < 2 {
+        return Err(OmaError::BadConfig("block_rows must be at least 2".into()));
+    }
+    if cfg.order_step == 0 || cfg.min_order == 0 || cfg.min_order > cfg.max_order {
+        return Err(OmaError::BadConfig("need 0 < min_order <= max_order, order_step > 0".into()));
+    }
+    // The shift uses (i-1) l rows and the projection has rank <= i r.
+    let limit = ((i - 1) * l).min(i * r);
+    if cfg.max_order > limit {
+        return Err(OmaError::BadConfig(format!(
+            "max_order {} exceeds min((i-1) l, i r) = {limit}; raise block_rows",
+            cfg.max_order
+        )));
+    }
+    if !(cfg.freq_min_hz >= 0.0 && cfg.freq_max_hz > cfg.freq_min_hz) {
+        return Err(OmaError::BadConfig("need 0 <= freq_min_hz < freq_max_hz".into()));
+    }
+    Ok(())
+}
+
+/// G11 (past-past, i r x i r) and G21 (future-past, i l x i r) of H H^T / j,
+/// summed over segments so that no Hankel column spans a gap.
+pub(crate) fn gram_blocks(
+    record: &Record,
+    i: usize,
+    refs: &[usize],
+) -> Result<(Mat<f64>, Mat<f64>), OmaError> {
+    let l = record.channels.len();
+    let r = refs.len();
+    let nb = 2 * i;
+    // corr[a][b] for a in 0..2i, b in 0..i, each l x l, summed over segments.
+    let mut corr = vec![Mat::<f64>::zeros(l, l); nb * i];
+    let mut columns = 0usize;
+    let mut centred = Vec::new();
+    for seg in &record.segments {
+        let n = seg.len() / l;
+        if n < nb + 1 {
+            continue; // too short to give a single column: contributes nothing
+        }
+        let j = n - nb + 1;
+        columns += j;
+        // Mean removal per segment: SSI models zero-mean stationary output.
+        centred.clear();
+        centred.extend_from_slice(seg);
+        for c in 0..l {
+            let col = &mut centred[c * n..(c + 1) * n];
+            let mean = col.iter().sum::<f64>() / n as f64;
+            col.iter_mut().for_each(|v| *v -= mean);
+        }
+        let y = MatRef::from_column_major_slice(&centred, n, l);
+        let mut seg_corr = vec![Mat::<f64>::zeros(l, l); nb * i];
+        // First block row C(0, b), b in 0..2i: the only O(N) work.
+        let mut row0 = Vec::with_capacity(nb);
+        for b in 0..nb {
+            let mut c = Mat::<f64>::zeros(l, l);
+            matmul(
+                c.as_mut(),
+                Accum::Replace,
+                y.subrows(0, j).transpose(),
+                y.subrows(b, j),
+                1.0,
+                Par::Seq,
+            );
+            row0.push(c);
+        }
+        for b in 0..i {
+            seg_corr[b] = row0[b].clone();
+        }
+        for a in 1..nb {
+            seg_corr[a * i] = row0[a].transpose().to_owned();
+        }
+        for a in 1..nb {
+            for b in 1..i {
+                let prev = &seg_corr[(a - 1) * i + (b - 1)];
+                let mut c = prev.clone();
+                for p in 0..l {
+                    let (ya, yaj) = (y[(a - 1, p)], y[(a - 1 + j, p)]);
+                    for q in 0..l {
+                        c[(p, q)] += yaj * y[(b - 1 + j, q)] - ya * y[(b - 1, q)];
+                    }
+                }
+                seg_corr[a * i + b] = c;
+            }
+        }
+        for (acc, s) in corr.iter_mut().zip(&seg_corr) {
+            *acc += s;
+        }
+    }
+    let needed = (i * (l + r)).max(nb + 1);
+    if columns < needed {
+        return Err(OmaError::NotEnoughData { columns, needed });
+    }
+    let scale = 1.0 / columns as f64;
+    let g11 = Mat::<f64>::from_fn(i * r, i * r, |row, col| {
+        let (a, p) = (row / r, refs[row % r]);
+        let (b, q) = (col / r, refs[col % r]);
+        // G11 is symmetric; the recursion stores b < i, a < 2i, so swap if needed.
+        if b <= a {
+            corr[a * i + b][(p, q)] * scale
+        } else {
+            corr[b * i + a][(q, p)] * scale
+        }
+    });
+    let g21 = Mat::<f64>::from_fn(i * l, i * r, |row, col| {
+        let (a, p) = (i + row / l, row % l);
+        let (b, q) = (col / r, refs[col % r]);
+        corr[a * i + b][(p, q)] * scale
+    });
+    Ok((g11, g21))
+}
+
+/// R21 = G21 L11^-T, where L11 L11^T = G11 (the LQ factor's future-past block).
+pub(crate) fn projection_factor(g11: Mat<f64>, g21: Mat<f64>) -> Result<Mat<f64>, OmaError> {
+    let n = g11.nrows();
+    let mean_diag = (0..n).map(|k| g11[(k, k)]).sum::<f64>() / n as f64;
+    if !(mean_diag.is_finite() && mean_diag > 0.0) {
+        return Err(OmaError::Numerical("zero or non-finite signal power".into()));
+    }
+    // Noise-free or rank-deficient data make G11 semidefinite: a relative
+    // jitter far below any measurement noise restores definiteness.
+    let mut jitter = 0.0;
+    let llt = loop {
+        let mut g = g11.clone();
+        for k in 0..n {
+            g[(k, k)] += jitter * mean_diag;
+        }
+        match g.llt(Side::Lower) {
+            Ok(f) => break f,
+            Err(_) if jitter < 1e-6 => jitter = if jitter == 0.0 { 1e-13 } else { jitter * 100.0 },
+            Err(e) => return Err(OmaError::Numerical(format!("Cholesky of G11: {e:?}"))),
+        }
+    };
+    let mut z = g21.transpose().to_owned();
+    llt.L().solve_lower_triangular_in_place(z.as_mut());
+    Ok(z.transpose().to_owned())
+}
+
+fn poles_all_orders(
+    u: MatRef<'_, f64>,
+    sv: &[f64],
+    l: usize,
+    i: usize,
+    orders: &[usize],
+    fs: f64,
+    cfg: &SsiConfig,
+) -> Result<Vec<Vec<Pole>>, OmaError> {
+    let nmax = *orders.last().unwrap_or(&0);
+    let gamma = Mat::<f64>::from_fn(i * l, nmax, |r, c| u[(r, c)] * sv[c].max(0.0).sqrt());
+    let up = gamma.subrows(0, (i - 1) * l);
+    let down = gamma.subrows(l, (i - 1) * l);
+    let qr = up.qr();
+    let q = qr.compute_thin_Q();
+    let rr = qr.thin_R();
+    let mut m = Mat::<f64>::zeros(nmax, nmax);
+    matmul(m.as_mut(), Accum::Replace, q.transpose(), down, 1.0, Par::Seq);
+
+    let mut out = Vec::with_capacity(orders.len());
+    for &n in orders {
+        let mut a = m.submatrix(0, 0, n, n).to_owned();
+        rr.submatrix(0, 0, n, n).solve_upper_triangular_in_place(a.as_mut());
+        if a.col_iter().flat_map(|c| c.iter().copied()).any(|v| !v.is_finite()) {
+            // A rank-deficient Gamma_up at this order: no model, no poles.
+            out.push(Vec::new());
+            continue;
+        }
+        let eig = faer::linalg::solvers::Eigen::new_from_real(a.as_ref())
+            .map_err(|e| OmaError::Numerical(format!("eigen, order {n}: {e:?}")))?;
+        let c = gamma.submatrix(0, 0, l, n);
+        let mut poles = Vec::new();
+        for k in 0..n {
+            let lam = eig.S()[k];
+            if lam.im <= 0.0 {
+                continue; // real poles and the negative-frequency conjugates
+            }
+            let lc = lam.ln() * fs;
+            let wn = lc.norm();
+            let f = wn / (2.0 * std::f64::consts::PI);
+            if !(f >= cfg.freq_min_hz && f <= cfg.freq_max_hz) || wn == 0.0 {
+                continue;
+            }
+            let psi = eig.U().col(k);
+            let mut shape: Vec<c64> = (0..l)
+                .map(|p| {
+                    let mut s = c64::new(0.0, 0.0);
+                    for q in 0..n {
+                        s += psi[q] * c[(p, q)];
+                    }
+                    s
+                })
+                .collect();
+            let norm = shape.iter().map(|z| z.norm_sqr()).sum::<f64>().sqrt();
+            if norm > 0.0 {
+                shape.iter_mut().for_each(|z| *z /= norm);
+            }
+            poles.push(Pole {
+                order: n,
+                frequency_hz: f,
+                damping_ratio: -lc.re / wn,
+                shape,
+                stable_frequency: false,
+                stable_damping: false,
+                stable_shape: false,
+                stable: false,
+            });
+        }
+        poles.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
+        out.push(poles);
+    }
+    Ok(out)
+}
+
+impl StabilizationDiagram {
+    /// Flags every pole against the best-matching pole of the previous order
+    /// (minimum relative frequency difference + (1 - MAC)).
+    pub fn mark_stability(&mut self, crit: &super::StabilityCriteria) {
+        for k in 1..self.poles.len() {
+            let (prev, cur) = self.poles.split_at_mut(k);
+            let prev = &prev[k - 1];
+            for p in cur[0].iter_mut() {
+                let best = prev
+                    .iter()
+                    .map(|q| {
+                        let df = (p.frequency_hz - q.frequency_hz).abs() / p.frequency_hz;
+                        let mac = mac_complex(&p.shape, &q.shape);
+                        (df + (1.0 - mac), df, mac, q.damping_ratio)
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                if let Some((_, df, mac, dq)) = best {
+                    p.stable_frequency = df <= crit.frequency_rel;
+                    p.stable_damping = (p.damping_ratio - dq).abs()
+                        <= crit.damping_rel * p.damping_ratio.abs().max(f64::MIN_POSITIVE);
+                    p.stable_shape = mac >= crit.mac_min;
+                    p.stable = p.stable_frequency
+                        && p.stable_damping
+                        && p.stable_shape
+                        && p.damping_ratio > crit.damping_min
+                        && p.damping_ratio < crit.damping_max;
+                }
+            }
+        }
+    }
+
+    /// Number of poles flagged stable, all orders together.
+    pub fn n_stable(&self) -> usize {
+        self.poles.iter().flatten().filter(|p| p.stable).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::synthetic;
+    use super::*;
+
+    /// The obviously-correct route: build H explicitly, Householder QR of H^T
+    /// (so H = R^T Q^T is the LQ), take the future-past block of R^T.
+    fn r21_by_explicit_qr(record: &Record, i: usize, refs: &[usize]) -> Mat<f64> {
+        let l = record.channels.len();
+        let r = refs.len();
+        let mut cols: Vec<Vec<f64>> = Vec::new();
+        for seg in &record.segments {
+            let n = seg.len() / l;
+            let mut s = seg.clone();
+            for c in 0..l {
+                let m = s[c * n..(c + 1) * n].iter().sum::<f64>() / n as f64;
+                s[c * n..(c + 1) * n].iter_mut().for_each(|v| *v -= m);
+            }
+            for k in 0..n - 2 * i + 1 {
+                let mut col = Vec::new();
+                for a in 0..i {
+                    for &p in refs {
+                        col.push(s[p * n + k + a]);
+                    }
+                }
+                for a in i..2 * i {
+                    for p in 0..l {
+                        col.push(s[p * n + k + a]);
+                    }
+                }
+                cols.push(col);
+            }
+        }
+        let j = cols.len();
+        let ht = Mat::<f64>::from_fn(j, i * (l + r), |k, row| cols[k][row] / (j as f64).sqrt());
+        let rt = ht.qr().thin_R().transpose().to_owned();
+        rt.submatrix(i * r, 0, i * l, i * r).to_owned()
+    }
+
+    fn random_record(seed: u64, n: usize, l: usize, segments: usize) -> Record {
+        let modes = synthetic::reference_modes_on_line(l);
+        let mut rec = Record::new(80.0, (0..l).map(|c| format!("c{c}")).collect()).unwrap();
+        for s in 0..segments {
+            let d = synthetic::ambient(&modes, 80.0, n, 0.1, seed + s as u64);
+            rec.push_segment_interleaved(&d).unwrap();
+        }
+        rec
+    }
+
+    fn assert_same_gram(fast: &Mat<f64>, slow: &Mat<f64>) {
+        // R21 is unique up to the signs of Q's rows: compare R21 R21^T.
+        let a = fast * fast.transpose();
+        let b = slow * slow.transpose();
+        let scale = b.norm_max();
+        let err = (&a - &b).norm_max() / scale;
+        assert!(err < 1e-9, "relative difference {err}");
+    }
+
+    #[test]
+    fn gram_cholesky_matches_explicit_qr_oracle() {
+        let rec = random_record(7, 900, 4, 1);
+        let refs = [0, 1, 2, 3];
+        let (g11, g21) = gram_blocks(&rec, 5, &refs).unwrap();
+        let fast = projection_factor(g11, g21).unwrap();
+        assert_same_gram(&fast, &r21_by_explicit_qr(&rec, 5, &refs));
+    }
+
+    #[test]
+    fn gram_with_references_and_two_segments_matches_oracle() {
+        // Two segments stacked as column blocks, and a reference subset.
+        let rec = random_record(11, 500, 5, 2);
+        let refs = [1, 3];
+        let (g11, g21) = gram_blocks(&rec, 6, &refs).unwrap();
+        let fast = projection_factor(g11, g21).unwrap();
+        let slow = r21_by_explicit_qr(&rec, 6, &refs);
+        assert_same_gram(&fast, &slow);
+        // Singular values (what the order selection sees) agree too.
+        let sf = fast.singular_values().unwrap();
+        let ss = slow.singular_values().unwrap();
+        for (a, b) in sf.iter().zip(&ss) {
+            assert!((a - b).abs() <= 1e-9 * ss[0], "{a} vs {b}");
+        }
+    }
+
+    #[test]
+    fn noise_free_single_mode_gives_exact_pole() {
+        // A pure damped cosine is a 2nd-order system: every order must contain
+        // its pole (closed form: f and zeta of the generator).
+        let (f, z, fs) = (3.3, 0.02, 80.0);
+        let wn = 2.0 * std::f64::consts::PI * f;
+        let wd = wn * (1.0 - z * z).sqrt();
+        let n = 2000;
+        let mut d = Vec::new();
+        for k in 0..n {
+            let t = k as f64 / fs;
+            let x = (-z * wn * t).exp() * (wd * t).cos();
+            d.extend_from_slice(&[x, -0.5 * x, 2.0 * x]);
+        }
+        let rec = Record::from_interleaved(fs, vec!["a".into(), "b".into(), "c".into()], &d).unwrap();
+        let cfg = SsiConfig { block_rows: 4, min_order: 2, max_order: 2, ..SsiConfig::default() };
+        let diag = ssi_data(&rec, &cfg).unwrap();
+        let p = &diag.poles[0][0];
+        assert!((p.frequency_hz - f).abs() < 1e-6 * f, "{}", p.frequency_hz);
+        assert!((p.damping_ratio - z).abs() < 1e-6, "{}", p.damping_ratio);
+        let truth = [c64::new(1.0, 0.0), c64::new(-0.5, 0.0), c64::new(2.0, 0.0)];
+        assert!(mac_complex(&p.shape, &truth) > 1.0 - 1e-9);
+    }
+
+    #[test]
+    fn bad_config_and_short_data_are_errors() {
+        let rec = random_record(1, 30, 3, 1);
+        let cfg = SsiConfig { max_order: 10, block_rows: 5, ..SsiConfig::default() };
+        assert!(matches!(ssi_data(&rec, &cfg), Err(OmaError::NotEnoughData { .. })));
+        let cfg = SsiConfig { max_order: 100, block_rows: 5, ..SsiConfig::default() };
+        assert!(matches!(ssi_data(&rec, &cfg), Err(OmaError::BadConfig(_))));
+        let cfg = SsiConfig { reference_channels: Some(vec![5]), ..SsiConfig::default() };
+        assert_eq!(ssi_data(&rec, &cfg).unwrap_err(), OmaError::BadReference(5));
+    }
+}

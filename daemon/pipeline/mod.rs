@@ -1,0 +1,4 @@
+//! The one pipeline shared by the daemon and the replay tools: blocks in,
+//! events out.
+
+pub mod faults;

@@ -1,0 +1,890 @@
+//! Streaming, damage-tolerant reader of format v1 recordings.
+//!
+//! The MCAP framing (magic; records of opcode u8 + length u64 + body; chunks
+//! holding records) is parsed here rather than with the `mcap` crate's
+//! readers: damage must be located by byte offset, which those readers do not
+//! report, and `mcap::parse_record` slices attachment bodies without a bounds
+//! check (`body[h..body.len() - 4]`), so corrupt input could panic it.
+//! Memory is bounded by the largest record (one chunk, 1 MiB from our
+//! writer) plus a `BufReader`: it does not grow with the file.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{self, BufReader, Read, Seek, SeekFrom};
+use std::path::Path;
+use std::sync::Arc;
+
+use thiserror::Error;
+
+use crate::block::AccelBlock;
+use crate::campaign::{CampaignInfo, Sensor, Trial};
+
+use super::cdr::{self, CdrError};
+use super::{
+    campaign_from_metadata, sensors_from_metadata, RecordError, ACCEL_TOPIC, CAMPAIGN_METADATA,
+    SENSORS_METADATA, TRIAL_TOPIC,
+};
+
+const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
+
+mod op {
+    pub const HEADER: u8 = 0x01;
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+/// What is wrong with the file at the reported offset. After it the stream ends.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum Damage {
+    #[error("not an MCAP file (bad magic)")]
+    BadMagic,
+    #[error("file ends inside {0}")]
+    Truncated(&'static str),
+    #[error("file ends without a footer (recording was not closed)")]
+    NoFooter,
+    #[error("chunk was never finished (writer stopped mid-chunk)")]
+    UnfinishedChunk,
+    #[error("record opcode {opcode:#04x} claims {len} bytes, over the limit")]
+    RecordTooLong { opcode: u8, len: u64 },
+    #[error("malformed record opcode {opcode:#04x}: {what}")]
+    Malformed { opcode: u8, what: &'static str },
+    #[error("chunk CRC mismatch (stored {stored:08x}, computed {computed:08x})")]
+    BadChunkCrc { stored: u32, computed: u32 },
+    #[error("summary CRC mismatch (stored {stored:08x}, computed {computed:08x})")]
+    BadSummaryCrc { stored: u32, computed: u32 },
+    #[error("chunk compression {0:?} not supported (files are written uncompressed)")]
+    UnsupportedCompression(String),
+    #[error("I/O error: {0}")]
+    Io(String),
+}
+
+/// Why one message was skipped; the stream goes on after it.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MessageFault {
+    #[error("bad CDR: {0}")]
+    Cdr(#[from] CdrError),
+    #[error("bad JSON: {0}")]
+    Json(String),
+    #[error("message on unknown channel {0}")]
+    UnknownChannel(u16),
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Item {
+    Accel(AccelBlock),
+    Trial(Trial),
+    Metadata {
+        name: String,
+        entries: BTreeMap<String, String>,
+    },
+    /// Any other topic (derived JSON topics, foreign data), passed through.
+    Other {
+        topic: Arc<str>,
+        message_encoding: Arc<str>,
+        schema_name: Arc<str>,
+        log_time: u64,
+        data: Vec<u8>,
+    },
+    BadMessage {
+        byte_offset: u64,
+        log_time: u64,
+        topic: Arc<str>,
+        fault: MessageFault,
+    },
+    /// Last item of a damaged file: everything before `byte_offset` was read.
+    Damage { byte_offset: u64, reason: Damage },
+}
+
+/// Where [`Reader::metadata`] came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MetadataSource {
+    /// The file's summary section (intact file).
+    Summary,
+    /// Records right after the header (the summary was missing or damaged).
+    HeadOfFile,
+    /// Not looked up ([`Reader::stream`]) or nothing found.
+    None,
+}
+
+#[derive(Debug, Clone)]
+pub struct ReaderOptions {
+    /// Longest record accepted; a longer length field is treated as damage, so
+    /// a corrupt length cannot drive a huge allocation.
+    pub max_record_len: u64,
+}
+
+impl Default for ReaderOptions {
+    fn default() -> Self {
+        ReaderOptions { max_record_len: 256 << 20 }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Kind {
+    Accel,
+    Trial,
+    Other,
+}
+
+struct Chan {
+    topic: Arc<str>,
+    encoding: Arc<str>,
+    schema_name: Arc<str>,
+    kind: Kind,
+}
+
+#[derive(PartialEq)]
+enum State {
+    Magic,
+    FirstRecord,
+    Data,
+    Summary,
+    Done,
+}
+
+pub struct Reader<R: Read> {
+    src: R,
+    opts: ReaderOptions,
+    state: State,
+    /// File offset of the next top-level byte to read.
+    pos: u64,
+    buf: Vec<u8>,
+    /// The current chunk's body; records are parsed out of `chunk[chunk_pos..chunk_end]`.
+    chunk: Vec<u8>,
+    chunk_pos: usize,
+    chunk_end: usize,
+    /// File offset of `chunk[0]`.
+    chunk_base: u64,
+    schemas: HashMap<u16, Arc<str>>,
+    channels: HashMap<u16, Chan>,
+    last_channels: Option<Arc<[String]>>,
+    summary_crc: Option<crc32fast::Hasher>,
+    metadata: Vec<(String, BTreeMap<String, String>)>,
+    metadata_source: MetadataSource,
+}
+
+impl Reader<BufReader<File>> {
+    /// Opens `path`, reads campaign and sensor metadata (summary first, else
+    /// the records after the header), and positions the stream at the start.
+    pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordError> {
+        let f = File::open(path)?;
+        Reader::from_seekable(BufReader::with_capacity(1 << 18, f), ReaderOptions::default())
+    }
+}
+
+impl<R: Read + Seek> Reader<R> {
+    pub fn from_seekable(mut src: R, opts: ReaderOptions) -> Result<Self, RecordError> {
+        let (source, metadata) = match summary_metadata(&mut src, &opts) {
+            Some(m) if !m.is_empty() => (MetadataSource::Summary, m),
+            _ => match head_metadata(&mut src, &opts) {
+                m if !m.is_empty() => (MetadataSource::HeadOfFile, m),
+                _ => (MetadataSource::None, Vec::new()),
+            },
+        };
+        src.seek(SeekFrom::Start(0))?;
+        let mut r = Reader::stream(src, opts);
+        r.metadata = metadata;
+        r.metadata_source = source;
+        Ok(r)
+    }
+}
+
+impl<R: Read> Reader<R> {
+    /// A reader over a non-seekable stream positioned at the file's start; no
+    /// metadata look-up ([`Item::Metadata`] still comes in the stream).
+    pub fn stream(src: R, opts: ReaderOptions) -> Self {
+        Reader {
+            src,
+            opts,
+            state: State::Magic,
+            pos: 0,
+            buf: Vec::new(),
+            chunk: Vec::new(),
+            chunk_pos: 0,
+            chunk_end: 0,
+            chunk_base: 0,
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            last_channels: None,
+            summary_crc: None,
+            metadata: Vec::new(),
+            metadata_source: MetadataSource::None,
+        }
+    }
+
+    /// Metadata records found by [`Reader::open`], in file order.
+    pub fn metadata(&self) -> &[(String, BTreeMap<String, String>)] {
+        &self.metadata
+    }
+
+    pub fn metadata_source(&self) -> MetadataSource {
+        self.metadata_source
+    }
+
+    fn metadata_named(&self, name: &str) -> Option<&BTreeMap<String, String>> {
+        self.metadata.iter().rev().find(|(n, _)| n == name).map(|(_, m)| m)
+    }
+
+    /// `spanwatch.campaign`, if found at open.
+    pub fn campaign(&self) -> Option<CampaignInfo> {
+        self.metadata_named(CAMPAIGN_METADATA).map(campaign_from_metadata)
+    }
+
+    /// `spanwatch.sensors` if found at open: parsed sensors and bad keys.
+    pub fn sensors(&self) -> Option<(Vec<Sensor>, Vec<String>)> {
+        self.metadata_named(SENSORS_METADATA).map(sensors_from_metadata)
+    }
+
+    /// File offset of the next top-level record.
+    pub fn byte_offset(&self) -> u64 {
+        self.pos
+    }
+
+    /// Reads exactly `n` bytes into `self.buf` (replacing it); returns how
+    /// many arrived (fewer means end of file).
+    fn read_into_buf(&mut self, n: u64) -> Result<usize, Damage> {
+        self.buf.clear();
+        let got = (&mut self.src)
+            .take(n)
+            .read_to_end(&mut self.buf)
+            .map_err(|e| Damage::Io(e.to_string()))?;
+        self.pos += got as u64;
+        Ok(got)
+    }
+
+    fn step(&mut self) -> Result<Option<Item>, (u64, Damage)> {
+        if self.state == State::Magic {
+            let got = self.read_into_buf(8).map_err(|d| (0, d))?;
+            if got < 8 {
+                return Err((0, Damage::Truncated("start magic")));
+            }
+            if self.buf[..] != MAGIC {
+                return Err((0, Damage::BadMagic));
+            }
+            self.state = State::FirstRecord;
+            return Ok(None);
+        }
+        if self.chunk_pos < self.chunk_end {
+            let off = self.chunk_base + self.chunk_pos as u64;
+            let chunk = std::mem::take(&mut self.chunk);
+            let res = self.chunk_record(&chunk, off);
+            self.chunk = chunk;
+            return res.map_err(|d| (off, d));
+        }
+        let off = self.pos;
+        let got = self.read_into_buf(9).map_err(|d| (off, d))?;
+        if got == 0 {
+            return Err((off, Damage::NoFooter));
+        }
+        if got < 9 {
+            return Err((off, Damage::Truncated("record header")));
+        }
+        let opcode = self.buf[0];
+        let len = le_u64(&self.buf[1..9]);
+        let mut head = [0u8; 9];
+        head.copy_from_slice(&self.buf[..9]);
+        if opcode == op::CHUNK && len == u64::MAX {
+            return Err((off, Damage::UnfinishedChunk));
+        }
+        if len > self.opts.max_record_len {
+            return Err((off, Damage::RecordTooLong { opcode, len }));
+        }
+        let got = self.read_into_buf(len).map_err(|d| (off, d))?;
+        if (got as u64) < len {
+            return Err((off, Damage::Truncated("record body")));
+        }
+        if let Some(h) = self.summary_crc.as_mut() {
+            h.update(&head);
+            if opcode != op::FOOTER {
+                h.update(&self.buf);
+            }
+        }
+        let body = std::mem::take(&mut self.buf);
+        let res = self.top_record(opcode, &body, off);
+        self.buf = body;
+        res.map_err(|d| (off, d))
+    }
+
+    fn top_record(&mut self, opcode: u8, body: &[u8], off: u64) -> Result<Option<Item>, Damage> {
+        if self.state == State::FirstRecord {
+            if opcode != op::HEADER {
+                return Err(Damage::Malformed { opcode, what: "first record is not a Header" });
+            }
+            self.state = State::Data;
+        }
+        let bad = |what| Damage::Malformed { opcode, what };
+        match opcode {
+            op::HEADER => {
+                let mut c = Bytes::new(body);
+                c.str().and_then(|_| c.str()).ok_or(bad("header strings"))?;
+                Ok(None)
+            }
+            op::CHUNK => {
+                self.open_chunk(body, off)?;
+                Ok(None)
+            }
+            op::METADATA => {
+                let (name, entries) = parse_metadata(body).ok_or(bad("metadata"))?;
+                Ok(Some(Item::Metadata { name, entries }))
+            }
+            op::DATA_END => {
+                self.state = State::Summary;
+                self.summary_crc = Some(crc32fast::Hasher::new());
+                Ok(None)
+            }
+            op::FOOTER => {
+                if body.len() < 20 {
+                    return Err(bad("footer length"));
+                }
+                let stored = u32::from_le_bytes([body[16], body[17], body[18], body[19]]);
+                if let Some(mut h) = self.summary_crc.take() {
+                    h.update(&body[..16]);
+                    let computed = h.finalize();
+                    if stored != 0 && stored != computed {
+                        return Err(Damage::BadSummaryCrc { stored, computed });
+                    }
+                }
+                let end = self.pos;
+                let got = self.read_into_buf(8).map_err(|_| Damage::Truncated("end magic"))?;
+                if got < 8 {
+                    self.pos = end;
+                    return Err(Damage::Truncated("end magic"));
+                }
+                if self.buf[..] != MAGIC {
+                    return Err(Damage::BadMagic);
+                }
+                self.state = State::Done;
+                Ok(None)
+            }
+            _ => self.common_record(opcode, body, off),
+        }
+    }
+
+    fn chunk_record(&mut self, chunk: &[u8], off: u64) -> Result<Option<Item>, Damage> {
+        let rest = &chunk[self.chunk_pos..self.chunk_end];
+        if rest.len() < 9 {
+            return Err(Damage::Malformed { opcode: op::CHUNK, what: "record header cut by chunk end" });
+        }
+        let opcode = rest[0];
+        let len = le_u64(&rest[1..9]);
+        if len > (rest.len() - 9) as u64 {
+            return Err(Damage::Malformed { opcode, what: "record overruns its chunk" });
+        }
+        let body = &rest[9..9 + len as usize];
+        self.chunk_pos += 9 + len as usize;
+        match opcode {
+            op::SCHEMA | op::CHANNEL | op::MESSAGE => self.common_record(opcode, body, off),
+            op::HEADER | op::FOOTER | op::CHUNK | op::DATA_END | op::METADATA => {
+                Err(Damage::Malformed { opcode, what: "record not allowed inside a chunk" })
+            }
+            _ => Ok(None),
+        }
+    }
+
+    /// Records that may appear both inside and outside chunks.
+    fn common_record(&mut self, opcode: u8, body: &[u8], off: u64) -> Result<Option<Item>, Damage> {
+        let bad = |what| Damage::Malformed { opcode, what };
+        match opcode {
+            op::SCHEMA => {
+                let mut c = Bytes::new(body);
+                let id = c.u16().ok_or(bad("schema id"))?;
+                let name = c.str().ok_or(bad("schema name"))?;
+                c.str().ok_or(bad("schema encoding"))?;
+                let n = c.u32().ok_or(bad("schema data"))?;
+                c.take(n as usize).ok_or(bad("schema data"))?;
+                self.schemas.insert(id, name.into());
+                Ok(None)
+            }
+            op::CHANNEL => {
+                let mut c = Bytes::new(body);
+                let id = c.u16().ok_or(bad("channel id"))?;
+                let schema_id = c.u16().ok_or(bad("channel schema id"))?;
+                let topic = c.str().ok_or(bad("channel topic"))?;
+                let encoding = c.str().ok_or(bad("channel encoding"))?;
+                let n = c.u32().ok_or(bad("channel metadata"))?;
+                c.take(n as usize).ok_or(bad("channel metadata"))?;
+                let kind = match (topic, encoding) {
+                    (ACCEL_TOPIC, "cdr") => Kind::Accel,
+                    (TRIAL_TOPIC, "json") => Kind::Trial,
+                    _ => Kind::Other,
+                };
+                let schema_name = self.schemas.get(&schema_id).cloned().unwrap_or_else(|| "".into());
+                self.channels.insert(
+                    id,
+                    Chan { topic: topic.into(), encoding: encoding.into(), schema_name, kind },
+                );
+                Ok(None)
+            }
+            op::MESSAGE => {
+                if body.len() < 22 {
+                    return Err(bad("message header"));
+                }
+                let channel_id = u16::from_le_bytes([body[0], body[1]]);
+                let log_time = le_u64(&body[6..14]);
+                let data = &body[22..];
+                Ok(Some(self.message(channel_id, log_time, data, off)))
+            }
+            _ => Ok(None),
+        }
+    }
+
+    fn message(&mut self, channel_id: u16, log_time: u64, data: &[u8], off: u64) -> Item {
+        let Some(ch) = self.channels.get(&channel_id) else {
+            return Item::BadMessage {
+                byte_offset: off,
+                log_time,
+                topic: "".into(),
+                fault: MessageFault::UnknownChannel(channel_id),
+            };
+        };
+        let fault = match ch.kind {
+            Kind::Accel => match cdr::decode(data, &mut self.last_channels) {
+                Ok(b) => return Item::Accel(b),
+                Err(e) => MessageFault::Cdr(e),
+            },
+            Kind::Trial => match serde_json::from_slice::<Trial>(data) {
+                Ok(t) => return Item::Trial(t),
+                Err(e) => MessageFault::Json(e.to_string()),
+            },
+            Kind::Other => {
+                return Item::Other {
+                    topic: Arc::clone(&ch.topic),
+                    message_encoding: Arc::clone(&ch.encoding),
+                    schema_name: Arc::clone(&ch.schema_name),
+                    log_time,
+                    data: data.to_vec(),
+                }
+            }
+        };
+        Item::BadMessage { byte_offset: off, log_time, topic: Arc::clone(&ch.topic), fault }
+    }
+
+    fn open_chunk(&mut self, body: &[u8], off: u64) -> Result<(), Damage> {
+        let bad = |what| Damage::Malformed { opcode: op::CHUNK, what };
+        let mut c = Bytes::new(body);
+        c.take(16).ok_or(bad("chunk times"))?;
+        let uncompressed_size = c.u64().ok_or(bad("chunk size"))?;
+        let crc = c.u32().ok_or(bad("chunk crc"))?;
+        let compression = c.str().ok_or(bad("chunk compression"))?;
+        let records_len = c.u64().ok_or(bad("chunk records length"))?;
+        let start = c.pos;
+        if records_len != (body.len() - start) as u64 {
+            return Err(bad("records length disagrees with record length"));
+        }
+        if !compression.is_empty() {
+            return Err(Damage::UnsupportedCompression(compression.to_string()));
+        }
+        if uncompressed_size != records_len {
+            return Err(bad("uncompressed size disagrees with records length"));
+        }
+        // Checked before yielding anything from the chunk, so that no
+        // corrupted sample is ever passed on as data.
+        if crc != 0 {
+            let computed = crc32fast::hash(&body[start..]);
+            if computed != crc {
+                return Err(Damage::BadChunkCrc { stored: crc, computed });
+            }
+        }
+        self.chunk.clear();
+        self.chunk.extend_from_slice(body);
+        self.chunk_pos = start;
+        self.chunk_end = body.len();
+        self.chunk_base = off + 9;
+        Ok(())
+    }
+}
+
+impl<R: Read> Iterator for Reader<R> {
+    type Item = Item;
+
+    fn next(&mut self) -> Option<Item> {
+        loop {
+            if self.state == State::Done {
+                return None;
+            }
+            match self.step() {
+                Ok(Some(item)) => return Some(item),
+                Ok(None) => {}
+                Err((byte_offset, reason)) => {
+                    self.state = State::Done;
+                    return Some(Item::Damage { byte_offset, reason });
+                }
+            }
+        }
+    }
+}
+
+fn le_u64(b: &[u8]) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[..8]);
+    u64::from_le_bytes(a)
+}
+
+/// Bounds-checked little-endian cursor; every read is `None` past the end.
+struct Bytes<'a> {
+    b: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Bytes<'a> {
+    fn new(b: &'a [u8]) -> Self {
+        Bytes { b, pos: 0 }
+    }
+
+    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        let end = self.pos.checked_add(n).filter(|&e| e <= self.b.len())?;
+        let s = &self.b[self.pos..end];
+        self.pos = end;
+        Some(s)
+    }
+
+    fn u16(&mut self) -> Option<u16> {
+        self.take(2).map(|b| u16::from_le_bytes([b[0], b[1]]))
+    }
+
+    fn u32(&mut self) -> Option<u32> {
+        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    fn u64(&mut self) -> Option<u64> {
+        self.take(8).map(le_u64)
+    }
+
+    fn str(&mut self) -> Option<&'a str> {
+        let n = self.u32()? as usize;
+        std::str::from_utf8(self.take(n)?).ok()
+    }
+}
+
+fn parse_metadata(body: &[u8]) -> Option<(String, BTreeMap<String, String>)> {
+    let mut c = Bytes::new(body);
+    let name = c.str()?.to_string();
+    let n = c.u32()? as usize;
+    let mut m = Bytes::new(c.take(n)?);
+    let mut entries = BTreeMap::new();
+    while m.pos < m.b.len() {
+        let k = m.str()?.to_string();
+        let v = m.str()?.to_string();
+        entries.insert(k, v);
+    }
+    Some((name, entries))
+}
+
+/// Reads one top-level record at the current position: (opcode, body).
+fn read_record<R: Read>(src: &mut R, max: u64, buf: &mut Vec<u8>) -> io::Result<u8> {
+    let mut head = [0u8; 9];
+    src.read_exact(&mut head)?;
+    let len = le_u64(&head[1..]);
+    if len > max {
+        return Err(io::Error::new(io::ErrorKind::InvalidData, "record too long"));
+    }
+    buf.clear();
+    if (src.take(len).read_to_end(buf)? as u64) < len {
+        return Err(io::ErrorKind::UnexpectedEof.into());
+    }
+    Ok(head[0])
+}
+
+/// Metadata via footer -> summary -> metadata indexes. `None` when the file
+/// has no intact footer or summary.
+fn summary_metadata<R: Read + Seek>(
+    src: &mut R,
+    opts: &ReaderOptions,
+) -> Option<Vec<(String, BTreeMap<String, String>)>> {
+    let file_len = src.seek(SeekFrom::End(0)).ok()?;
+    let footer_at = file_len.checked_sub(8 + 9 + 20)?;
+    src.seek(SeekFrom::Start(footer_at)).ok()?;
+    let mut tail = [0u8; 37];
+    src.read_exact(&mut tail).ok()?;
+    if tail[0] != op::FOOTER || le_u64(&tail[1..9]) != 20 || tail[29..] != MAGIC {
+        return None;
+    }
+    let summary_start = le_u64(&tail[9..17]);
+    if summary_start == 0 || summary_start >= footer_at {
+        return None;
+    }
+    src.seek(SeekFrom::Start(summary_start)).ok()?;
+    let mut buf = Vec::new();
+    let mut indexes = Vec::new();
+    let mut at = summary_start;
+    while at < footer_at {
+        let opcode = read_record(src, opts.max_record_len, &mut buf).ok()?;
+        at += 9 + buf.len() as u64;
+        if opcode == op::METADATA_INDEX {
+            let mut c = Bytes::new(&buf);
+            let (offset, length) = (c.u64()?, c.u64()?);
+            indexes.push((offset, length));
+        }
+    }
+    let mut out = Vec::new();
+    for (offset, length) in indexes {
+        if length > opts.max_record_len {
+            return None;
+        }
+        src.seek(SeekFrom::Start(offset)).ok()?;
+        let opcode = read_record(src, opts.max_record_len, &mut buf).ok()?;
+        if opcode != op::METADATA || 9 + buf.len() as u64 != length {
+            return None;
+        }
+        out.push(parse_metadata(&buf)?);
+    }
+    Some(out)
+}
+
+/// Metadata records between the header and the first chunk or message.
+fn head_metadata<R: Read + Seek>(
+    src: &mut R,
+    opts: &ReaderOptions,
+) -> Vec<(String, BTreeMap<String, String>)> {
+    let mut out = Vec::new();
+    let mut buf = Vec::new();
+    let mut magic = [0u8; 8];
+    if src.seek(SeekFrom::Start(0)).is_err() || src.read_exact(&mut magic).is_err() || magic != MAGIC {
+        return out;
+    }
+    // A bounded look: the writer puts metadata first, so a few records suffice.
+    for _ in 0..64 {
+        match read_record(src, opts.max_record_len, &mut buf) {
+            Ok(op::METADATA) => match parse_metadata(&buf) {
+                Some(m) => out.push(m),
+                None => break,
+            },
+            Ok(op::CHUNK | op::MESSAGE | op::DATA_END | op::FOOTER) | Err(_) => break,
+            Ok(_) => {}
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use std::io::Cursor;
+
+    use super::*;
+    use crate::campaign::reference_layout;
+    use crate::record::writer::tests::{blocks, sample_file, trial};
+
+    fn read_all(bytes: &[u8]) -> Vec<Item> {
+        Reader::stream(Cursor::new(bytes), ReaderOptions::default()).collect()
+    }
+
+    fn accel(items: &[Item]) -> Vec<&AccelBlock> {
+        items.iter().filter_map(|i| if let Item::Accel(b) = i { Some(b) } else { None }).collect()
+    }
+
+    /// End offsets of every chunk, from the `mcap` crate's summary (an
+    /// independent reading of the file's layout).
+    fn chunk_ends(bytes: &[u8]) -> Vec<(u64, u64)> {
+        let s = mcap::Summary::read(bytes).unwrap().unwrap();
+        s.chunk_indexes.iter().map(|c| (c.chunk_start_offset, c.chunk_start_offset + c.chunk_length)).collect()
+    }
+
+    #[test]
+    fn intact_file_yields_everything_in_order_and_shares_channels() {
+        let bl = blocks(40, 3, 16);
+        let bytes = sample_file(&bl, 2048);
+        let items = read_all(&bytes);
+        let got = accel(&items);
+        assert_eq!(got.len(), 40);
+        assert!(got.iter().zip(&bl).all(|(a, b)| *a == b));
+        assert!(got.windows(2).all(|w| Arc::ptr_eq(&w[0].channels, &w[1].channels)));
+        let trials: Vec<_> = items.iter().filter_map(|i| if let Item::Trial(t) = i { Some(t) } else { None }).collect();
+        assert_eq!(trials.len(), 4);
+        assert_eq!(*trials[1], trial(13));
+        let rms = items.iter().filter(|i| matches!(i, Item::Other { topic, .. } if &**topic == "/rms")).count();
+        assert_eq!(rms, 4);
+        // Metadata comes first, before any block.
+        assert!(matches!(&items[0], Item::Metadata { name, .. } if name == CAMPAIGN_METADATA));
+        assert!(matches!(&items[1], Item::Metadata { name, entries } if name == SENSORS_METADATA && entries["A11"] == "4.85,0,z"));
+        assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. } | Item::BadMessage { .. })));
+    }
+
+    #[test]
+    fn open_finds_metadata_in_summary_and_at_head_when_truncated() {
+        let bytes = sample_file(&blocks(20, 3, 16), 2048);
+        let r = Reader::from_seekable(Cursor::new(&bytes[..]), ReaderOptions::default()).unwrap();
+        assert_eq!(r.metadata_source(), MetadataSource::Summary);
+        assert_eq!(r.campaign().unwrap().bridge, "test span");
+        let (sensors, bad) = r.sensors().unwrap();
+        assert_eq!((sensors, bad.len()), (reference_layout(9.7), 0));
+        assert_eq!(accel(&r.collect::<Vec<_>>()).len(), 20);
+
+        let cut = &bytes[..bytes.len() * 2 / 3];
+        let r = Reader::from_seekable(Cursor::new(cut), ReaderOptions::default()).unwrap();
+        assert_eq!(r.metadata_source(), MetadataSource::HeadOfFile);
+        assert!(r.campaign().unwrap().synthetic);
+        assert_eq!(r.sensors().unwrap().0.len(), 18);
+    }
+
+    /// Truncation everywhere: every 97 bytes across the whole file plus every
+    /// byte of the first 200 (magic, header, metadata) and of the tail
+    /// (summary, footer). Blocks in chunks that end before the cut must all
+    /// come back intact and in order, then exactly one Damage at or before the cut.
+    #[test]
+    fn truncation_anywhere_returns_the_intact_prefix_then_damage() {
+        let bl = blocks(30, 3, 16);
+        let bytes = sample_file(&bl, 1500);
+        let ends = chunk_ends(&bytes);
+        let n = bytes.len();
+        let cuts: Vec<usize> = (0..200).chain((200..n).step_by(97)).chain(n.saturating_sub(300)..n).collect();
+        for cut in cuts {
+            let items = read_all(&bytes[..cut]);
+            let got = accel(&items);
+            assert!(got.iter().zip(&bl).all(|(a, b)| *a == b), "cut {cut}: not a prefix");
+            assert_eq!(got.len(), got.iter().map(|b| b.seq).max().map_or(0, |s| s as usize + 1));
+            // Blocks per chunk from the writer's own sequence: count the blocks
+            // the mcap crate reads from complete chunks.
+            let complete: usize = ends.iter().filter(|(_, e)| *e as usize <= cut).count();
+            let expected_min = mcap_blocks_in_first_chunks(&bytes, complete);
+            assert!(got.len() >= expected_min, "cut {cut}: {} < {expected_min}", got.len());
+            let damage: Vec<_> = items.iter().filter(|i| matches!(i, Item::Damage { .. })).collect();
+            assert_eq!(damage.len(), 1, "cut {cut}");
+            assert!(matches!(items.last(), Some(Item::Damage { byte_offset, .. }) if *byte_offset as usize <= cut));
+        }
+    }
+
+    fn mcap_blocks_in_first_chunks(bytes: &[u8], n_chunks: usize) -> usize {
+        let s = mcap::Summary::read(bytes).unwrap().unwrap();
+        let mut idx = s.chunk_indexes.clone();
+        idx.sort_by_key(|c| c.chunk_start_offset);
+        idx.iter()
+            .take(n_chunks)
+            .map(|c| {
+                s.stream_chunk(bytes, c)
+                    .unwrap()
+                    .filter(|m| m.as_ref().unwrap().channel.topic == ACCEL_TOPIC)
+                    .count()
+            })
+            .sum()
+    }
+
+    /// Byte flips: never a panic, never a corrupted block passed on (every
+    /// returned block equals the original with its seq), blocks in chunks
+    /// wholly before the flip all returned, and a flip inside a chunk's
+    /// records is always reported.
+    #[test]
+    fn flipped_bytes_never_pass_corrupt_blocks() {
+        let bl = blocks(30, 3, 16);
+        let bytes = sample_file(&bl, 1500);
+        let ends = chunk_ends(&bytes);
+        let mut detected = 0;
+        let mut total = 0;
+        for at in (0..bytes.len()).step_by(7) {
+            let mut b = bytes.clone();
+            b[at] ^= 0x5a;
+            let items = read_all(&b);
+            let got = accel(&items);
+            assert!(got.iter().all(|g| bl.get(g.seq as usize) == Some(*g)), "flip {at}");
+            let before = ends.iter().filter(|(_, e)| *e as usize <= at).count();
+            assert!(got.len() >= mcap_blocks_in_first_chunks(&bytes, before), "flip {at}");
+            let inside_chunk = ends.iter().any(|(s, e)| (*s as usize) < at && at < *e as usize);
+            let damaged = items.iter().any(|i| matches!(i, Item::Damage { .. }));
+            if inside_chunk {
+                assert!(damaged || got.len() == 30, "flip {at} in a chunk went unnoticed");
+            }
+            total += 1;
+            detected += damaged as usize;
+        }
+        assert!(detected * 2 > total, "{detected}/{total}");
+    }
+
+    /// A writer over a buffer the test can still read after "killing" it.
+    #[derive(Clone, Default)]
+    struct Shared(std::rc::Rc<std::cell::RefCell<Cursor<Vec<u8>>>>);
+
+    impl std::io::Write for Shared {
+        fn write(&mut self, b: &[u8]) -> io::Result<usize> {
+            self.0.borrow_mut().write(b)
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Seek for Shared {
+        fn seek(&mut self, p: SeekFrom) -> io::Result<u64> {
+            self.0.borrow_mut().seek(p)
+        }
+    }
+
+    #[test]
+    fn killed_writer_leaves_everything_up_to_the_last_flush() {
+        use crate::record::writer::{Writer, WriterOptions};
+        let bl = blocks(12, 3, 16);
+        let shared = Shared::default();
+        let mut w = Writer::new(
+            shared.clone(),
+            &crate::record::writer::tests::campaign(),
+            &[],
+            &WriterOptions { chunk_size: 1 << 20 },
+        )
+        .unwrap();
+        for b in &bl[..8] {
+            w.write_block(b).unwrap();
+        }
+        w.flush().unwrap();
+        for b in &bl[8..] {
+            w.write_block(b).unwrap();
+        }
+        // What a killed process leaves: no summary, and an open chunk whose
+        // header still has the writer's placeholder lengths.
+        let bytes = shared.0.borrow().get_ref().clone();
+        drop(w);
+        let items = read_all(&bytes);
+        assert_eq!(accel(&items).len(), 8);
+        assert!(
+            matches!(items.last(), Some(Item::Damage { reason: Damage::UnfinishedChunk, .. })),
+            "{:?}",
+            items.last()
+        );
+        // The dropped writer finished the file: all 12 blocks, no damage.
+        let items = read_all(shared.0.borrow().get_ref());
+        assert_eq!(accel(&items).len(), 12);
+        assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. })));
+    }
+
+    #[test]
+    fn bad_messages_are_reported_and_skipped() {
+        let mut bl = blocks(5, 3, 4);
+        let bytes = sample_file(&bl, 1 << 20);
+        let ok = read_all(&bytes);
+        assert_eq!(accel(&ok).len(), 5);
+        // A ragged block written through the mcap crate directly (our Writer refuses it).
+        bl[2].data.pop();
+        let mut w = mcap::WriteOptions::new().compression(None).create(Cursor::new(Vec::new())).unwrap();
+        let s = w.add_schema(super::super::ACCEL_SCHEMA_NAME, "ros2msg", super::super::ACCEL_SCHEMA_TEXT.as_bytes()).unwrap();
+        let c = w.add_channel(s, ACCEL_TOPIC, "cdr", &BTreeMap::new()).unwrap();
+        let t = w.add_channel(0, TRIAL_TOPIC, "json", &BTreeMap::new()).unwrap();
+        let mut buf = Vec::new();
+        for b in &bl {
+            buf.clear();
+            cdr_encode_unchecked(b, &mut buf);
+            let h = mcap::records::MessageHeader { channel_id: c, sequence: 0, log_time: b.first_sample_ns, publish_time: b.first_sample_ns };
+            w.write_to_known_channel(&h, &buf).unwrap();
+        }
+        let h = mcap::records::MessageHeader { channel_id: t, sequence: 0, log_time: 1, publish_time: 1 };
+        w.write_to_known_channel(&h, b"{\"trial\": 3}").unwrap();
+        w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: c, ..h }, &[0, 1, 0, 0, 9]).unwrap();
+        w.finish().unwrap();
+        let bytes = w.into_inner().into_inner();
+        let items = read_all(&bytes);
+        let got = accel(&items);
+        assert_eq!(got.iter().map(|b| b.seq).collect::<Vec<_>>(), vec![0, 1, 3, 4]);
+        let faults: Vec<_> = items.iter().filter_map(|i| if let Item::BadMessage { fault, topic, .. } = i { Some((topic.to_string(), fault.clone())) } else { None }).collect();
+        assert_eq!(faults.len(), 3, "{faults:?}");
+        assert!(matches!(&faults[0], (t, MessageFault::Cdr(CdrError::Ragged { len: 11, channels: 3 })) if t == ACCEL_TOPIC));
+        assert!(matches!(&faults[1], (t, MessageFault::Json(_)) if t == TRIAL_TOPIC));
+        assert!(matches!(&faults[2].1, MessageFault::Cdr(CdrError::Short { .. })));
+        assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. })));
+    }
+
+    fn cdr_encode_unchecked(b: &AccelBlock, out: &mut Vec<u8>) {
+        cdr::encode(b, out)
+    }
+}
