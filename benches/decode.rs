@@ -91,7 +91,7 @@ fn decode(path: &std::path::Path) -> Run {
                 blocks += 1;
                 samples += b.data.len() as u64;
                 // Touch the data so the decode cannot be optimised away.
-                checksum += b.data[b.data.len() - 1] as f64;
+                checksum += b.data[b.data.len() - 1].abs() as f64;
             }
             Item::Damage {
                 byte_offset,

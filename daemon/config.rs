@@ -441,12 +441,14 @@ impl Config {
                     }
                 }
             }
-            other => return bad(
-                "sensors.layout",
-                format!(
+            other => {
+                return bad(
+                    "sensors.layout",
+                    format!(
                     "unknown layout {other:?}: expected \"reference\", \"list\" or \"recording\""
                 ),
-            ),
+                )
+            }
         }
         if let Some(layout) = self.sensor_layout() {
             if !layout.iter().any(|s| s.id == self.sensors.comfort_channel) {

@@ -6,6 +6,7 @@
 
 pub mod block;
 pub mod campaign;
+pub mod cli;
 pub mod comfort;
 pub mod config;
 pub mod pipeline;

@@ -124,7 +124,7 @@ impl SignalChain {
         let decimator =
             Decimator::with_design(fs, cfg.decimation_factor, cfg.n_channels, &cfg.decimator)?;
         let every = (cfg.rms_report_interval_s * fs).round();
-        if !(every >= 1.0 && every < 1e12) {
+        if !(1.0..1e12).contains(&every) {
             return Err(DspError::Parameter(format!(
                 "RMS report interval {} s",
                 cfg.rms_report_interval_s
@@ -290,19 +290,18 @@ mod tests {
         x
     }
 
-    /// Concatenation of all outputs of a stream fed in `block`-sized pieces.
-    fn run(
-        cfg: &ChainConfig,
-        x: &[f32],
-        block: usize,
-    ) -> (
+    /// decimated, their input indices, RMS ticks, their indices, block peaks, chain.
+    type Run = (
         Vec<f64>,
         Vec<u64>,
         Vec<f64>,
         Vec<u64>,
         Vec<f64>,
         SignalChain,
-    ) {
+    );
+
+    /// Concatenation of all outputs of a stream fed in `block`-sized pieces.
+    fn run(cfg: &ChainConfig, x: &[f32], block: usize) -> Run {
         let mut chain = SignalChain::new(cfg).unwrap();
         let n = cfg.n_channels;
         let mut out = ChainOutput::new();

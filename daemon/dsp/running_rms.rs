@@ -30,7 +30,7 @@ fn window_len(window_s: f64, fs: f64) -> Result<usize, DspError> {
         )));
     }
     let w = (window_s * fs).round();
-    if w < 1.0 || w > 1e9 {
+    if !(1.0..=1e9).contains(&w) {
         return Err(DspError::Parameter(format!("RMS window of {w} samples")));
     }
     Ok(w as usize)
@@ -362,7 +362,7 @@ mod tests {
         let mut r = RunningRms::new(1.0, fs).unwrap();
         let w = 2.0 * PI * f;
         let dev = (w * 1.0).sin().abs() / (2.0 * w * 1.0);
-        let (lo, hi) = (((0.5 - dev) as f64).sqrt(), ((0.5 + dev) as f64).sqrt());
+        let (lo, hi) = ((0.5 - dev).sqrt(), (0.5 + dev).sqrt());
         let (mut min, mut max) = (f64::INFINITY, 0.0f64);
         for k in 0..4 * 5120 {
             let rms = r.push((w * k as f64 / fs).sin());

@@ -15,6 +15,7 @@
 //! term"): all outputs are dynamic parts about the static equilibrium.
 
 pub mod modal;
+pub mod naive;
 pub mod sim;
 pub mod transfer;
 pub mod walker;

@@ -94,7 +94,10 @@ impl<'a> Cur<'a> {
             .pos
             .checked_add(n)
             .filter(|&e| e <= self.buf.len())
-            .ok_or(CdrError::Short { what, at: self.pos.min(self.buf.len()) })?;
+            .ok_or(CdrError::Short {
+                what,
+                at: self.pos.min(self.buf.len()),
+            })?;
         let s = &self.buf[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -122,14 +125,24 @@ impl<'a> Cur<'a> {
 /// Decodes one `/accel` payload. `last_channels` is the channel list of the
 /// previous block: when this block's list is equal, its `Arc` is reused, so a
 /// stream of blocks shares one allocation for its channel ids.
-pub fn decode(payload: &[u8], last_channels: &mut Option<Arc<[String]>>) -> Result<AccelBlock, CdrError> {
+pub fn decode(
+    payload: &[u8],
+    last_channels: &mut Option<Arc<[String]>>,
+) -> Result<AccelBlock, CdrError> {
     if payload.len() < 4 {
-        return Err(CdrError::Short { what: "encapsulation header", at: payload.len() });
+        return Err(CdrError::Short {
+            what: "encapsulation header",
+            at: payload.len(),
+        });
     }
     if payload[0..2] != CDR_LE_HEADER[0..2] {
         return Err(CdrError::Encapsulation([payload[0], payload[1]]));
     }
-    let mut c = Cur { buf: payload, pos: 4, base: 4 };
+    let mut c = Cur {
+        buf: payload,
+        pos: 4,
+        base: 4,
+    };
     let first_sample_ns = c.u64("first_sample_ns")?;
     let seq = c.u64("seq")?;
     let sample_rate_hz = f64::from_bits(c.u64("sample_rate_hz")?);
@@ -137,7 +150,10 @@ pub fn decode(payload: &[u8], last_channels: &mut Option<Arc<[String]>>) -> Resu
     // Each string takes at least 5 bytes: a count beyond that is corrupt, and
     // checking first keeps a corrupt count from driving a huge allocation.
     if n_ch > c.remaining() / 5 {
-        return Err(CdrError::Short { what: "channels", at: payload.len() });
+        return Err(CdrError::Short {
+            what: "channels",
+            at: payload.len(),
+        });
     }
     if n_ch == 0 {
         return Err(CdrError::NoChannels);
@@ -154,7 +170,11 @@ pub fn decode(payload: &[u8], last_channels: &mut Option<Arc<[String]>>) -> Resu
         Some(l) if same => Arc::clone(l),
         _ => {
             // Second pass only when the list changed: rare, so allocation is fine.
-            let mut c2 = Cur { buf: payload, pos: strings_start, base: 4 };
+            let mut c2 = Cur {
+                buf: payload,
+                pos: strings_start,
+                base: 4,
+            };
             let mut v = Vec::with_capacity(n_ch);
             for i in 0..n_ch {
                 v.push(read_str(&mut c2, i)?.to_string());
@@ -166,7 +186,10 @@ pub fn decode(payload: &[u8], last_channels: &mut Option<Arc<[String]>>) -> Resu
     };
     let n = c.u32("data length")? as usize;
     if n > c.remaining() / 4 {
-        return Err(CdrError::Short { what: "data", at: payload.len() });
+        return Err(CdrError::Short {
+            what: "data",
+            at: payload.len(),
+        });
     }
     let bytes = c.take(4 * n, "data")?;
     let trailing = c.remaining();
@@ -175,13 +198,22 @@ pub fn decode(payload: &[u8], last_channels: &mut Option<Arc<[String]>>) -> Resu
         return Err(CdrError::Trailing(trailing));
     }
     if n % n_ch != 0 {
-        return Err(CdrError::Ragged { len: n, channels: n_ch });
+        return Err(CdrError::Ragged {
+            len: n,
+            channels: n_ch,
+        });
     }
     let data = bytes
         .chunks_exact(4)
         .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
         .collect();
-    Ok(AccelBlock { first_sample_ns, seq, sample_rate_hz, channels, data })
+    Ok(AccelBlock {
+        first_sample_ns,
+        seq,
+        sample_rate_hz,
+        channels,
+        data,
+    })
 }
 
 fn read_str<'a>(c: &mut Cur<'a>, index: usize) -> Result<&'a str, CdrError> {
@@ -206,7 +238,11 @@ mod tests {
             first_sample_ns: 1_700_000_000_123_456_789,
             seq: 42,
             sample_rate_hz: 5120.0,
-            channels: channels.iter().map(|s| s.to_string()).collect::<Vec<_>>().into(),
+            channels: channels
+                .iter()
+                .map(|s| s.to_string())
+                .collect::<Vec<_>>()
+                .into(),
             data,
         }
     }
@@ -236,7 +272,10 @@ mod tests {
     fn round_trip_shares_channel_list_when_unchanged() {
         let mut out = Vec::new();
         let mut last = None;
-        let b1 = block(&["A01", "A02", "A03"], (0..9).map(|i| i as f32 * 0.5).collect());
+        let b1 = block(
+            &["A01", "A02", "A03"],
+            (0..9).map(|i| i as f32 * 0.5).collect(),
+        );
         encode(&b1, &mut out);
         let d1 = decode(&out, &mut last).unwrap();
         assert_eq!(d1, b1);
@@ -262,12 +301,24 @@ mod tests {
         be[1] = 0;
         assert_eq!(decode(&be, &mut last), Err(CdrError::Encapsulation([0, 0])));
         encode(&block(&["A01", "A02"], vec![1.0; 5]), &mut out);
-        assert_eq!(decode(&out, &mut last), Err(CdrError::Ragged { len: 5, channels: 2 }));
+        assert_eq!(
+            decode(&out, &mut last),
+            Err(CdrError::Ragged {
+                len: 5,
+                channels: 2
+            })
+        );
         let mut huge = out.clone();
         huge[28..32].copy_from_slice(&u32::MAX.to_le_bytes());
-        assert!(matches!(decode(&huge, &mut last), Err(CdrError::Short { .. })));
+        assert!(matches!(
+            decode(&huge, &mut last),
+            Err(CdrError::Short { .. })
+        ));
         let mut nonul = out.clone();
         nonul[39] = b'x';
-        assert_eq!(decode(&nonul, &mut last), Err(CdrError::BadString { index: 0 }));
+        assert_eq!(
+            decode(&nonul, &mut last),
+            Err(CdrError::BadString { index: 0 })
+        );
     }
 }

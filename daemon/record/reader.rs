@@ -98,7 +98,10 @@ pub enum Item {
         fault: MessageFault,
     },
     /// Last item of a damaged file: everything before `byte_offset` was read.
-    Damage { byte_offset: u64, reason: Damage },
+    Damage {
+        byte_offset: u64,
+        reason: Damage,
+    },
 }
 
 /// Where [`Reader::metadata`] came from.
@@ -121,7 +124,9 @@ pub struct ReaderOptions {
 
 impl Default for ReaderOptions {
     fn default() -> Self {
-        ReaderOptions { max_record_len: 256 << 20 }
+        ReaderOptions {
+            max_record_len: 256 << 20,
+        }
     }
 }
 
@@ -174,7 +179,10 @@ impl Reader<BufReader<File>> {
     /// the records after the header), and positions the stream at the start.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordError> {
         let f = File::open(path)?;
-        Reader::from_seekable(BufReader::with_capacity(1 << 18, f), ReaderOptions::default())
+        Reader::from_seekable(
+            BufReader::with_capacity(1 << 18, f),
+            ReaderOptions::default(),
+        )
     }
 }
 
@@ -228,17 +236,23 @@ impl<R: Read> Reader<R> {
     }
 
     fn metadata_named(&self, name: &str) -> Option<&BTreeMap<String, String>> {
-        self.metadata.iter().rev().find(|(n, _)| n == name).map(|(_, m)| m)
+        self.metadata
+            .iter()
+            .rev()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m)
     }
 
     /// `spanwatch.campaign`, if found at open.
     pub fn campaign(&self) -> Option<CampaignInfo> {
-        self.metadata_named(CAMPAIGN_METADATA).map(campaign_from_metadata)
+        self.metadata_named(CAMPAIGN_METADATA)
+            .map(campaign_from_metadata)
     }
 
     /// `spanwatch.sensors` if found at open: parsed sensors and bad keys.
     pub fn sensors(&self) -> Option<(Vec<Sensor>, Vec<String>)> {
-        self.metadata_named(SENSORS_METADATA).map(sensors_from_metadata)
+        self.metadata_named(SENSORS_METADATA)
+            .map(sensors_from_metadata)
     }
 
     /// File offset of the next top-level record.
@@ -314,7 +328,10 @@ impl<R: Read> Reader<R> {
     fn top_record(&mut self, opcode: u8, body: &[u8], off: u64) -> Result<Option<Item>, Damage> {
         if self.state == State::FirstRecord {
             if opcode != op::HEADER {
-                return Err(Damage::Malformed { opcode, what: "first record is not a Header" });
+                return Err(Damage::Malformed {
+                    opcode,
+                    what: "first record is not a Header",
+                });
             }
             self.state = State::Data;
         }
@@ -351,7 +368,9 @@ impl<R: Read> Reader<R> {
                     }
                 }
                 let end = self.pos;
-                let got = self.read_into_buf(8).map_err(|_| Damage::Truncated("end magic"))?;
+                let got = self
+                    .read_into_buf(8)
+                    .map_err(|_| Damage::Truncated("end magic"))?;
                 if got < 8 {
                     self.pos = end;
                     return Err(Damage::Truncated("end magic"));
@@ -369,19 +388,28 @@ impl<R: Read> Reader<R> {
     fn chunk_record(&mut self, chunk: &[u8], off: u64) -> Result<Option<Item>, Damage> {
         let rest = &chunk[self.chunk_pos..self.chunk_end];
         if rest.len() < 9 {
-            return Err(Damage::Malformed { opcode: op::CHUNK, what: "record header cut by chunk end" });
+            return Err(Damage::Malformed {
+                opcode: op::CHUNK,
+                what: "record header cut by chunk end",
+            });
         }
         let opcode = rest[0];
         let len = le_u64(&rest[1..9]);
         if len > (rest.len() - 9) as u64 {
-            return Err(Damage::Malformed { opcode, what: "record overruns its chunk" });
+            return Err(Damage::Malformed {
+                opcode,
+                what: "record overruns its chunk",
+            });
         }
         let body = &rest[9..9 + len as usize];
         self.chunk_pos += 9 + len as usize;
         match opcode {
             op::SCHEMA | op::CHANNEL | op::MESSAGE => self.common_record(opcode, body, off),
             op::HEADER | op::FOOTER | op::CHUNK | op::DATA_END | op::METADATA => {
-                Err(Damage::Malformed { opcode, what: "record not allowed inside a chunk" })
+                Err(Damage::Malformed {
+                    opcode,
+                    what: "record not allowed inside a chunk",
+                })
             }
             _ => Ok(None),
         }
@@ -414,10 +442,19 @@ impl<R: Read> Reader<R> {
                     (TRIAL_TOPIC, "json") => Kind::Trial,
                     _ => Kind::Other,
                 };
-                let schema_name = self.schemas.get(&schema_id).cloned().unwrap_or_else(|| "".into());
+                let schema_name = self
+                    .schemas
+                    .get(&schema_id)
+                    .cloned()
+                    .unwrap_or_else(|| "".into());
                 self.channels.insert(
                     id,
-                    Chan { topic: topic.into(), encoding: encoding.into(), schema_name, kind },
+                    Chan {
+                        topic: topic.into(),
+                        encoding: encoding.into(),
+                        schema_name,
+                        kind,
+                    },
                 );
                 Ok(None)
             }
@@ -462,11 +499,19 @@ impl<R: Read> Reader<R> {
                 }
             }
         };
-        Item::BadMessage { byte_offset: off, log_time, topic: Arc::clone(&ch.topic), fault }
+        Item::BadMessage {
+            byte_offset: off,
+            log_time,
+            topic: Arc::clone(&ch.topic),
+            fault,
+        }
     }
 
     fn open_chunk(&mut self, body: &[u8], off: u64) -> Result<(), Damage> {
-        let bad = |what| Damage::Malformed { opcode: op::CHUNK, what };
+        let bad = |what| Damage::Malformed {
+            opcode: op::CHUNK,
+            what,
+        };
         let mut c = Bytes::new(body);
         c.take(16).ok_or(bad("chunk times"))?;
         let uncompressed_size = c.u64().ok_or(bad("chunk size"))?;
@@ -488,7 +533,10 @@ impl<R: Read> Reader<R> {
         if crc != 0 {
             let computed = crc32fast::hash(&body[start..]);
             if computed != crc {
-                return Err(Damage::BadChunkCrc { stored: crc, computed });
+                return Err(Damage::BadChunkCrc {
+                    stored: crc,
+                    computed,
+                });
             }
         }
         self.chunk.clear();
@@ -513,7 +561,10 @@ impl<R: Read> Iterator for Reader<R> {
                 Ok(None) => {}
                 Err((byte_offset, reason)) => {
                     self.state = State::Done;
-                    return Some(Item::Damage { byte_offset, reason });
+                    return Some(Item::Damage {
+                        byte_offset,
+                        reason,
+                    });
                 }
             }
         }
@@ -549,7 +600,8 @@ impl<'a> Bytes<'a> {
     }
 
     fn u32(&mut self) -> Option<u32> {
-        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        self.take(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
 
     fn u64(&mut self) -> Option<u64> {
@@ -582,7 +634,10 @@ fn read_record<R: Read>(src: &mut R, max: u64, buf: &mut Vec<u8>) -> io::Result<
     src.read_exact(&mut head)?;
     let len = le_u64(&head[1..]);
     if len > max {
-        return Err(io::Error::new(io::ErrorKind::InvalidData, "record too long"));
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidData,
+            "record too long",
+        ));
     }
     buf.clear();
     if (src.take(len).read_to_end(buf)? as u64) < len {
@@ -645,7 +700,10 @@ fn head_metadata<R: Read + Seek>(
     let mut out = Vec::new();
     let mut buf = Vec::new();
     let mut magic = [0u8; 8];
-    if src.seek(SeekFrom::Start(0)).is_err() || src.read_exact(&mut magic).is_err() || magic != MAGIC {
+    if src.seek(SeekFrom::Start(0)).is_err()
+        || src.read_exact(&mut magic).is_err()
+        || magic != MAGIC
+    {
         return out;
     }
     // A bounded look: the writer puts metadata first, so a few records suffice.
@@ -675,14 +733,26 @@ mod tests {
     }
 
     fn accel(items: &[Item]) -> Vec<&AccelBlock> {
-        items.iter().filter_map(|i| if let Item::Accel(b) = i { Some(b) } else { None }).collect()
+        items
+            .iter()
+            .filter_map(|i| {
+                if let Item::Accel(b) = i {
+                    Some(b)
+                } else {
+                    None
+                }
+            })
+            .collect()
     }
 
     /// End offsets of every chunk, from the `mcap` crate's summary (an
     /// independent reading of the file's layout).
     fn chunk_ends(bytes: &[u8]) -> Vec<(u64, u64)> {
         let s = mcap::Summary::read(bytes).unwrap().unwrap();
-        s.chunk_indexes.iter().map(|c| (c.chunk_start_offset, c.chunk_start_offset + c.chunk_length)).collect()
+        s.chunk_indexes
+            .iter()
+            .map(|c| (c.chunk_start_offset, c.chunk_start_offset + c.chunk_length))
+            .collect()
     }
 
     #[test]
@@ -693,16 +763,34 @@ mod tests {
         let got = accel(&items);
         assert_eq!(got.len(), 40);
         assert!(got.iter().zip(&bl).all(|(a, b)| *a == b));
-        assert!(got.windows(2).all(|w| Arc::ptr_eq(&w[0].channels, &w[1].channels)));
-        let trials: Vec<_> = items.iter().filter_map(|i| if let Item::Trial(t) = i { Some(t) } else { None }).collect();
+        assert!(got
+            .windows(2)
+            .all(|w| Arc::ptr_eq(&w[0].channels, &w[1].channels)));
+        let trials: Vec<_> = items
+            .iter()
+            .filter_map(|i| {
+                if let Item::Trial(t) = i {
+                    Some(t)
+                } else {
+                    None
+                }
+            })
+            .collect();
         assert_eq!(trials.len(), 4);
         assert_eq!(*trials[1], trial(13));
-        let rms = items.iter().filter(|i| matches!(i, Item::Other { topic, .. } if &**topic == "/rms")).count();
+        let rms = items
+            .iter()
+            .filter(|i| matches!(i, Item::Other { topic, .. } if &**topic == "/rms"))
+            .count();
         assert_eq!(rms, 4);
         // Metadata comes first, before any block.
         assert!(matches!(&items[0], Item::Metadata { name, .. } if name == CAMPAIGN_METADATA));
-        assert!(matches!(&items[1], Item::Metadata { name, entries } if name == SENSORS_METADATA && entries["A11"] == "4.85,0,z"));
-        assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. } | Item::BadMessage { .. })));
+        assert!(
+            matches!(&items[1], Item::Metadata { name, entries } if name == SENSORS_METADATA && entries["A11"] == "4.85,0,z")
+        );
+        assert!(!items
+            .iter()
+            .any(|i| matches!(i, Item::Damage { .. } | Item::BadMessage { .. })));
     }
 
     #[test]
@@ -732,20 +820,41 @@ mod tests {
         let bytes = sample_file(&bl, 1500);
         let ends = chunk_ends(&bytes);
         let n = bytes.len();
-        let cuts: Vec<usize> = (0..200).chain((200..n).step_by(97)).chain(n.saturating_sub(300)..n).collect();
+        let cuts: Vec<usize> = (0..200)
+            .chain((200..n).step_by(97))
+            .chain(n.saturating_sub(300)..n)
+            .collect();
         for cut in cuts {
             let items = read_all(&bytes[..cut]);
             let got = accel(&items);
-            assert!(got.iter().zip(&bl).all(|(a, b)| *a == b), "cut {cut}: not a prefix");
-            assert_eq!(got.len(), got.iter().map(|b| b.seq).max().map_or(0, |s| s as usize + 1));
+            assert!(
+                got.iter().zip(&bl).all(|(a, b)| *a == b),
+                "cut {cut}: not a prefix"
+            );
+            assert_eq!(
+                got.len(),
+                got.iter()
+                    .map(|b| b.seq)
+                    .max()
+                    .map_or(0, |s| s as usize + 1)
+            );
             // Blocks per chunk from the writer's own sequence: count the blocks
             // the mcap crate reads from complete chunks.
             let complete: usize = ends.iter().filter(|(_, e)| *e as usize <= cut).count();
             let expected_min = mcap_blocks_in_first_chunks(&bytes, complete);
-            assert!(got.len() >= expected_min, "cut {cut}: {} < {expected_min}", got.len());
-            let damage: Vec<_> = items.iter().filter(|i| matches!(i, Item::Damage { .. })).collect();
+            assert!(
+                got.len() >= expected_min,
+                "cut {cut}: {} < {expected_min}",
+                got.len()
+            );
+            let damage: Vec<_> = items
+                .iter()
+                .filter(|i| matches!(i, Item::Damage { .. }))
+                .collect();
             assert_eq!(damage.len(), 1, "cut {cut}");
-            assert!(matches!(items.last(), Some(Item::Damage { byte_offset, .. }) if *byte_offset as usize <= cut));
+            assert!(
+                matches!(items.last(), Some(Item::Damage { byte_offset, .. }) if *byte_offset as usize <= cut)
+            );
         }
     }
 
@@ -780,13 +889,24 @@ mod tests {
             b[at] ^= 0x5a;
             let items = read_all(&b);
             let got = accel(&items);
-            assert!(got.iter().all(|g| bl.get(g.seq as usize) == Some(*g)), "flip {at}");
+            assert!(
+                got.iter().all(|g| bl.get(g.seq as usize) == Some(*g)),
+                "flip {at}"
+            );
             let before = ends.iter().filter(|(_, e)| *e as usize <= at).count();
-            assert!(got.len() >= mcap_blocks_in_first_chunks(&bytes, before), "flip {at}");
-            let inside_chunk = ends.iter().any(|(s, e)| (*s as usize) < at && at < *e as usize);
+            assert!(
+                got.len() >= mcap_blocks_in_first_chunks(&bytes, before),
+                "flip {at}"
+            );
+            let inside_chunk = ends
+                .iter()
+                .any(|(s, e)| (*s as usize) < at && at < *e as usize);
             let damaged = items.iter().any(|i| matches!(i, Item::Damage { .. }));
             if inside_chunk {
-                assert!(damaged || got.len() == 30, "flip {at} in a chunk went unnoticed");
+                assert!(
+                    damaged || got.len() == 30,
+                    "flip {at} in a chunk went unnoticed"
+                );
             }
             total += 1;
             detected += damaged as usize;
@@ -822,7 +942,9 @@ mod tests {
             shared.clone(),
             &crate::record::writer::tests::campaign(),
             &[],
-            &WriterOptions { chunk_size: 1 << 20 },
+            &WriterOptions {
+                chunk_size: 1 << 20,
+            },
         )
         .unwrap();
         for b in &bl[..8] {
@@ -839,7 +961,13 @@ mod tests {
         let items = read_all(&bytes);
         assert_eq!(accel(&items).len(), 8);
         assert!(
-            matches!(items.last(), Some(Item::Damage { reason: Damage::UnfinishedChunk, .. })),
+            matches!(
+                items.last(),
+                Some(Item::Damage {
+                    reason: Damage::UnfinishedChunk,
+                    ..
+                })
+            ),
             "{:?}",
             items.last()
         );
@@ -857,30 +985,74 @@ mod tests {
         assert_eq!(accel(&ok).len(), 5);
         // A ragged block written through the mcap crate directly (our Writer refuses it).
         bl[2].data.pop();
-        let mut w = mcap::WriteOptions::new().compression(None).create(Cursor::new(Vec::new())).unwrap();
-        let s = w.add_schema(super::super::ACCEL_SCHEMA_NAME, "ros2msg", super::super::ACCEL_SCHEMA_TEXT.as_bytes()).unwrap();
-        let c = w.add_channel(s, ACCEL_TOPIC, "cdr", &BTreeMap::new()).unwrap();
-        let t = w.add_channel(0, TRIAL_TOPIC, "json", &BTreeMap::new()).unwrap();
+        let mut w = mcap::WriteOptions::new()
+            .compression(None)
+            .create(Cursor::new(Vec::new()))
+            .unwrap();
+        let s = w
+            .add_schema(
+                super::super::ACCEL_SCHEMA_NAME,
+                "ros2msg",
+                super::super::ACCEL_SCHEMA_TEXT.as_bytes(),
+            )
+            .unwrap();
+        let c = w
+            .add_channel(s, ACCEL_TOPIC, "cdr", &BTreeMap::new())
+            .unwrap();
+        let t = w
+            .add_channel(0, TRIAL_TOPIC, "json", &BTreeMap::new())
+            .unwrap();
         let mut buf = Vec::new();
         for b in &bl {
             buf.clear();
             cdr_encode_unchecked(b, &mut buf);
-            let h = mcap::records::MessageHeader { channel_id: c, sequence: 0, log_time: b.first_sample_ns, publish_time: b.first_sample_ns };
+            let h = mcap::records::MessageHeader {
+                channel_id: c,
+                sequence: 0,
+                log_time: b.first_sample_ns,
+                publish_time: b.first_sample_ns,
+            };
             w.write_to_known_channel(&h, &buf).unwrap();
         }
-        let h = mcap::records::MessageHeader { channel_id: t, sequence: 0, log_time: 1, publish_time: 1 };
+        let h = mcap::records::MessageHeader {
+            channel_id: t,
+            sequence: 0,
+            log_time: 1,
+            publish_time: 1,
+        };
         w.write_to_known_channel(&h, b"{\"trial\": 3}").unwrap();
-        w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: c, ..h }, &[0, 1, 0, 0, 9]).unwrap();
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader { channel_id: c, ..h },
+            &[0, 1, 0, 0, 9],
+        )
+        .unwrap();
         w.finish().unwrap();
         let bytes = w.into_inner().into_inner();
         let items = read_all(&bytes);
         let got = accel(&items);
-        assert_eq!(got.iter().map(|b| b.seq).collect::<Vec<_>>(), vec![0, 1, 3, 4]);
-        let faults: Vec<_> = items.iter().filter_map(|i| if let Item::BadMessage { fault, topic, .. } = i { Some((topic.to_string(), fault.clone())) } else { None }).collect();
+        assert_eq!(
+            got.iter().map(|b| b.seq).collect::<Vec<_>>(),
+            vec![0, 1, 3, 4]
+        );
+        let faults: Vec<_> = items
+            .iter()
+            .filter_map(|i| {
+                if let Item::BadMessage { fault, topic, .. } = i {
+                    Some((topic.to_string(), fault.clone()))
+                } else {
+                    None
+                }
+            })
+            .collect();
         assert_eq!(faults.len(), 3, "{faults:?}");
-        assert!(matches!(&faults[0], (t, MessageFault::Cdr(CdrError::Ragged { len: 11, channels: 3 })) if t == ACCEL_TOPIC));
+        assert!(
+            matches!(&faults[0], (t, MessageFault::Cdr(CdrError::Ragged { len: 11, channels: 3 })) if t == ACCEL_TOPIC)
+        );
         assert!(matches!(&faults[1], (t, MessageFault::Json(_)) if t == TRIAL_TOPIC));
-        assert!(matches!(&faults[2].1, MessageFault::Cdr(CdrError::Short { .. })));
+        assert!(matches!(
+            &faults[2].1,
+            MessageFault::Cdr(CdrError::Short { .. })
+        ));
         assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. })));
     }
 

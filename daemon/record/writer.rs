@@ -28,7 +28,9 @@ pub struct WriterOptions {
 
 impl Default for WriterOptions {
     fn default() -> Self {
-        WriterOptions { chunk_size: 1024 * 1024 }
+        WriterOptions {
+            chunk_size: 1024 * 1024,
+        }
     }
 }
 
@@ -54,7 +56,12 @@ impl Writer<BufWriter<File>> {
         opts: &WriterOptions,
     ) -> Result<Self, RecordError> {
         let f = File::create(path)?;
-        Writer::new(BufWriter::with_capacity(1 << 16, f), campaign, sensors, opts)
+        Writer::new(
+            BufWriter::with_capacity(1 << 16, f),
+            campaign,
+            sensors,
+            opts,
+        )
     }
 }
 
@@ -71,7 +78,11 @@ impl<W: Write + Seek> Writer<W> {
         let options = mcap::WriteOptions::new()
             .compression(None)
             .chunk_size(Some(opts.chunk_size.max(1)))
-            .library(format!("spanwatch/{} {}", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER));
+            .library(format!(
+                "spanwatch/{} {}",
+                env!("CARGO_PKG_VERSION"),
+                mcap::LIBRARY_IDENTIFIER
+            ));
         let mut mcap = options.create(w)?;
         mcap.write_metadata(&Metadata {
             name: CAMPAIGN_METADATA.into(),
@@ -83,9 +94,20 @@ impl<W: Write + Seek> Writer<W> {
         })?;
         let s = mcap.add_schema(ACCEL_SCHEMA_NAME, "ros2msg", ACCEL_SCHEMA_TEXT.as_bytes())?;
         let accel = mcap.add_channel(s, ACCEL_TOPIC, "cdr", &BTreeMap::new())?;
-        let s = mcap.add_schema(TRIAL_SCHEMA_NAME, "jsonschema", TRIAL_SCHEMA_JSON.as_bytes())?;
+        let s = mcap.add_schema(
+            TRIAL_SCHEMA_NAME,
+            "jsonschema",
+            TRIAL_SCHEMA_JSON.as_bytes(),
+        )?;
         let trial = mcap.add_channel(s, TRIAL_TOPIC, "json", &BTreeMap::new())?;
-        Ok(Writer { mcap, accel, trial, trial_seq: 0, json: HashMap::new(), scratch: Vec::new() })
+        Ok(Writer {
+            mcap,
+            accel,
+            trial,
+            trial_seq: 0,
+            json: HashMap::new(),
+            scratch: Vec::new(),
+        })
     }
 
     /// Writes one block to `/accel`. A block with no channels or whose data is
@@ -93,7 +115,10 @@ impl<W: Write + Seek> Writer<W> {
     /// The MCAP message sequence is the low 32 bits of `seq`.
     pub fn write_block(&mut self, b: &AccelBlock) -> Result<(), RecordError> {
         if b.channels.is_empty() {
-            return Err(RecordError::BadBlock { seq: b.seq, reason: "no channels" });
+            return Err(RecordError::BadBlock {
+                seq: b.seq,
+                reason: "no channels",
+            });
         }
         if b.data.len() % b.channels.len() != 0 {
             return Err(RecordError::BadBlock {
@@ -102,7 +127,10 @@ impl<W: Write + Seek> Writer<W> {
             });
         }
         if b.data.len() > u32::MAX as usize || b.channels.len() > u32::MAX as usize {
-            return Err(RecordError::BadBlock { seq: b.seq, reason: "too large for CDR" });
+            return Err(RecordError::BadBlock {
+                seq: b.seq,
+                reason: "too large for CDR",
+            });
         }
         cdr::encode(b, &mut self.scratch);
         let header = MessageHeader {
@@ -143,7 +171,9 @@ impl<W: Write + Seek> Writer<W> {
             return Err(RecordError::ReservedTopic(topic.into()));
         }
         if !self.json.contains_key(topic) {
-            let s = self.mcap.add_schema(schema_name, "jsonschema", json_schema.as_bytes())?;
+            let s = self
+                .mcap
+                .add_schema(schema_name, "jsonschema", json_schema.as_bytes())?;
             let c = self.mcap.add_channel(s, topic, "json", &BTreeMap::new())?;
             self.json.insert(topic.to_string(), (c, 0));
         }
@@ -186,7 +216,10 @@ impl<W: Write + Seek> Writer<W> {
         name: &str,
         entries: &BTreeMap<String, String>,
     ) -> Result<(), RecordError> {
-        self.mcap.write_metadata(&Metadata { name: name.into(), metadata: entries.clone() })?;
+        self.mcap.write_metadata(&Metadata {
+            name: name.into(),
+            metadata: entries.clone(),
+        })?;
         Ok(())
     }
 
@@ -226,7 +259,10 @@ pub(crate) mod tests {
 
     /// Deterministic blocks with distinct values per (seq, sample, channel).
     pub(crate) fn blocks(n: u64, n_ch: usize, n_samples: usize) -> Vec<AccelBlock> {
-        let channels: Arc<[String]> = (1..=n_ch).map(|i| format!("A{i:02}")).collect::<Vec<_>>().into();
+        let channels: Arc<[String]> = (1..=n_ch)
+            .map(|i| format!("A{i:02}"))
+            .collect::<Vec<_>>()
+            .into();
         (0..n)
             .map(|seq| AccelBlock {
                 first_sample_ns: 1_700_000_000_000_000_000 + seq * 50_000_000,
@@ -257,14 +293,24 @@ pub(crate) mod tests {
     /// Writes blocks, trials and a JSON topic; `chunk_size` small to get many chunks.
     pub(crate) fn sample_file(bl: &[AccelBlock], chunk_size: u64) -> Vec<u8> {
         let opts = WriterOptions { chunk_size };
-        let mut w =
-            Writer::new(Cursor::new(Vec::new()), &campaign(), &reference_layout(9.7), &opts).unwrap();
+        let mut w = Writer::new(
+            Cursor::new(Vec::new()),
+            &campaign(),
+            &reference_layout(9.7),
+            &opts,
+        )
+        .unwrap();
         for (i, b) in bl.iter().enumerate() {
             w.write_block(b).unwrap();
             if i % 10 == 3 {
                 w.write_trial(&trial(i as u64)).unwrap();
-                w.write_json("/rms", "spanwatch.Rms", b.first_sample_ns, &serde_json::json!({"a11": i}))
-                    .unwrap();
+                w.write_json(
+                    "/rms",
+                    "spanwatch.Rms",
+                    b.first_sample_ns,
+                    &serde_json::json!({"a11": i}),
+                )
+                .unwrap();
             }
         }
         w.finish().unwrap().into_inner()
@@ -276,7 +322,11 @@ pub(crate) mod tests {
         let bl = blocks(40, 3, 16);
         let bytes = sample_file(&bl, 2048);
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-        assert!(summary.chunk_indexes.len() > 5, "{}", summary.chunk_indexes.len());
+        assert!(
+            summary.chunk_indexes.len() > 5,
+            "{}",
+            summary.chunk_indexes.len()
+        );
         assert_eq!(summary.metadata_indexes.len(), 2);
         let mut n_accel = 0;
         let mut n_trial = 0;
@@ -308,8 +358,16 @@ pub(crate) mod tests {
         }
         assert_eq!((n_accel, n_trial), (40, 4));
         // Metadata sits right after the header, before the first chunk.
-        let first_chunk = summary.chunk_indexes.iter().map(|c| c.chunk_start_offset).min().unwrap();
-        assert!(summary.metadata_indexes.iter().all(|m| m.offset < first_chunk));
+        let first_chunk = summary
+            .chunk_indexes
+            .iter()
+            .map(|c| c.chunk_start_offset)
+            .min()
+            .unwrap();
+        assert!(summary
+            .metadata_indexes
+            .iter()
+            .all(|m| m.offset < first_chunk));
         let camp = summary
             .metadata_indexes
             .iter()
@@ -328,36 +386,75 @@ pub(crate) mod tests {
     fn interop_file() {
         let path = std::env::var("SPANWATCH_INTEROP_OUT").expect("set SPANWATCH_INTEROP_OUT");
         let mut sensors = reference_layout(9.7);
-        sensors.push(Sensor { id: "B1".into(), x_m: f64::NAN, y_m: f64::NAN, axis: "z".into() });
-        let mut w = Writer::create(&path, &campaign(), &sensors, &WriterOptions { chunk_size: 256 << 10 })
-            .unwrap();
+        sensors.push(Sensor {
+            id: "B1".into(),
+            x_m: f64::NAN,
+            y_m: f64::NAN,
+            axis: "z".into(),
+        });
+        let mut w = Writer::create(
+            &path,
+            &campaign(),
+            &sensors,
+            &WriterOptions {
+                chunk_size: 256 << 10,
+            },
+        )
+        .unwrap();
         w.declare_json_topic(
             "/rms",
             "spanwatch.RunningRms",
             r#"{"type":"object","properties":{"channel":{"type":"string"},"rms":{"type":"number"}}}"#,
         )
         .unwrap();
-        let main: Arc<[String]> = sensors[..18].iter().map(|s| s.id.clone()).collect::<Vec<_>>().into();
+        let main: Arc<[String]> = sensors[..18]
+            .iter()
+            .map(|s| s.id.clone())
+            .collect::<Vec<_>>()
+            .into();
         let pair: Arc<[String]> = vec!["A11".to_string(), "B1".to_string()].into();
         let t0 = 1_700_000_000_000_000_000u64;
         for seq in 0..120u64 {
-            let channels = if (100..110).contains(&seq) { Arc::clone(&pair) } else { Arc::clone(&main) };
+            let channels = if (100..110).contains(&seq) {
+                Arc::clone(&pair)
+            } else {
+                Arc::clone(&main)
+            };
             let n_ch = channels.len();
             let first = t0 + seq * 50_000_000;
             let data = (0..256 * n_ch)
                 .map(|i| {
                     let (k, c) = ((seq * 256) as usize + i / n_ch, i % n_ch);
-                    (0.01 * (c as f64 + 1.0) * (2.0 * std::f64::consts::PI * 2.0 * k as f64 / 5120.0).sin()) as f32
+                    (0.01
+                        * (c as f64 + 1.0)
+                        * (2.0 * std::f64::consts::PI * 2.0 * k as f64 / 5120.0).sin())
+                        as f32
                 })
                 .collect();
-            w.write_block(&AccelBlock { first_sample_ns: first, seq, sample_rate_hz: 5120.0, channels, data })
-                .unwrap();
+            w.write_block(&AccelBlock {
+                first_sample_ns: first,
+                seq,
+                sample_rate_hz: 5120.0,
+                channels,
+                data,
+            })
+            .unwrap();
             if seq % 20 == 0 {
                 w.write_trial(&trial(seq / 20)).unwrap();
-                w.write_json("/rms", "spanwatch.RunningRms", first, &serde_json::json!({"channel": "A11", "rms": 0.0707}))
-                    .unwrap();
-                w.write_json("/alerts", "spanwatch.Alert", first, &serde_json::json!({"level": "info", "seq": seq}))
-                    .unwrap();
+                w.write_json(
+                    "/rms",
+                    "spanwatch.RunningRms",
+                    first,
+                    &serde_json::json!({"channel": "A11", "rms": 0.0707}),
+                )
+                .unwrap();
+                w.write_json(
+                    "/alerts",
+                    "spanwatch.Alert",
+                    first,
+                    &serde_json::json!({"level": "info", "seq": seq}),
+                )
+                .unwrap();
             }
             if seq == 60 {
                 w.flush().unwrap();
@@ -370,13 +467,24 @@ pub(crate) mod tests {
 
     #[test]
     fn bad_blocks_and_reserved_topics_are_refused() {
-        let mut w = Writer::new(Cursor::new(Vec::new()), &campaign(), &[], &WriterOptions::default())
-            .unwrap();
+        let mut w = Writer::new(
+            Cursor::new(Vec::new()),
+            &campaign(),
+            &[],
+            &WriterOptions::default(),
+        )
+        .unwrap();
         let mut b = blocks(1, 3, 4).remove(0);
         b.data.pop();
-        assert!(matches!(w.write_block(&b), Err(RecordError::BadBlock { .. })));
+        assert!(matches!(
+            w.write_block(&b),
+            Err(RecordError::BadBlock { .. })
+        ));
         b.channels = Vec::<String>::new().into();
-        assert!(matches!(w.write_block(&b), Err(RecordError::BadBlock { .. })));
+        assert!(matches!(
+            w.write_block(&b),
+            Err(RecordError::BadBlock { .. })
+        ));
         assert!(matches!(
             w.declare_json_topic("/accel", "x", "{}"),
             Err(RecordError::ReservedTopic(_))

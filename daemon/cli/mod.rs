@@ -1,0 +1,53 @@
+//! The commands behind the `spanwatch` binary. Each returns a [`CliError`]
+//! that the binary reports with its context and maps to an exit code.
+
+use crate::config::{Config, ConfigError, EXIT_CONFIG};
+use std::path::{Path, PathBuf};
+
+mod replay;
+pub use replay::replay;
+
+/// The configuration used when `--config` is not given.
+pub const DEFAULT_CONFIG: &str = "config/frp-footbridge.toml";
+
+/// sysexits.h codes used by the binary.
+pub const EXIT_DATAERR: u8 = 65;
+pub const EXIT_NOINPUT: u8 = 66;
+pub const EXIT_SOFTWARE: u8 = 70;
+
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    #[error("{path}: {reason}")]
+    NoInput { path: PathBuf, reason: String },
+    /// The input was damaged or faulty; what could be used was used and reported.
+    #[error("{path}: {reason}")]
+    Data { path: PathBuf, reason: String },
+    #[error("{0}")]
+    Other(String),
+}
+
+impl CliError {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CliError::Config(_) => EXIT_CONFIG as u8,
+            CliError::NoInput { .. } => EXIT_NOINPUT,
+            CliError::Data { .. } => EXIT_DATAERR,
+            CliError::Other(_) => EXIT_SOFTWARE,
+        }
+    }
+}
+
+pub fn check_config(file: &Path) -> Result<(), CliError> {
+    let cfg = Config::load(file)?;
+    println!(
+        "{}: ok ({}, {} modes, {} prediction mode(s), {} alert hook(s))",
+        file.display(),
+        cfg.bridge.name,
+        cfg.bridge.modes.len(),
+        cfg.prediction_modes().len(),
+        cfg.alerts.hooks.len()
+    );
+    Ok(())
+}
