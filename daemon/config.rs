@@ -6,6 +6,7 @@
 //! [`ConfigError`] to exit code 78 (EX_CONFIG).
 
 use crate::campaign::{reference_layout, Sensor};
+use crate::model::{ModalModel, Mode, ShapeKind};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -64,32 +65,11 @@ pub struct BridgeConfig {
     #[serde(default)]
     pub linear_mass_kg_per_m: Option<f64>,
     /// The modal model of the structure as measured (OMA), mode by mode.
-    pub modes: Vec<ModeConfig>,
+    pub modes: Vec<Mode>,
     /// The model used to predict walker responses (sec. 4.6); defaults to
     /// the first entry of `modes`.
     #[serde(default)]
-    pub prediction_modes: Option<Vec<ModeConfig>>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ModeConfig {
-    pub frequency_hz: f64,
-    pub damping_ratio: f64,
-    pub modal_mass_kg: f64,
-    pub shape: ShapeConfig,
-    #[serde(default)]
-    pub description: String,
-}
-
-/// Mode shape over the deck, unit amplitude at its maximum.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum ShapeConfig {
-    /// phi = sin(n pi x / L), the same across the width.
-    Bending { half_waves: u32 },
-    /// phi = (y / half_width) sin(n pi x / L): twist, zero on the centre line.
-    Torsion { half_waves: u32, half_width_m: f64 },
+    pub prediction_modes: Option<Vec<Mode>>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -328,8 +308,24 @@ impl Config {
         Ok(cfg)
     }
 
+    /// The structure as measured, as a modal model.
+    pub fn structural_model(&self) -> ModalModel {
+        ModalModel {
+            span_m: self.bridge.span_m,
+            modes: self.bridge.modes.clone(),
+        }
+    }
+
+    /// The model walker responses are predicted with.
+    pub fn prediction_model(&self) -> ModalModel {
+        ModalModel {
+            span_m: self.bridge.span_m,
+            modes: self.prediction_modes().to_vec(),
+        }
+    }
+
     /// The modes used for predictions (sec. 4.6 model by default).
-    pub fn prediction_modes(&self) -> &[ModeConfig] {
+    pub fn prediction_modes(&self) -> &[Mode] {
         match &self.bridge.prediction_modes {
             Some(m) => m,
             None => &self.bridge.modes[..1],
@@ -401,8 +397,7 @@ impl Config {
                     );
                 }
                 match &m.shape {
-                    ShapeConfig::Bending { half_waves }
-                    | ShapeConfig::Torsion { half_waves, .. }
+                    ShapeKind::Bending { half_waves } | ShapeKind::Torsion { half_waves, .. }
                         if *half_waves == 0 =>
                     {
                         return bad(
@@ -410,7 +405,7 @@ impl Config {
                             "must be at least 1".into(),
                         );
                     }
-                    ShapeConfig::Torsion { half_width_m, .. }
+                    ShapeKind::Torsion { half_width_m, .. }
                         if !(half_width_m.is_finite() && *half_width_m > 0.0) =>
                     {
                         return bad(
@@ -532,6 +527,17 @@ impl Config {
             return bad(
                 "comfort.crossing_metric",
                 format!("expected \"mtvv\" or \"peak\", got {:?}", c.crossing_metric),
+            );
+        }
+        if b.modes.len() > crate::model::sim::MAX_MODES
+            || self.prediction_modes().len() > crate::model::sim::MAX_MODES
+        {
+            return bad(
+                "bridge.modes",
+                format!(
+                    "at most {} modes are simulated",
+                    crate::model::sim::MAX_MODES
+                ),
             );
         }
         for (i, h) in self.alerts.hooks.iter().enumerate() {
@@ -794,9 +800,9 @@ shape = { kind = "bending", half_waves = 1 }
 
     #[test]
     fn bundled_configs_are_valid() {
-        for f in ["config/frp-footbridge.toml"] {
-            let p = Path::new(env!("CARGO_MANIFEST_DIR")).join(f);
-            Config::load(&p).unwrap_or_else(|e| panic!("{e}"));
-        }
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
+        let c = Config::load(&p).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(c.structural_model().modes.len(), 3);
+        assert_eq!(c.prediction_model().modes[0].frequency_hz, 7.63);
     }
 }

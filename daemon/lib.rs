@@ -9,4 +9,8 @@ pub mod campaign;
 pub mod cli;
 pub mod comfort;
 pub mod config;
+pub mod dsp;
+pub mod model;
 pub mod pipeline;
+pub mod record;
+pub mod synth;

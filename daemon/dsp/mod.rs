@@ -19,7 +19,7 @@ pub mod sos_filter;
 pub use butterworth::{butter, BandKind, Sos};
 pub use chain::{ChainConfig, ChainOutput, SignalChain};
 pub use decimate::{Decimator, DecimatorDesign};
-pub use psd::{welch, WelchConfig, WelchPsd};
+pub use psd::{welch, Welch, WelchConfig, WelchPsd};
 pub use running_rms::{Mtvv, Peak, RunningRms, RunningRmsBank};
 pub use sos_filter::{FilterBank, SosFilter};
 

@@ -43,7 +43,12 @@ pub enum ModelError {
 }
 
 /// Checks a finite parameter against a lower bound (strict or not).
-pub(crate) fn check(name: &'static str, value: f64, min: f64, strict: bool) -> Result<(), ModelError> {
+pub(crate) fn check(
+    name: &'static str,
+    value: f64,
+    min: f64,
+    strict: bool,
+) -> Result<(), ModelError> {
     let ok = value.is_finite() && if strict { value > min } else { value >= min };
     if ok {
         Ok(())

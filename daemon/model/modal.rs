@@ -13,7 +13,7 @@ pub const REFERENCE_HALF_WIDTH_M: f64 = 0.75;
 
 /// Mode shape over the deck, unit amplitude at its largest point.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ShapeKind {
     /// phi = sin(n pi x / L), the same across the width.
     Bending { half_waves: u32 },
@@ -57,7 +57,10 @@ impl ShapeKind {
     fn validate(&self) -> Result<(), ModelError> {
         let n = self.half_waves();
         if n == 0 {
-            return Err(ModelError::InvalidParameter { name: "half_waves", value: 0.0 });
+            return Err(ModelError::InvalidParameter {
+                name: "half_waves",
+                value: 0.0,
+            });
         }
         if let ShapeKind::Torsion { half_width_m, .. } = *self {
             check("half_width_m", half_width_m, 0.0, true)?;
@@ -67,6 +70,7 @@ impl ShapeKind {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Mode {
     pub frequency_hz: f64,
     pub damping_ratio: f64,
@@ -107,7 +111,10 @@ impl ModalModel {
     /// 388 kg: 570 kg. Both are estimates (documented guesses); they only
     /// matter for walkers off the centre line and off-axis sensors.
     pub fn reference() -> ModalModel {
-        let torsion = ShapeKind::Torsion { half_waves: 1, half_width_m: REFERENCE_HALF_WIDTH_M };
+        let torsion = ShapeKind::Torsion {
+            half_waves: 1,
+            half_width_m: REFERENCE_HALF_WIDTH_M,
+        };
         ModalModel {
             span_m: REFERENCE_SPAN_M,
             modes: vec![
@@ -123,7 +130,12 @@ impl ModalModel {
                     modal_mass_kg: 570.0,
                     shape: torsion.clone(),
                 },
-                Mode { frequency_hz: 15.01, damping_ratio: 0.010, modal_mass_kg: 182.0, shape: torsion },
+                Mode {
+                    frequency_hz: 15.01,
+                    damping_ratio: 0.010,
+                    modal_mass_kg: 182.0,
+                    shape: torsion,
+                },
             ],
         }
     }
@@ -144,7 +156,9 @@ impl ModalModel {
 
     /// phi_j(x, y).
     pub fn phi(&self, j: usize, x_m: f64, y_m: f64) -> f64 {
-        self.modes.get(j).map_or(0.0, |m| m.shape.value(self.span_m, x_m, y_m))
+        self.modes
+            .get(j)
+            .map_or(0.0, |m| m.shape.value(self.span_m, x_m, y_m))
     }
 
     pub fn validate(&self) -> Result<(), ModelError> {

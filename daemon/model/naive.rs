@@ -22,18 +22,36 @@ pub fn predict_naive(
     walker.validate()?;
     let l = model.span_m;
     let (x0, xdot, y, t_exit) = match *path {
-        Path::Crossing { speed_mps, lane_y_m, direction } => {
+        Path::Crossing {
+            speed_mps,
+            lane_y_m,
+            direction,
+        } => {
             super::check("speed_mps", speed_mps, 0.0, true)?;
-            let x0 = if direction == Direction::Forward { 0.0 } else { l };
-            let xd = if direction == Direction::Forward { speed_mps } else { -speed_mps };
+            let x0 = if direction == Direction::Forward {
+                0.0
+            } else {
+                l
+            };
+            let xd = if direction == Direction::Forward {
+                speed_mps
+            } else {
+                -speed_mps
+            };
             (x0, xd, lane_y_m, l / speed_mps)
         }
-        Path::Standing { x_m, y_m, duration_s } => (x_m, 0.0, y_m, duration_s),
+        Path::Standing {
+            x_m,
+            y_m,
+            duration_s,
+        } => (x_m, 0.0, y_m, duration_s),
     };
     let n = model.modes.len();
     // (k_h, c_h, m_h, actuator on body, load factors, phases, weight)
     let (kh, ch, mh, act, factors, phases, weight) = match walker {
-        WalkerModel::MovingForce { weight_n, dlf } => (0.0, 0.0, 1.0, 0.0, dlf.factors, dlf.phases_rad, *weight_n),
+        WalkerModel::MovingForce { weight_n, dlf } => {
+            (0.0, 0.0, 1.0, 0.0, dlf.factors, dlf.phases_rad, *weight_n)
+        }
         WalkerModel::Msda { body, glf, weight } | WalkerModel::MsdForce { body, glf, weight } => {
             let w = 2.0 * PI * body.frequency_hz;
             let is_msda = matches!(walker, WalkerModel::Msda { .. });
@@ -41,10 +59,21 @@ pub fn predict_naive(
                 (glf.factors, glf.phases_rad)
             } else {
                 let lag = vdlf_phase(body, step_hz);
-                (vdlf(body, &glf.factors, step_hz), std::array::from_fn(|r| glf.phases_rad[r] + lag[r]))
+                (
+                    vdlf(body, &glf.factors, step_hz),
+                    std::array::from_fn(|r| glf.phases_rad[r] + lag[r] + PI),
+                )
             };
             let act = if is_msda { 1.0 } else { 0.0 };
-            (body.mass_kg * w * w, 2.0 * body.damping_ratio * w * body.mass_kg, body.mass_kg, act, f, p, weight.newtons(body))
+            (
+                body.mass_kg * w * w,
+                2.0 * body.damping_ratio * w * body.mass_kg,
+                body.mass_kg,
+                act,
+                f,
+                p,
+                weight.newtons(body),
+            )
         }
     };
     let has_body = walker.body().is_some();
@@ -53,7 +82,13 @@ pub fn predict_naive(
         let on = t <= t_exit;
         let x = x0 + xdot * t;
         let load = if on {
-            (0..4).map(|r| weight * factors[r] * ((r as f64 + 1.0) * 2.0 * PI * step_hz * t + phases[r]).sin()).sum()
+            (0..4)
+                .map(|r| {
+                    weight
+                        * factors[r]
+                        * ((r as f64 + 1.0) * 2.0 * PI * step_hz * t + phases[r]).sin()
+                })
+                .sum()
         } else {
             0.0
         };
@@ -65,14 +100,20 @@ pub fn predict_naive(
                 ud += phi * s[n + j] + xdot * mode.shape.slope_x(l, x, y) * s[j];
             }
         }
-        let spring = if has_body { kh * (s[2 * n] - u) + ch * (s[2 * n + 1] - ud) } else { 0.0 };
+        let spring = if has_body {
+            kh * (s[2 * n] - u) + ch * (s[2 * n + 1] - ud)
+        } else {
+            0.0
+        };
         let force = spring - load;
         let mut d = vec![0.0; 2 * n + 2];
         for (j, mode) in model.modes.iter().enumerate() {
             let phi = if on { mode.shape.value(l, x, y) } else { 0.0 };
             let w = mode.omega();
             d[j] = s[n + j];
-            d[n + j] = phi * force / mode.modal_mass_kg - 2.0 * mode.damping_ratio * w * s[n + j] - w * w * s[j];
+            d[n + j] = phi * force / mode.modal_mass_kg
+                - 2.0 * mode.damping_ratio * w * s[n + j]
+                - w * w * s[j];
         }
         if has_body {
             d[2 * n] = s[2 * n + 1];
@@ -81,6 +122,7 @@ pub fn predict_naive(
         (d, force)
     };
     let ns = ((t_exit + cfg.tail_s) * cfg.output_rate_hz).round() as usize + 1;
+    // The oracle integrates every output sample directly (no dense output).
     let m = cfg.substeps.max(1) as usize;
     let h = 1.0 / (cfg.output_rate_hz * m as f64);
     let mut out = Prediction {
@@ -94,10 +136,15 @@ pub fn predict_naive(
         let t = k as f64 / cfg.output_rate_hz;
         let (d, force) = rhs(t, &s);
         for (c, sp) in sensors.iter().enumerate() {
-            out.accel[c].push((0..n).map(|j| model.phi(j, sp.x_m, sp.y_m) * d[n + j]).sum());
+            out.accel[c].push(
+                (0..n)
+                    .map(|j| model.phi(j, sp.x_m, sp.y_m) * d[n + j])
+                    .sum(),
+            );
         }
         out.deck_force_n.push(force);
-        out.walker_x_m.push((x0 + xdot * t.min(t_exit)).clamp(0.0, l));
+        out.walker_x_m
+            .push((x0 + xdot * t.min(t_exit)).clamp(0.0, l));
         for i in 0..m {
             let t0 = t + i as f64 * h;
             let k1 = rhs(t0, &s).0;

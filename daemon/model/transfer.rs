@@ -30,7 +30,10 @@ impl Complex {
         self.im.atan2(self.re)
     }
     pub fn scale(self, k: f64) -> Self {
-        Complex { re: self.re * k, im: self.im * k }
+        Complex {
+            re: self.re * k,
+            im: self.im * k,
+        }
     }
 }
 
@@ -49,7 +52,10 @@ impl Sub for Complex {
 impl Mul for Complex {
     type Output = Complex;
     fn mul(self, o: Complex) -> Complex {
-        Complex::new(self.re * o.re - self.im * o.im, self.re * o.im + self.im * o.re)
+        Complex::new(
+            self.re * o.re - self.im * o.im,
+            self.re * o.im + self.im * o.re,
+        )
     }
 }
 impl Div for Complex {
@@ -83,7 +89,8 @@ fn oscillator_den(f_n: f64, zeta: f64, f_hz: f64) -> Complex {
 /// Eq. (8): antinode acceleration over the (upward) modal force phi(x) F_h.
 pub fn g_s(mode: &Mode, f_hz: f64) -> Complex {
     let s = s_of(f_hz);
-    (s * s).scale(1.0 / mode.modal_mass_kg) / oscillator_den(mode.frequency_hz, mode.damping_ratio, f_hz)
+    (s * s).scale(1.0 / mode.modal_mass_kg)
+        / oscillator_den(mode.frequency_hz, mode.damping_ratio, f_hz)
 }
 
 /// Eq. (10): upward contact force on a rigid deck over the actuator force F_a.
@@ -109,7 +116,8 @@ pub fn gh_cl(mode: &Mode, body: &Body, f_hz: f64) -> Complex {
 /// antinode acceleration over F_a = phi G_S G_H / (1 + phi^2 G_S G_HSI).
 pub fn gh_cl_at(mode: &Mode, body: &Body, phi: f64, f_hz: f64) -> Complex {
     let gs = g_s(mode, f_hz);
-    (gs * g_h(body, f_hz)).scale(phi) / (Complex::new(1.0, 0.0) + (gs * g_hsi(body, f_hz)).scale(phi * phi))
+    (gs * g_h(body, f_hz)).scale(phi)
+        / (Complex::new(1.0, 0.0) + (gs * g_hsi(body, f_hz)).scale(phi * phi))
 }
 
 /// Eq. (14): VDLF_r = GLF_r |G_H(j r 2 pi f_a)|.
@@ -117,12 +125,13 @@ pub fn vdlf(body: &Body, glf: &[f64; 4], f_a_hz: f64) -> [f64; 4] {
     std::array::from_fn(|i| glf[i] * g_h(body, (i as f64 + 1.0) * f_a_hz).abs())
 }
 
-/// Phase (rad, in (-pi, 0]) by which harmonic r of the eq. (14) external
-/// force lags the actuator harmonic: arg(-G_H(j r 2 pi f_a)). The minus sign
-/// is because the external force is counted positive down and G_H gives the
-/// upward contact force; it only flips the sign of the whole response.
+/// Phase lag (rad, in (-pi, 0)) of G_H at the harmonics, arg G_H(j r 2 pi
+/// f_a), added to phi_r in eq. (14). G_H gives the upward contact force,
+/// and in this module walking loads count positive down, so the eq. (14)
+/// force on the deck is W VDLF_r sin(r theta + phi_r + lag_r + pi); the pi
+/// flips the sign of the whole response and nothing else.
 pub fn vdlf_phase(body: &Body, f_a_hz: f64) -> [f64; 4] {
-    std::array::from_fn(|i| (-g_h(body, (i as f64 + 1.0) * f_a_hz)).arg())
+    std::array::from_fn(|i| g_h(body, (i as f64 + 1.0) * f_a_hz).arg())
 }
 
 #[cfg(test)]

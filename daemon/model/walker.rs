@@ -16,7 +16,11 @@ pub struct Body {
 impl Body {
     /// The identified walker of sec. 4.6: 0.93 x 70.8 kg, 1.88 Hz, 23.4 %.
     pub fn identified() -> Body {
-        Body { mass_kg: 0.93 * 70.8, frequency_hz: 1.88, damping_ratio: 0.234 }
+        Body {
+            mass_kg: 0.93 * 70.8,
+            frequency_hz: 1.88,
+            damping_ratio: 0.234,
+        }
     }
 
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -42,7 +46,10 @@ pub struct Harmonics {
 impl Harmonics {
     /// The paper's phases: phi_1 = 0, phi_r = pi/2 for r >= 2 (eq. 5).
     pub fn paper(factors: [f64; 4]) -> Harmonics {
-        Harmonics { factors, phases_rad: [0.0, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2] }
+        Harmonics {
+            factors,
+            phases_rad: [0.0, FRAC_PI_2, FRAC_PI_2, FRAC_PI_2],
+        }
     }
 
     fn validate(&self) -> Result<(), ModelError> {
@@ -109,16 +116,27 @@ pub enum WalkerModel {
     MovingForce { weight_n: f64, dlf: Harmonics },
     /// Eqs. (10)-(12): body on spring and damper, actuator force F_a (eq. 11)
     /// acting between body and deck.
-    Msda { body: Body, glf: Harmonics, weight: ActuatorWeight },
+    Msda {
+        body: Body,
+        glf: Harmonics,
+        weight: ActuatorWeight,
+    },
     /// Eq. (14): the same body without actuator, plus a force on the deck
     /// only with VDLF_r = GLF_r |G_H(j r 2 pi f_a)| and phase arg(-G_H) added.
-    MsdForce { body: Body, glf: Harmonics, weight: ActuatorWeight },
+    MsdForce {
+        body: Body,
+        glf: Harmonics,
+        weight: ActuatorWeight,
+    },
 }
 
 impl WalkerModel {
     /// MF with ISO 10137 DLFs at f_a and W_h = 700 N (sec. 4.4).
     pub fn iso_moving_force(f_a_hz: f64) -> Result<WalkerModel, ModelError> {
-        Ok(WalkerModel::MovingForce { weight_n: 700.0, dlf: Harmonics::paper(iso10137_dlf(f_a_hz)?) })
+        Ok(WalkerModel::MovingForce {
+            weight_n: 700.0,
+            dlf: Harmonics::paper(iso10137_dlf(f_a_hz)?),
+        })
     }
 
     /// The identified MSDA walker (sec. 4.6), W_h = full weight of a
@@ -127,7 +145,9 @@ impl WalkerModel {
         WalkerModel::Msda {
             body: Body::identified(),
             glf: Harmonics::paper(IDENTIFIED_GLF),
-            weight: ActuatorWeight::Walker { mass_kg: MEAN_SUBJECT_MASS_KG },
+            weight: ActuatorWeight::Walker {
+                mass_kg: MEAN_SUBJECT_MASS_KG,
+            },
         }
     }
 
@@ -136,7 +156,9 @@ impl WalkerModel {
         WalkerModel::MsdForce {
             body: Body::identified(),
             glf: Harmonics::paper(IDENTIFIED_GLF),
-            weight: ActuatorWeight::Walker { mass_kg: MEAN_SUBJECT_MASS_KG },
+            weight: ActuatorWeight::Walker {
+                mass_kg: MEAN_SUBJECT_MASS_KG,
+            },
         }
     }
 
@@ -153,7 +175,8 @@ impl WalkerModel {
                 check("weight_n", *weight_n, 0.0, false)?;
                 dlf.validate()
             }
-            WalkerModel::Msda { body, glf, weight } | WalkerModel::MsdForce { body, glf, weight } => {
+            WalkerModel::Msda { body, glf, weight }
+            | WalkerModel::MsdForce { body, glf, weight } => {
                 body.validate()?;
                 glf.validate()?;
                 weight.validate()
@@ -177,7 +200,11 @@ pub enum Direction {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Path {
-    Crossing { speed_mps: f64, lane_y_m: f64, direction: Direction },
+    Crossing {
+        speed_mps: f64,
+        lane_y_m: f64,
+        direction: Direction,
+    },
     /// Walking on the spot (speed 0) for `duration_s`, then stepping off.
     Standing { x_m: f64, y_m: f64, duration_s: f64 },
 }
@@ -186,10 +213,15 @@ pub enum Path {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StepFrequency {
-    Constant { hz: f64 },
+    Constant {
+        hz: f64,
+    },
     /// Samples at t = i / rate_hz, linearly interpolated, held after the end
     /// (slow wander for `synth`).
-    Profile { rate_hz: f64, hz: Vec<f64> },
+    Profile {
+        rate_hz: f64,
+        hz: Vec<f64>,
+    },
 }
 
 impl StepFrequency {
@@ -199,7 +231,10 @@ impl StepFrequency {
             StepFrequency::Profile { rate_hz, hz } => {
                 check("profile rate_hz", *rate_hz, 0.0, true)?;
                 if hz.is_empty() {
-                    return Err(ModelError::InvalidParameter { name: "profile length", value: 0.0 });
+                    return Err(ModelError::InvalidParameter {
+                        name: "profile length",
+                        value: 0.0,
+                    });
                 }
                 hz.iter().try_for_each(|&f| check("step hz", f, 0.0, false))
             }

@@ -76,22 +76,35 @@ pub fn free_decay(x: &[f64], fs: f64, cfg: &FreeDecayConfig) -> Result<FreeDecay
         Some(s) => return Err(OmaError::BadConfig(format!("start {s} beyond {} samples", y.len()))),
         None => (0..y.len()).max_by(|&a, &b| y[a].abs().total_cmp(&y[b].abs())).unwrap_or(0),
     };
-    // Positive peaks with parabolic refinement, until the envelope is lost.
+    // Positive peaks: the largest sample of each positive lobe, lobes split
+    // with hysteresis so that noise near a crest cannot make extra peaks;
+    // parabolic refinement through the crest's neighbours.
+    let h = 0.5 * cfg.min_peak_fraction * y[start].abs();
     let mut peaks: Vec<(f64, f64)> = Vec::new();
     let mut end = y.len();
-    for k in start.max(1)..y.len().saturating_sub(1) {
-        if y[k] > 0.0 && y[k] >= y[k - 1] && y[k] > y[k + 1] {
-            let (a, b, c) = (y[k - 1], y[k], y[k + 1]);
+    let mut lobe: Option<usize> = None;
+    for k in start..y.len() {
+        if y[k] > h {
+            lobe = Some(match lobe {
+                Some(m) if y[m] >= y[k] => m,
+                _ => k,
+            });
+        } else if y[k] < -h {
+            let Some(m) = lobe.take() else { continue };
+            if m == 0 || m + 1 >= y.len() {
+                continue;
+            }
+            let (a, b, c) = (y[m - 1], y[m], y[m + 1]);
             let den = a - 2.0 * b + c;
-            let dk = if den != 0.0 { 0.5 * (a - c) / den } else { 0.0 };
+            let dk = if den < 0.0 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 };
             let amp = b - 0.25 * (a - c) * dk;
             if let Some(&(_, first)) = peaks.first() {
                 if amp < cfg.min_peak_fraction * first {
-                    end = k;
+                    end = m;
                     break;
                 }
             }
-            peaks.push(((k - start) as f64 + dk, amp));
+            peaks.push(((m - start) as f64 + dk, amp));
         }
     }
     if peaks.len() < 4 {
@@ -186,7 +199,10 @@ fn fit_damped_cosine(y: &[f64], fs: f64, sigma0: f64, wd0: f64) -> (f64, f64, f6
             let dw = -(a11 * g[1] - hsw * g[0]) / det;
             let (ns, nw) = (s + ds, w + dw);
             let val = f(ns, nw);
-            if val < cur && ns.is_finite() && nw > 0.0 {
+            // The envelope estimate is never off by more than this; a step
+            // outside has wandered to a degenerate (growing) fit.
+            let plausible = ns >= 0.0 && (nw - wd0).abs() < 0.2 * wd0;
+            if val < cur && ns.is_finite() && plausible {
                 let rel = (cur - val) / cur.max(1e-300);
                 s = ns;
                 w = nw;

@@ -256,3 +256,42 @@ mod tests {
         assert!((mac_real(&[1.0, 1.0], &[1.0, 0.0]) - 0.5).abs() < 1e-15);
     }
 }
+
+#[cfg(test)]
+mod accuracy {
+    use super::synthetic::{self, SynthMode};
+    use super::*;
+
+    fn layout() -> (Vec<String>, Vec<(f64, f64)>) {
+        let l = crate::campaign::reference_layout(9.7);
+        (l.iter().map(|s| s.id.clone()).collect(), l.iter().map(|s| (s.x_m, s.y_m)).collect())
+    }
+
+    fn run(modes: &[SynthMode], minutes: f64, seed: u64, cfg: &OmaConfig) -> OmaResult {
+        let (ids, _) = layout();
+        let n = (minutes * 60.0 * 80.0) as usize;
+        let d = synthetic::ambient(modes, 80.0, n, 0.08, seed);
+        let rec = Record::from_interleaved(80.0, ids, &d).unwrap();
+        run_oma(&rec, cfg).unwrap()
+    }
+
+    #[test]
+    #[ignore]
+    fn explore() {
+        let (_, pos) = layout();
+        let truth = synthetic::paper_modes(&pos, 9.7);
+        for (minutes, order) in [(3.0, 80), (3.0, 160), (10.0, 160)] {
+            let cfg = OmaConfig {
+                ssi: SsiConfig { max_order: order, ..Default::default() },
+                ..Default::default()
+            };
+            let t = std::time::Instant::now();
+            let r = run(&truth, minutes, 1, &cfg);
+            println!("{minutes} min order {order}: {:?} stable {}", t.elapsed(), r.stabilization.n_stable());
+            for m in &r.modes {
+                let best = truth.iter().map(|t| mac_real(&t.shape, &m.shape.values())).fold(0.0, f64::max);
+                println!("  f {:.4} z {:.4} sf {:.4} sz {:.5} n {} mac {:.4} mpc {:.3}", m.frequency_hz, m.damping_ratio*100.0, m.frequency_std_hz, m.damping_std*100.0, m.n_poles, best, m.mpc);
+            }
+        }
+    }
+}

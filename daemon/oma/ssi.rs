@@ -452,9 +452,10 @@ mod tests {
 
     #[test]
     fn noise_free_single_mode_gives_exact_pole() {
-        // A pure damped cosine is a 2nd-order system: every order must contain
-        // its pole (closed form: f and zeta of the generator).
-        let (f, z, fs) = (3.3, 0.02, 80.0);
+        // A pure damped cosine is a 2nd-order system; the mean removal adds a
+        // constant (a real pole at z = 1), so order 3 is exact (closed form:
+        // f and zeta of the generator).
+        let (f, z, fs): (f64, f64, f64) = (3.3, 0.02, 80.0);
         let wn = 2.0 * std::f64::consts::PI * f;
         let wd = wn * (1.0 - z * z).sqrt();
         let n = 2000;
@@ -465,7 +466,7 @@ mod tests {
             d.extend_from_slice(&[x, -0.5 * x, 2.0 * x]);
         }
         let rec = Record::from_interleaved(fs, vec!["a".into(), "b".into(), "c".into()], &d).unwrap();
-        let cfg = SsiConfig { block_rows: 4, min_order: 2, max_order: 2, ..SsiConfig::default() };
+        let cfg = SsiConfig { block_rows: 4, min_order: 3, max_order: 3, ..SsiConfig::default() };
         let diag = ssi_data(&rec, &cfg).unwrap();
         let p = &diag.poles[0][0];
         assert!((p.frequency_hz - f).abs() < 1e-6 * f, "{}", p.frequency_hz);
