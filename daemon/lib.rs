@@ -13,4 +13,3 @@ pub mod dsp;
 pub mod model;
 pub mod pipeline;
 pub mod record;
-pub mod synth;

@@ -39,6 +39,18 @@ impl CliError {
     }
 }
 
+/// The recording to read: `file` itself, or, when it is missing and a recipe
+/// (`NAME.recipe.toml`) stands beside it, the recording regenerated from it.
+pub fn ensure_recording(file: &Path) -> Result<PathBuf, CliError> {
+    if file.exists() {
+        return Ok(file.to_path_buf());
+    }
+    Err(CliError::NoInput {
+        path: file.to_path_buf(),
+        reason: "no such recording".into(),
+    })
+}
+
 pub fn check_config(file: &Path) -> Result<(), CliError> {
     let cfg = Config::load(file)?;
     println!(

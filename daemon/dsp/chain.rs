@@ -76,6 +76,11 @@ pub struct ChainOutput {
     pub rms_ticks: Vec<f64>,
     /// For each RMS row, the block offset of the sample ending its window.
     pub rms_tick_offsets: Vec<usize>,
+    /// For each RMS row, the largest running RMS of each channel since the
+    /// previous row (so that MTVV over any run of intervals is exact).
+    pub rms_tick_max: Vec<f64>,
+    /// For each RMS row, the largest |band-passed a| since the previous row.
+    pub abs_tick_max: Vec<f64>,
 }
 
 impl ChainOutput {
@@ -105,6 +110,9 @@ pub struct SignalChain {
     report_phase: usize,
     seen: u64,
     bp_row: Vec<f64>,
+    // Maxima of mean square and |a| since the last report tick, per channel.
+    iv_ms: Vec<f64>,
+    iv_abs: Vec<f64>,
 }
 
 impl SignalChain {
@@ -140,6 +148,8 @@ impl SignalChain {
             report_phase: 0,
             seen: 0,
             bp_row: vec![0.0; cfg.n_channels],
+            iv_ms: vec![0.0; cfg.n_channels],
+            iv_abs: vec![0.0; cfg.n_channels],
         })
     }
 
@@ -199,6 +209,8 @@ impl SignalChain {
         self.decimator.reset();
         self.report_phase = 0;
         self.seen = 0;
+        self.iv_ms.iter_mut().for_each(|v| *v = 0.0);
+        self.iv_abs.iter_mut().for_each(|v| *v = 0.0);
     }
 
     /// Processes an interleaved block of `n_channels` columns into `out`.
@@ -212,6 +224,8 @@ impl SignalChain {
         out.decimated_offsets.clear();
         out.rms_ticks.clear();
         out.rms_tick_offsets.clear();
+        out.rms_tick_max.clear();
+        out.abs_tick_max.clear();
         out.block_peak.clear();
         out.block_peak.resize(n, 0.0);
         out.rms.resize(n, 0.0);
@@ -221,10 +235,20 @@ impl SignalChain {
                 *b = *x as f64;
             }
             self.bandpass.process_row(&mut self.bp_row);
-            for (p, b) in out.block_peak.iter_mut().zip(&self.bp_row) {
-                *p = p.max(b.abs());
+            for ((p, ip), b) in out
+                .block_peak
+                .iter_mut()
+                .zip(self.iv_abs.iter_mut())
+                .zip(&self.bp_row)
+            {
+                let a = b.abs();
+                *p = p.max(a);
+                *ip = ip.max(a);
             }
             self.rms.push_row(&self.bp_row);
+            for (c, m) in self.iv_ms.iter_mut().enumerate() {
+                *m = m.max(self.rms.mean_square(c));
+            }
             self.report_phase += 1;
             if self.report_phase == self.report_every {
                 self.report_phase = 0;
@@ -232,6 +256,10 @@ impl SignalChain {
                 out.rms_ticks.resize(at + n, 0.0);
                 self.rms.rms_into(&mut out.rms_ticks[at..]);
                 out.rms_tick_offsets.push(k);
+                out.rms_tick_max.extend(self.iv_ms.iter().map(|m| m.sqrt()));
+                out.abs_tick_max.extend_from_slice(&self.iv_abs);
+                self.iv_ms.iter_mut().for_each(|v| *v = 0.0);
+                self.iv_abs.iter_mut().for_each(|v| *v = 0.0);
             }
             let before = out.decimated.len();
             self.decimator.process_row(row, &mut out.decimated);
@@ -354,6 +382,49 @@ mod tests {
             .iter()
             .enumerate()
             .all(|(j, &k)| k == 512 * (j as u64 + 1) - 1));
+    }
+
+    #[test]
+    fn interval_maxima_cover_mtvv_and_peak_exactly_whatever_the_blocks() {
+        let cfg = ChainConfig::new(2);
+        let x = signal(20 * 512);
+        let collect = |block: usize| {
+            let mut chain = SignalChain::new(&cfg).unwrap();
+            let mut out = ChainOutput::new();
+            let (mut rmax, mut amax) = (vec![], vec![]);
+            for r in chunks(x.len() / 2, block) {
+                chain.process(&x[r.start * 2..r.end * 2], &mut out).unwrap();
+                rmax.extend_from_slice(&out.rms_tick_max);
+                amax.extend_from_slice(&out.abs_tick_max);
+            }
+            (rmax, amax, chain)
+        };
+        let (rmax, amax, chain) = collect(20 * 512);
+        assert_eq!(rmax.len(), 40);
+        for c in 0..2 {
+            let m = rmax
+                .iter()
+                .skip(c)
+                .step_by(2)
+                .fold(0.0f64, |a, v| a.max(*v));
+            let p = amax
+                .iter()
+                .skip(c)
+                .step_by(2)
+                .fold(0.0f64, |a, v| a.max(*v));
+            assert!((m - chain.mtvv(c).unwrap().value()).abs() < 1e-12, "{m}");
+            assert_eq!(p, chain.peak(c).unwrap().value());
+        }
+        // Each interval maximum is at least the RMS at its own tick.
+        let (ticks, ..) = {
+            let r = run(&cfg, &x, 256);
+            (r.2, ())
+        };
+        assert!(ticks.iter().zip(&rmax).all(|(t, m)| m >= t));
+        for block in [1usize, 7, 256] {
+            let (r, a, _) = collect(block);
+            assert_eq!((r, a), (rmax.clone(), amax.clone()), "block {block}");
+        }
     }
 
     #[test]
