@@ -45,6 +45,9 @@ pub struct Config {
     pub processing: ProcessingConfig,
     #[serde(default)]
     pub comfort: ComfortConfig,
+    /// The embedded walker (HSI) model predictions use.
+    #[serde(default)]
+    pub walker: WalkerConfig,
     #[serde(default)]
     pub alerts: AlertsConfig,
     /// Where the daemon reads from; `replay FILE` does not need it.
@@ -171,6 +174,68 @@ impl Default for ComfortConfig {
             hold_s: 2.0,
             crossing_metric: "mtvv".into(),
         }
+    }
+}
+
+/// The MSDA walker of sec. 4.6 as a site's embedded model: its body is
+/// `body_mass_factor` times the walker's mass on a spring and damper, and its
+/// actuator force has the GLFs of eq. 11.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WalkerConfig {
+    pub body_mass_factor: f64,
+    pub frequency_hz: f64,
+    pub damping_ratio: f64,
+    pub glf: [f64; 4],
+    /// W_h of eq. 11: `walker` = the walker's full weight, `body` = the body
+    /// mass m_h times g (the paper leaves it open; see README).
+    pub actuator_weight: String,
+}
+
+impl Default for WalkerConfig {
+    fn default() -> Self {
+        WalkerConfig {
+            body_mass_factor: 0.93,
+            frequency_hz: 1.88,
+            damping_ratio: 0.234,
+            glf: crate::model::walker::IDENTIFIED_GLF,
+            actuator_weight: "walker".into(),
+        }
+    }
+}
+
+impl WalkerConfig {
+    /// The MSDA walker of total mass `mass_kg`.
+    pub fn msda(&self, mass_kg: f64) -> crate::model::WalkerModel {
+        let (body, glf, weight) = self.parts(mass_kg);
+        crate::model::WalkerModel::Msda { body, glf, weight }
+    }
+
+    /// The same walker as an MSD body plus external force (eq. 14).
+    pub fn msd_force(&self, mass_kg: f64) -> crate::model::WalkerModel {
+        let (body, glf, weight) = self.parts(mass_kg);
+        crate::model::WalkerModel::MsdForce { body, glf, weight }
+    }
+
+    fn parts(
+        &self,
+        mass_kg: f64,
+    ) -> (
+        crate::model::Body,
+        crate::model::Harmonics,
+        crate::model::ActuatorWeight,
+    ) {
+        let body = crate::model::Body {
+            mass_kg: self.body_mass_factor * mass_kg,
+            frequency_hz: self.frequency_hz,
+            damping_ratio: self.damping_ratio,
+        };
+        let weight = if self.actuator_weight == "body" {
+            crate::model::ActuatorWeight::BodyMass
+        } else {
+            crate::model::ActuatorWeight::Walker { mass_kg }
+        };
+        (body, crate::model::Harmonics::paper(self.glf), weight)
     }
 }
 
@@ -537,6 +602,46 @@ impl Config {
                 format!(
                     "at most {} modes are simulated",
                     crate::model::sim::MAX_MODES
+                ),
+            );
+        }
+        let w = &self.walker;
+        if !(w.body_mass_factor > 0.0 && w.body_mass_factor <= 1.0) {
+            return bad(
+                "walker.body_mass_factor",
+                format!("must be in (0, 1], got {}", w.body_mass_factor),
+            );
+        }
+        if !(w.frequency_hz > 0.0 && w.frequency_hz.is_finite()) {
+            return bad(
+                "walker.frequency_hz",
+                format!("must be > 0 Hz, got {}", w.frequency_hz),
+            );
+        }
+        if !(w.damping_ratio > 0.0 && w.damping_ratio < 2.0) {
+            return bad(
+                "walker.damping_ratio",
+                format!(
+                    "is a ratio in (0, 2) (23.4 % is 0.234), got {}",
+                    w.damping_ratio
+                ),
+            );
+        }
+        if w.glf
+            .iter()
+            .any(|g| !(g.is_finite() && *g >= 0.0 && *g < 2.0))
+        {
+            return bad(
+                "walker.glf",
+                format!("load factors must be in [0, 2), got {:?}", w.glf),
+            );
+        }
+        if !matches!(w.actuator_weight.as_str(), "walker" | "body") {
+            return bad(
+                "walker.actuator_weight",
+                format!(
+                    "expected \"walker\" or \"body\", got {:?}",
+                    w.actuator_weight
                 ),
             );
         }

@@ -12,6 +12,7 @@
 pub mod butterworth;
 pub mod chain;
 pub mod decimate;
+pub mod figures;
 pub mod psd;
 pub mod running_rms;
 pub mod sos_filter;
@@ -19,6 +20,7 @@ pub mod sos_filter;
 pub use butterworth::{butter, BandKind, Sos};
 pub use chain::{ChainConfig, ChainOutput, SignalChain};
 pub use decimate::{Decimator, DecimatorDesign};
+pub use figures::{comfort_figures, ComfortProcessing, SignalFigures};
 pub use psd::{welch, Welch, WelchConfig, WelchPsd};
 pub use running_rms::{Mtvv, Peak, RunningRms, RunningRmsBank};
 pub use sos_filter::{FilterBank, SosFilter};

@@ -1,0 +1,990 @@
+//! Frames -> [`AccelBlock`]s: per-node clock alignment, placement of samples on
+//! the host grid, bounded waiting, gaps (see the module root for the rules); and
+//! the reverse, blocks -> frames, for synthetic candump logs and tests.
+
+use super::frame::{self, AnnounceFrame, CanFrame, DataFrame, FrameError, Message, SampleFormat};
+use super::CanLayout;
+use crate::block::AccelBlock;
+use std::collections::{BTreeMap, HashSet, VecDeque};
+use std::sync::Arc;
+
+/// A frame and the host time it was received.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TimedFrame {
+    pub rx_ns: u64,
+    pub frame: CanFrame,
+}
+
+/// What the assembler reports besides blocks.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Fault {
+    Malformed {
+        rx_ns: u64,
+        error: FrameError,
+    },
+    /// Reported once per unknown node id.
+    UnknownNode {
+        node: u8,
+    },
+    ChannelsOutOfLayout {
+        node: u8,
+        offset: u8,
+        count: u8,
+    },
+    FormatMismatch {
+        node: u8,
+        got: SampleFormat,
+    },
+    AnnounceMismatch {
+        node: u8,
+    },
+    /// An aligned frame this far off the sample grid; dropped.
+    OffGrid {
+        node: u8,
+        off_ns: i64,
+    },
+    /// The node clock jumped (or the node announced a new boot): alignment restarts.
+    ClockJump {
+        node: u8,
+    },
+    /// The seq counter skipped `count` frames.
+    FramesLost {
+        node: u8,
+        count: u16,
+    },
+    /// A frame for a block already emitted or given up.
+    Late {
+        node: u8,
+    },
+    /// A block given up because these nodes had not delivered all of it in time.
+    BlockDropped {
+        first_sample_ns: u64,
+        missing: Vec<u8>,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    Block(AccelBlock),
+    Fault(Fault),
+}
+
+/// Lower-envelope line fit of `rx - node_time` against node time.
+#[derive(Debug, Clone)]
+struct Clock {
+    t_ref: u64,
+    d_ref: i128,
+    buckets: VecDeque<(f64, f64)>,
+    cur: Option<(f64, f64)>,
+    cur_n: u32,
+    seen: u32,
+    a: f64,
+    b: f64,
+}
+
+impl Clock {
+    fn new(t: u64, d: i128) -> Clock {
+        Clock {
+            t_ref: t,
+            d_ref: d,
+            buckets: VecDeque::new(),
+            cur: None,
+            cur_n: 0,
+            seen: 0,
+            a: 0.0,
+            b: 0.0,
+        }
+    }
+
+    fn add(&mut self, t: u64, d: i128, bucket_frames: u32, buckets: u32) {
+        let x = (t as i128 - self.t_ref as i128) as f64;
+        let y = (d - self.d_ref) as f64;
+        if self.cur.is_none_or(|(_, m)| y < m) {
+            self.cur = Some((x, y));
+        }
+        self.cur_n += 1;
+        self.seen = self.seen.saturating_add(1);
+        if self.cur_n >= bucket_frames {
+            self.buckets.extend(self.cur.take());
+            self.cur_n = 0;
+            while self.buckets.len() > buckets as usize {
+                self.buckets.pop_front();
+            }
+        }
+        self.fit();
+    }
+
+    fn fit(&mut self) {
+        // The running minimum of a partial bucket is biased high by the few
+        // frames it has seen, and close in time to the last bucket: it would
+        // make the slope noise. It serves only until the first bucket is full.
+        if self.buckets.is_empty() {
+            self.a = self.cur.map_or(0.0, |c| c.1);
+            self.b = 0.0;
+            return;
+        }
+        let n = self.buckets.len() as f64;
+        let mx = self.buckets.iter().map(|p| p.0).sum::<f64>() / n;
+        let my = self.buckets.iter().map(|p| p.1).sum::<f64>() / n;
+        let sxx: f64 = self.buckets.iter().map(|p| (p.0 - mx) * (p.0 - mx)).sum();
+        let sxy: f64 = self.buckets.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+        self.b = if sxx > 0.0 { sxy / sxx } else { 0.0 };
+        self.a = my - self.b * mx;
+    }
+
+    /// Host time of node time `t`, ns (i128: node clocks may be anywhere).
+    fn host(&self, t: u64) -> i128 {
+        let x = (t as i128 - self.t_ref as i128) as f64;
+        t as i128 + self.d_ref + (self.a + self.b * x).round() as i128
+    }
+}
+
+#[derive(Debug)]
+struct Node {
+    id: u8,
+    col: usize,
+    n_ch: usize,
+    scale: f64,
+    format: SampleFormat,
+    full_mask: u32,
+    clock: Option<Clock>,
+    last_seq: Option<u16>,
+    boot: Option<u32>,
+    /// Sample index -> (row values, mask of channels present).
+    rows: BTreeMap<i64, ([f32; 16], u32)>,
+    /// Block index -> rows of it that are complete.
+    complete: BTreeMap<i64, usize>,
+}
+
+/// Pure assembler: time comes only from the frames' receive times and `tick`.
+pub struct Assembler {
+    layout: CanLayout,
+    channels: Arc<[String]>,
+    nodes: Vec<Node>,
+    unknown: HashSet<u8>,
+    t0: Option<i128>,
+    next_block: i64,
+    first_block: Option<i64>,
+    now: u64,
+}
+
+impl Assembler {
+    /// `layout` must have passed [`CanLayout::validate`].
+    pub fn new(layout: &CanLayout) -> Assembler {
+        let mut col = 0;
+        let nodes = layout
+            .nodes
+            .iter()
+            .map(|n| {
+                let node = Node {
+                    id: n.node,
+                    col,
+                    n_ch: n.channels.len(),
+                    scale: n.scale,
+                    format: n.format,
+                    full_mask: (1u32 << n.channels.len()) - 1,
+                    clock: None,
+                    last_seq: None,
+                    boot: None,
+                    rows: BTreeMap::new(),
+                    complete: BTreeMap::new(),
+                };
+                col += n.channels.len();
+                node
+            })
+            .collect();
+        Assembler {
+            layout: layout.clone(),
+            channels: layout.channels(),
+            nodes,
+            unknown: HashSet::new(),
+            t0: None,
+            next_block: 0,
+            first_block: None,
+            now: 0,
+        }
+    }
+
+    fn period_ns(&self) -> f64 {
+        1e9 / self.layout.sample_rate_hz
+    }
+
+    fn block_start_ns(&self, b: i64) -> i128 {
+        let t0 = self.t0.unwrap_or(0);
+        t0 + (b as f64 * self.layout.block_samples as f64 * self.period_ns()).round() as i128
+    }
+
+    /// Feeds one frame received at host time `rx_ns`.
+    pub fn push(&mut self, rx_ns: u64, f: &CanFrame, out: &mut Vec<Output>) {
+        self.now = self.now.max(rx_ns);
+        match frame::decode(f) {
+            Err(error) => out.push(Output::Fault(Fault::Malformed { rx_ns, error })),
+            Ok(Message::Sync(_)) => {}
+            Ok(Message::Announce(a)) => self.announce(&a, out),
+            Ok(Message::Data(d)) => self.data(rx_ns, &d, out),
+        }
+        self.advance(out);
+    }
+
+    /// Lets host time pass without frames (a silent bus still gives up blocks).
+    pub fn tick(&mut self, now_ns: u64, out: &mut Vec<Output>) {
+        self.now = self.now.max(now_ns);
+        self.advance(out);
+    }
+
+    fn node_index(&mut self, id: u8, out: &mut Vec<Output>) -> Option<usize> {
+        let i = self.nodes.iter().position(|n| n.id == id);
+        if i.is_none() && self.unknown.insert(id) {
+            out.push(Output::Fault(Fault::UnknownNode { node: id }));
+        }
+        i
+    }
+
+    fn announce(&mut self, a: &AnnounceFrame, out: &mut Vec<Output>) {
+        let Some(i) = self.node_index(a.node, out) else {
+            return;
+        };
+        let rate = self.layout.sample_rate_hz;
+        let n = &mut self.nodes[i];
+        let scale_ok = ((a.scale as f64 - n.scale) / n.scale).abs() < 1e-6;
+        if a.format != n.format
+            || a.channels as usize != n.n_ch
+            || a.sample_rate_hz as f64 != rate
+            || !scale_ok
+        {
+            out.push(Output::Fault(Fault::AnnounceMismatch { node: a.node }));
+        }
+        if n.boot.is_some_and(|b| b != a.boot_count) {
+            n.clock = None;
+            n.last_seq = None;
+            out.push(Output::Fault(Fault::ClockJump { node: a.node }));
+        }
+        n.boot = Some(a.boot_count);
+    }
+
+    fn data(&mut self, rx_ns: u64, d: &DataFrame, out: &mut Vec<Output>) {
+        let Some(i) = self.node_index(d.node, out) else {
+            return;
+        };
+        let timing = self.layout.timing.clone();
+        let period = self.period_ns();
+        let n = &mut self.nodes[i];
+        if d.format != n.format {
+            out.push(Output::Fault(Fault::FormatMismatch {
+                node: d.node,
+                got: d.format,
+            }));
+            return;
+        }
+        if d.channel_offset as usize + d.channel_count as usize > n.n_ch {
+            out.push(Output::Fault(Fault::ChannelsOutOfLayout {
+                node: d.node,
+                offset: d.channel_offset,
+                count: d.channel_count,
+            }));
+            return;
+        }
+        // The frame cannot leave before its last row is sampled: what is left
+        // of rx - node_time is transport latency plus the clock offset.
+        let dt = rx_ns as i128 - d.node_time_ns as i128 - (d.rows as f64 * period).round() as i128;
+        let jumped = n.clock.as_ref().is_some_and(|c| {
+            (rx_ns as i128 - c.host(d.node_time_ns) - (d.rows as f64 * period) as i128).abs()
+                > timing.restart_us as i128 * 1000
+        });
+        if jumped {
+            n.clock = None;
+            n.last_seq = None;
+            out.push(Output::Fault(Fault::ClockJump { node: d.node }));
+        }
+        if let Some(last) = n.last_seq {
+            let step = d.seq.wrapping_sub(last);
+            if (1..0x8000).contains(&step) {
+                if step > 1 {
+                    out.push(Output::Fault(Fault::FramesLost {
+                        node: d.node,
+                        count: step - 1,
+                    }));
+                }
+                n.last_seq = Some(d.seq);
+            }
+        } else {
+            n.last_seq = Some(d.seq);
+        }
+        let clock = n
+            .clock
+            .get_or_insert_with(|| Clock::new(d.node_time_ns, dt));
+        clock.add(d.node_time_ns, dt, timing.bucket_frames, timing.buckets);
+        if clock.seen < timing.lock_frames {
+            return;
+        }
+        let aligned = clock.host(d.node_time_ns) - timing.latency_us as i128 * 1000;
+        let t0 = *self.t0.get_or_insert(aligned);
+        let x = (aligned - t0) as f64 / period;
+        let idx = x.round();
+        let off_ns = ((x - idx) * period).round() as i64;
+        if off_ns.unsigned_abs() > timing.grid_tolerance_us * 1000 {
+            out.push(Output::Fault(Fault::OffGrid {
+                node: d.node,
+                off_ns,
+            }));
+            return;
+        }
+        let first = idx as i64;
+        let bs = self.layout.block_samples as i64;
+        if first < self.next_block * bs {
+            out.push(Output::Fault(Fault::Late { node: d.node }));
+            return;
+        }
+        let c = d.channel_count as usize;
+        for k in 0..d.rows as usize {
+            let s = first + k as i64;
+            let entry = n.rows.entry(s).or_insert(([0.0; 16], 0));
+            let before = entry.1 == n.full_mask;
+            for j in 0..c {
+                let ch = d.channel_offset as usize + j;
+                if entry.1 & (1 << ch) == 0 {
+                    entry.0[ch] = (d.samples[k * c + j] as f64 * n.scale) as f32;
+                    entry.1 |= 1 << ch;
+                }
+            }
+            if !before && entry.1 == n.full_mask {
+                *n.complete.entry(s.div_euclid(bs)).or_insert(0) += 1;
+            }
+        }
+    }
+
+    fn advance(&mut self, out: &mut Vec<Output>) {
+        if self.t0.is_none() {
+            return;
+        }
+        let bs = self.layout.block_samples;
+        loop {
+            let b = self.next_block;
+            let ready = self
+                .nodes
+                .iter()
+                .all(|n| n.complete.get(&b).copied().unwrap_or(0) == bs);
+            let end = self.block_start_ns(b + 1);
+            let expired = self.now as i128 > end + self.layout.timing.window_us as i128 * 1000;
+            if !ready && !expired {
+                return;
+            }
+            let start = self.block_start_ns(b).max(0) as u64;
+            if ready {
+                let mut data = vec![0f32; bs * self.channels.len()];
+                for n in &self.nodes {
+                    for (k, (_, (row, _))) in
+                        n.rows.range(b * bs as i64..(b + 1) * bs as i64).enumerate()
+                    {
+                        let at = k * self.channels.len() + n.col;
+                        data[at..at + n.n_ch].copy_from_slice(&row[..n.n_ch]);
+                    }
+                }
+                let first = *self.first_block.get_or_insert(b);
+                out.push(Output::Block(AccelBlock {
+                    first_sample_ns: start,
+                    seq: (b - first) as u64,
+                    sample_rate_hz: self.layout.sample_rate_hz,
+                    channels: self.channels.clone(),
+                    data,
+                }));
+            } else if self.first_block.is_some() {
+                let missing = self
+                    .nodes
+                    .iter()
+                    .filter(|n| n.complete.get(&b).copied().unwrap_or(0) != bs)
+                    .map(|n| n.id)
+                    .collect();
+                out.push(Output::Fault(Fault::BlockDropped {
+                    first_sample_ns: start,
+                    missing,
+                }));
+            }
+            let keep_from = (b + 1) * bs as i64;
+            for n in &mut self.nodes {
+                n.rows = n.rows.split_off(&keep_from);
+                n.complete.remove(&b);
+            }
+            self.next_block = b + 1;
+        }
+    }
+}
+
+/// A node's clock in a synthetic log: `node = host + offset + drift * (host - start)`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NodeClock {
+    pub offset_ns: i64,
+    pub drift_ppm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EncodeError {
+    #[error("channel {0:?} of the CAN layout is not in the blocks")]
+    MissingChannel(String),
+    #[error("block at {rate} Hz, the CAN layout says {layout} Hz")]
+    RateMismatch { rate: f64, layout: f64 },
+    #[error("channel {channel}: {value} m/s^2 exceeds the {format:?} range at this scale")]
+    OutOfRange {
+        channel: String,
+        value: f32,
+        format: SampleFormat,
+    },
+    #[error(transparent)]
+    Frame(#[from] FrameError),
+}
+
+struct Pending {
+    first_ns: u64,
+    samples: Vec<i32>,
+    rows: u8,
+}
+
+/// Turns a stream of blocks into the frames the nodes would send, with receive
+/// times `transport_ns` after each frame's last row.
+pub struct FrameEncoder {
+    layout: CanLayout,
+    clocks: Vec<NodeClock>,
+    seq: Vec<u16>,
+    pending: Vec<Option<Pending>>,
+    cols: Option<(Arc<[String]>, Vec<usize>)>,
+    start_ns: Option<u64>,
+    next_ns: Option<(u64, u64)>,
+    pub transport_ns: u64,
+}
+
+impl FrameEncoder {
+    pub fn new(layout: &CanLayout) -> FrameEncoder {
+        let n = layout.nodes.len();
+        FrameEncoder {
+            layout: layout.clone(),
+            clocks: vec![NodeClock::default(); n],
+            seq: vec![0; n],
+            pending: (0..n).map(|_| None).collect(),
+            cols: None,
+            start_ns: None,
+            next_ns: None,
+            transport_ns: 150_000,
+        }
+    }
+
+    /// Sets the clock of node `node` (by its CAN id).
+    pub fn with_clock(mut self, node: u8, clock: NodeClock) -> Self {
+        if let Some(i) = self.layout.nodes.iter().position(|n| n.node == node) {
+            self.clocks[i] = clock;
+        }
+        self
+    }
+
+    fn columns(&mut self, b: &AccelBlock) -> Result<Vec<usize>, EncodeError> {
+        if let Some((ch, cols)) = &self.cols {
+            if Arc::ptr_eq(ch, &b.channels) || **ch == *b.channels {
+                return Ok(cols.clone());
+            }
+        }
+        let cols = self
+            .layout
+            .channels()
+            .iter()
+            .map(|c| {
+                b.channels
+                    .iter()
+                    .position(|x| x == c)
+                    .ok_or_else(|| EncodeError::MissingChannel(c.clone()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        self.cols = Some((b.channels.clone(), cols.clone()));
+        Ok(cols)
+    }
+
+    pub fn push_block(
+        &mut self,
+        b: &AccelBlock,
+        out: &mut Vec<TimedFrame>,
+    ) -> Result<(), EncodeError> {
+        if b.sample_rate_hz != self.layout.sample_rate_hz {
+            return Err(EncodeError::RateMismatch {
+                rate: b.sample_rate_hz,
+                layout: self.layout.sample_rate_hz,
+            });
+        }
+        let cols = self.columns(b)?;
+        // A frame never straddles a gap in the input: it would splice.
+        if self
+            .next_ns
+            .is_some_and(|(seq, t)| seq != b.seq || t.abs_diff(b.first_sample_ns) > 1000)
+        {
+            self.flush(out)?;
+        }
+        self.start_ns.get_or_insert(b.first_sample_ns);
+        let width = b.n_channels();
+        let mut col = 0;
+        let mut frames = Vec::new();
+        for (i, node) in self.layout.nodes.clone().iter().enumerate() {
+            let (lo, hi) = node.format.range();
+            let full = node.rows();
+            for k in 0..b.n_samples() {
+                let p = self.pending[i].get_or_insert_with(|| Pending {
+                    first_ns: b.sample_time_ns(k),
+                    samples: Vec::new(),
+                    rows: 0,
+                });
+                for j in 0..node.channels.len() {
+                    let v = b.data[k * width + cols[col + j]];
+                    let raw = (v as f64 / node.scale).round();
+                    if !(raw >= lo as f64 && raw <= hi as f64) {
+                        return Err(EncodeError::OutOfRange {
+                            channel: node.channels[j].clone(),
+                            value: v,
+                            format: node.format,
+                        });
+                    }
+                    p.samples.push(raw as i32);
+                }
+                p.rows += 1;
+                if p.rows == full {
+                    frames.push(self.emit(i)?);
+                }
+            }
+            col += node.channels.len();
+        }
+        frames.sort_by_key(|f| f.rx_ns);
+        out.extend(frames);
+        self.next_ns = Some((b.seq + 1, b.end_ns()));
+        Ok(())
+    }
+
+    /// Sends what is left as short frames (end of stream or before a gap).
+    pub fn flush(&mut self, out: &mut Vec<TimedFrame>) -> Result<(), EncodeError> {
+        let mut frames = Vec::new();
+        for i in 0..self.pending.len() {
+            if self.pending[i].is_some() {
+                frames.push(self.emit(i)?);
+            }
+        }
+        frames.sort_by_key(|f| f.rx_ns);
+        out.extend(frames);
+        self.next_ns = None;
+        Ok(())
+    }
+
+    fn emit(&mut self, i: usize) -> Result<TimedFrame, EncodeError> {
+        let p = self.pending[i].take().expect("pending frame");
+        let node = &self.layout.nodes[i];
+        let c = self.clocks[i];
+        let start = self.start_ns.unwrap_or(p.first_ns);
+        let since = p.first_ns as i128 - start as i128;
+        let node_time = p.first_ns as i128
+            + c.offset_ns as i128
+            + (c.drift_ppm * 1e-6 * since as f64).round() as i128;
+        let d = DataFrame {
+            node: node.node,
+            seq: self.seq[i],
+            node_time_ns: node_time.max(0) as u64,
+            format: node.format,
+            channel_offset: 0,
+            channel_count: node.channels.len() as u8,
+            rows: p.rows,
+            samples: p.samples,
+        };
+        self.seq[i] = self.seq[i].wrapping_add(1);
+        let rx = p.first_ns
+            + (p.rows as f64 * 1e9 / self.layout.sample_rate_hz).round() as u64
+            + self.transport_ns;
+        Ok(TimedFrame {
+            rx_ns: rx,
+            frame: d.encode()?,
+        })
+    }
+}
+
+/// All frames of a block stream (short frames at gaps and at the end).
+pub fn blocks_to_frames<'a>(
+    blocks: impl IntoIterator<Item = &'a AccelBlock>,
+    layout: &CanLayout,
+) -> Result<Vec<TimedFrame>, EncodeError> {
+    let mut enc = FrameEncoder::new(layout);
+    let mut out = Vec::new();
+    for b in blocks {
+        enc.push_block(b, &mut out)?;
+    }
+    enc.flush(&mut out)?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    const T_START: u64 = 1_700_000_000_000_000_000;
+    const SCALE: f64 = 1.0 / 1024.0 / 1024.0; // exact in binary: raw*scale is exact in f32
+
+    /// `n` contiguous reference-layout blocks whose samples are integer
+    /// multiples of the scale (so quantisation is exact).
+    fn blocks(n: usize, seed: u64) -> Vec<AccelBlock> {
+        let l = CanLayout::reference(SCALE);
+        let ch = l.channels();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|b| AccelBlock {
+                first_sample_ns: T_START + (b as f64 * 256.0 * 1e9 / 5120.0) as u64,
+                seq: b as u64,
+                sample_rate_hz: 5120.0,
+                channels: ch.clone(),
+                data: (0..256 * 18)
+                    .map(|_| (rng.random_range(-4_000_000i32..4_000_000) as f64 * SCALE) as f32)
+                    .collect(),
+            })
+            .collect()
+    }
+
+    /// Receive times jittered by 0..300 us of extra latency, then sorted: the
+    /// bus delivers in rx order.
+    fn jitter(frames: &mut [TimedFrame], seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        for f in frames.iter_mut() {
+            f.rx_ns += rng.random_range(0..300_000);
+        }
+        frames.sort_by_key(|f| f.rx_ns);
+    }
+
+    fn layout() -> CanLayout {
+        let mut l = CanLayout::reference(SCALE);
+        l.timing.latency_us = 150; // the encoder's transport latency
+        l
+    }
+
+    fn run(l: &CanLayout, frames: &[TimedFrame]) -> (Vec<AccelBlock>, Vec<Fault>) {
+        let mut a = Assembler::new(l);
+        let mut out = Vec::new();
+        for f in frames {
+            a.push(f.rx_ns, &f.frame, &mut out);
+        }
+        let (mut bl, mut fa) = (Vec::new(), Vec::new());
+        for o in out {
+            match o {
+                Output::Block(b) => bl.push(b),
+                Output::Fault(f) => fa.push(f),
+            }
+        }
+        (bl, fa)
+    }
+
+    /// Every output row equals the input row at the same time, exactly.
+    fn check_rows_exact(inp: &[AccelBlock], outp: &[AccelBlock]) {
+        let all: Vec<f32> = inp.iter().flat_map(|b| b.data.iter().copied()).collect();
+        for b in outp {
+            let g = (b.first_sample_ns as f64 - T_START as f64) * 5120.0 / 1e9;
+            let gi = g.round();
+            // Aligned to a few us of a 195 us sample period.
+            assert!(
+                (g - gi).abs() < 0.05,
+                "block at {g} samples is off the input grid"
+            );
+            let s = gi as usize * 18;
+            assert_eq!(b.data[..], all[s..s + b.data.len()], "block seq {}", b.seq);
+        }
+    }
+
+    #[test]
+    fn in_order_frames_give_contiguous_exact_blocks() {
+        let inp = blocks(12, 1);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 2);
+        let (out, faults) = run(&layout(), &frames);
+        assert!(faults.is_empty(), "{faults:?}");
+        // 12 blocks in, minus 128 frames of lock-in (640 samples = 2.5 blocks)
+        // and the trailing partial one.
+        assert!(out.len() >= 8, "{} blocks", out.len());
+        for (i, b) in out.iter().enumerate() {
+            assert_eq!(b.seq, i as u64);
+            assert_eq!(b.n_samples(), 256);
+            assert_eq!(&*b.channels, &*layout().channels());
+        }
+        check_rows_exact(&inp, &out);
+    }
+
+    #[test]
+    fn quantisation_error_is_at_most_half_a_step() {
+        let mut inp = blocks(6, 3);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for b in &mut inp {
+            for v in &mut b.data {
+                *v += (rng.random_range(-0.5..0.5) * SCALE) as f32;
+            }
+        }
+        let frames = blocks_to_frames(&inp, &layout()).unwrap();
+        let (out, _) = run(&layout(), &frames);
+        assert!(!out.is_empty());
+        let all: Vec<f32> = inp.iter().flat_map(|b| b.data.iter().copied()).collect();
+        let mut worst = 0f64;
+        for b in &out {
+            let s = ((b.first_sample_ns - T_START) as f64 * 5120.0 / 1e9).round() as usize * 18;
+            for (x, y) in b.data.iter().zip(&all[s..]) {
+                worst = worst.max((*x as f64 - *y as f64).abs());
+            }
+        }
+        assert!(
+            worst <= SCALE * 0.5 * (1.0 + 1e-3),
+            "worst {worst}, scale {SCALE}"
+        );
+        assert!(worst > SCALE * 0.3, "the perturbation should show: {worst}");
+    }
+
+    #[test]
+    fn lost_frame_gives_a_seq_jump_and_no_splice() {
+        let inp = blocks(12, 5);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        // Drop node 3's frame carrying samples 2000..2005 (block 7 of the input).
+        let lost = frames
+            .iter()
+            .position(|f| f.frame.id == 0x083 && f.rx_ns > T_START + 2000 * 195_312)
+            .unwrap();
+        let lost_t = frames[lost].rx_ns;
+        frames.remove(lost);
+        jitter(&mut frames, 6);
+        let (out, faults) = run(&layout(), &frames);
+        assert!(
+            faults.contains(&Fault::FramesLost { node: 3, count: 1 }),
+            "{faults:?}"
+        );
+        assert!(faults
+            .iter()
+            .any(|f| matches!(f, Fault::BlockDropped { missing, .. } if missing == &vec![3])));
+        let jumps: Vec<_> = out
+            .windows(2)
+            .filter(|w| w[1].seq != w[0].seq + 1)
+            .collect();
+        assert_eq!(jumps.len(), 1);
+        let (before, after) = (&jumps[0][0], &jumps[0][1]);
+        assert_eq!(after.seq - before.seq, 2, "one block lost");
+        assert!(before.end_ns() < lost_t && after.first_sample_ns > lost_t - 2_000_000);
+        // Time jumps with seq: the block after the gap is where it belongs.
+        assert_eq!(
+            after.first_sample_ns,
+            before.first_sample_ns + 2 * 50_000_000
+        );
+        check_rows_exact(&inp, &out);
+    }
+
+    #[test]
+    fn reordering_within_the_window_changes_nothing_late_frames_drop_a_block() {
+        let inp = blocks(12, 7);
+        let frames = blocks_to_frames(&inp, &layout()).unwrap();
+        let (ref_out, _) = run(&layout(), &frames);
+        let mut swapped = frames.clone();
+        for i in (900..frames.len() - 6).step_by(37) {
+            // Deliver a later frame first, within a few ms.
+            swapped.swap(i, i + 5);
+        }
+        let (out, faults) = run(&layout(), &swapped);
+        assert_eq!(out, ref_out);
+        assert!(faults
+            .iter()
+            .all(|f| !matches!(f, Fault::BlockDropped { .. } | Fault::Late { .. })));
+        // One frame 200 ms late (window 100 ms): its block is given up.
+        let mut late = frames.clone();
+        let f = late.remove(frames.len() / 2);
+        let at = late
+            .iter()
+            .position(|g| g.rx_ns > f.rx_ns + 200_000_000)
+            .unwrap();
+        late.insert(at, f);
+        let (out, faults) = run(&layout(), &late);
+        assert!(faults.iter().any(|f| matches!(f, Fault::Late { .. })));
+        assert!(faults
+            .iter()
+            .any(|f| matches!(f, Fault::BlockDropped { .. })));
+        assert_eq!(out.len(), ref_out.len() - 1);
+        check_rows_exact(&inp, &out);
+    }
+
+    #[test]
+    fn node_clock_offset_and_drift_are_aligned() {
+        let inp = blocks(84, 9); // 4.2 s: 50 ppm is 210 us, beyond the 50 us grid tolerance
+        let enc = FrameEncoder::new(&layout()).with_clock(
+            2,
+            NodeClock {
+                offset_ns: 3_000_000,
+                drift_ppm: 50.0,
+            },
+        );
+        let mut enc = enc.with_clock(
+            5,
+            NodeClock {
+                offset_ns: -1_700_000_000_000_000_000,
+                drift_ppm: -80.0,
+            },
+        );
+        let mut frames = Vec::new();
+        for b in &inp {
+            enc.push_block(b, &mut frames).unwrap();
+        }
+        jitter(&mut frames, 10);
+        let (out, faults) = run(&layout(), &frames);
+        assert!(faults.is_empty(), "{:?}", &faults[..faults.len().min(5)]);
+        assert!(out.len() >= 80);
+        assert!(out.windows(2).all(|w| w[1].seq == w[0].seq + 1));
+        check_rows_exact(&inp, &out);
+        // Without the drift estimate (one never-ending bucket: offset only, a
+        // running minimum) the slow node 5 drifts off the grid.
+        let mut stiff = layout();
+        stiff.timing.bucket_frames = u32::MAX;
+        let (_, faults) = run(&stiff, &frames);
+        assert!(faults
+            .iter()
+            .any(|f| matches!(f, Fault::OffGrid { node: 5, .. })));
+    }
+
+    #[test]
+    fn node_restart_is_a_gap_then_data_again() {
+        let inp = blocks(20, 11);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        // Node 4 reboots at ~0.5 s: its clock restarts at 0 and seq at 0.
+        let t_boot = T_START + 500_000_000;
+        for (seq, f) in frames
+            .iter_mut()
+            .filter(|f| f.frame.id == 0x084 && f.rx_ns > t_boot)
+            .enumerate()
+        {
+            let Message::Data(mut d) = frame::decode(&f.frame).unwrap() else {
+                unreachable!()
+            };
+            d.node_time_ns -= t_boot - 10_000_000;
+            d.seq = seq as u16;
+            f.frame = d.encode().unwrap();
+        }
+        let (out, faults) = run(&layout(), &frames);
+        assert!(faults.contains(&Fault::ClockJump { node: 4 }));
+        let jumps = out.windows(2).filter(|w| w[1].seq != w[0].seq + 1).count();
+        assert_eq!(jumps, 1);
+        assert!(out.last().unwrap().first_sample_ns > t_boot + 200_000_000);
+        check_rows_exact(&inp, &out);
+    }
+
+    #[test]
+    fn bad_frames_are_faults_not_panics() {
+        let l = layout();
+        let mut a = Assembler::new(&l);
+        let mut out = Vec::new();
+        a.push(
+            1,
+            &CanFrame::fd(0x083, false, true, false, &[0; 12]).unwrap(),
+            &mut out,
+        );
+        a.push(
+            2,
+            &CanFrame::fd(0x099, false, true, false, &[0; 64]).unwrap(),
+            &mut out,
+        );
+        a.push(
+            3,
+            &CanFrame::fd(0x099, false, true, false, &[0; 64]).unwrap(),
+            &mut out,
+        );
+        assert!(matches!(
+            out[0],
+            Output::Fault(Fault::Malformed { rx_ns: 1, .. })
+        ));
+        // Node 0x19 is not in the layout; reported once. (All-zero bytes fail
+        // version first, so build a valid frame.)
+        let d = DataFrame {
+            node: 0x19,
+            seq: 0,
+            node_time_ns: 0,
+            format: SampleFormat::I24,
+            channel_offset: 0,
+            channel_count: 3,
+            rows: 5,
+            samples: vec![0; 15],
+        }
+        .encode()
+        .unwrap();
+        out.clear();
+        a.push(4, &d, &mut out);
+        a.push(5, &d, &mut out);
+        assert_eq!(out, vec![Output::Fault(Fault::UnknownNode { node: 0x19 })]);
+    }
+
+    /// Writes a candump log of synthetic frames to `$SPANWATCH_CANDUMP_OUT`
+    /// and a JSON sidecar (`<path>.json`) of every frame for
+    /// tests/interop/check_candump.py.
+    #[test]
+    #[ignore]
+    fn interop_candump_log() {
+        use super::super::candump::{write_log, LogLine};
+        let path = std::env::var("SPANWATCH_CANDUMP_OUT").expect("set SPANWATCH_CANDUMP_OUT");
+        let mut frames = blocks_to_frames(&blocks(3, 12), &layout()).unwrap();
+        // Round rx to the microseconds a log keeps; add the other frame kinds.
+        let mut extra = vec![
+            TimedFrame {
+                rx_ns: T_START,
+                frame: frame::SyncFrame {
+                    host_time_ns: T_START,
+                }
+                .encode(),
+            },
+            TimedFrame {
+                rx_ns: T_START + 1_000,
+                frame: AnnounceFrame {
+                    node: 1,
+                    format: SampleFormat::I24,
+                    channels: 3,
+                    rows: 5,
+                    sample_rate_hz: 5120,
+                    scale: SCALE as f32,
+                    boot_count: 1,
+                }
+                .encode()
+                .unwrap(),
+            },
+            TimedFrame {
+                rx_ns: T_START + 2_000,
+                frame: CanFrame::classic(0x1ABC_DEF0, true, &[1, 2, 3]).unwrap(),
+            },
+            TimedFrame {
+                rx_ns: T_START + 3_000,
+                frame: CanFrame::fd(0x0123_4567, true, false, true, &[0xFF; 12]).unwrap(),
+            },
+        ];
+        extra.append(&mut frames);
+        let lines: Vec<LogLine> = extra
+            .iter()
+            .map(|f| LogLine {
+                time_ns: f.rx_ns / 1000 * 1000,
+                iface: "can0".into(),
+                frame: f.frame.clone(),
+            })
+            .collect();
+        let mut file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        write_log(&mut file, &lines).unwrap();
+        drop(file);
+        let side: Vec<serde_json::Value> = lines
+            .iter()
+            .map(|l| {
+                serde_json::json!({
+                    "time_us": l.time_ns / 1000,
+                    "channel": l.iface,
+                    "id": l.frame.id,
+                    "extended": l.frame.extended,
+                    "fd": l.frame.fd,
+                    "brs": l.frame.brs,
+                    "esi": l.frame.esi,
+                    "data": l.frame.data().iter().map(|b| format!("{b:02x}")).collect::<String>(),
+                })
+            })
+            .collect();
+        std::fs::write(
+            format!("{path}.json"),
+            serde_json::to_string(&side).unwrap(),
+        )
+        .unwrap();
+        // The log reads back to the same frames here too.
+        let text = std::fs::read_to_string(&path).unwrap();
+        let back: Vec<LogLine> = super::super::candump::Reader::new(text.as_bytes())
+            .map(|r| r.unwrap())
+            .collect();
+        assert_eq!(back, lines);
+    }
+}

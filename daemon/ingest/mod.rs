@@ -1,0 +1,4 @@
+//! Sources of [`crate::block::AccelBlock`]s: recordings (MCAP, through
+//! [`crate::record`]), CAN FD sensor nodes (live SocketCAN and candump logs).
+
+pub mod can;
