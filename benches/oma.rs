@@ -26,9 +26,9 @@ fn vm_hwm_kib() -> u64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|s| {
-            s.lines().find(|l| l.starts_with("VmHWM:")).and_then(|l| {
-                l.split_whitespace().nth(1).and_then(|v| v.parse().ok())
-            })
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse().ok()))
         })
         .unwrap_or(0)
 }
@@ -37,13 +37,20 @@ fn vm_hwm_kib() -> u64 {
 fn cpu_s() -> f64 {
     std::fs::read_to_string("/proc/thread-self/schedstat")
         .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.split_whitespace()
+                .next()
+                .and_then(|v| v.parse::<f64>().ok())
+        })
         .map_or(f64::NAN, |ns| ns * 1e-9)
 }
 
 fn layout() -> (Vec<String>, Vec<(f64, f64)>) {
     let l = spanwatch::campaign::reference_layout(9.7);
-    (l.iter().map(|s| s.id.clone()).collect(), l.iter().map(|s| (s.x_m, s.y_m)).collect())
+    (
+        l.iter().map(|s| s.id.clone()).collect(),
+        l.iter().map(|s| (s.x_m, s.y_m)).collect(),
+    )
 }
 
 fn print_modes(label: &str, modes: &[Mode], truth: &[SynthMode]) -> bool {
@@ -78,11 +85,25 @@ fn print_modes(label: &str, modes: &[Mode], truth: &[SynthMode]) -> bool {
         }
     }
     for m in modes {
-        if !truth.iter().any(|t| (m.frequency_hz - t.frequency_hz).abs() < 0.05 * t.frequency_hz) {
-            println!("    SPURIOUS {:.4} Hz {:.3} %", m.frequency_hz, 100.0 * m.damping_ratio);
+        if !truth
+            .iter()
+            .any(|t| (m.frequency_hz - t.frequency_hz).abs() < 0.05 * t.frequency_hz)
+        {
+            println!(
+                "    SPURIOUS {:.4} Hz {:.3} %",
+                m.frequency_hz,
+                100.0 * m.damping_ratio
+            );
         }
     }
-    println!("    -> {}", if ok { "PASS (each mode once, 0.5 % / 0.3 pp / MAC 0.95)" } else { "FAIL" });
+    println!(
+        "    -> {}",
+        if ok {
+            "PASS (each mode once, 0.5 % / 0.3 pp / MAC 0.95)"
+        } else {
+            "FAIL"
+        }
+    );
     ok
 }
 
@@ -106,7 +127,15 @@ fn pipeline(data: &[f64], ids: &[String], cfg: &OmaConfig) -> Run {
     let t_sel = t2.elapsed().as_secs_f64();
     let cpu = cpu_s() - c0;
     Run {
-        stages: [t_rec, t.correlations_s, t.factorization_s, t.svd_s, t.poles_s, t_stab, t_sel],
+        stages: [
+            t_rec,
+            t.correlations_s,
+            t.factorization_s,
+            t.svd_s,
+            t.poles_s,
+            t_stab,
+            t_sel,
+        ],
         cpu,
         modes,
     }
@@ -129,7 +158,12 @@ fn main() {
 
     let mut runs: Vec<Run> = (0..5).map(|_| pipeline(&data, &ids, &cfg)).collect();
     let hwm_spanwatch = vm_hwm_kib();
-    runs.sort_by(|a, b| a.stages.iter().sum::<f64>().total_cmp(&b.stages.iter().sum::<f64>()));
+    runs.sort_by(|a, b| {
+        a.stages
+            .iter()
+            .sum::<f64>()
+            .total_cmp(&b.stages.iter().sum::<f64>())
+    });
     let med = &runs[runs.len() / 2];
     let names = [
         "record (interleaved -> columns)",
@@ -142,17 +176,33 @@ fn main() {
     ];
     println!("stage times, median of 5 runs (min):");
     for (k, name) in names.iter().enumerate() {
-        println!("  {name:36} {:8.2} ms ({:.2})", 1e3 * med.stages[k], 1e3 * runs[0].stages[k]);
+        println!(
+            "  {name:36} {:8.2} ms ({:.2})",
+            1e3 * med.stages[k],
+            1e3 * runs[0].stages[k]
+        );
     }
     let total = med.stages.iter().sum::<f64>();
-    println!("  {:36} {:8.2} ms wall, {:.2} ms CPU", "TOTAL SSI + selection", 1e3 * total, 1e3 * med.cpu);
-    println!("peak memory (VmHWM) after the spanwatch runs: {:.1} MiB", hwm_spanwatch as f64 / 1024.0);
+    println!(
+        "  {:36} {:8.2} ms wall, {:.2} ms CPU",
+        "TOTAL SSI + selection",
+        1e3 * total,
+        1e3 * med.cpu
+    );
+    println!(
+        "peak memory (VmHWM) after the spanwatch runs: {:.1} MiB",
+        hwm_spanwatch as f64 / 1024.0
+    );
     let pass_main = print_modes("paper modes, 10 min", &med.modes, &truth);
 
     let other = synthetic::other_modes(&pos, 9.7);
     let d2 = synthetic::ambient(&other, FS, n, 0.08, 2);
     let r2 = pipeline(&d2, &ids, &cfg);
-    print_modes("other modes (3.2/5.9/12.4 Hz), 10 min, same defaults", &r2.modes, &other);
+    print_modes(
+        "other modes (3.2/5.9/12.4 Hz), 10 min, same defaults",
+        &r2.modes,
+        &other,
+    );
 
     let d3 = synthetic::ambient(&truth, FS, 2 * 60 * 80, 0.08, 3);
     let r3 = pipeline(&d3, &ids, &cfg);
@@ -160,12 +210,57 @@ fn main() {
 
     // A gap: two 5-minute segments of independent ambient response.
     let mut rec = Record::new(FS, ids.clone()).expect("record");
-    rec.push_segment_interleaved(&synthetic::ambient(&truth, FS, n / 2, 0.08, 4)).expect("seg");
-    rec.push_segment_interleaved(&synthetic::ambient(&truth, FS, n / 2, 0.08, 5)).expect("seg");
+    rec.push_segment_interleaved(&synthetic::ambient(&truth, FS, n / 2, 0.08, 4))
+        .expect("seg");
+    rec.push_segment_interleaved(&synthetic::ambient(&truth, FS, n / 2, 0.08, 5))
+        .expect("seg");
     let t = Instant::now();
     let r4 = run_oma(&rec, &cfg).expect("oma");
-    println!("  two segments analysed in {:.1} ms", 1e3 * t.elapsed().as_secs_f64());
+    println!(
+        "  two segments analysed in {:.1} ms",
+        1e3 * t.elapsed().as_secs_f64()
+    );
     print_modes("paper modes, 2 x 5 min with a gap", &r4.modes, &truth);
+
+    // Spread over independent records: 8 seeds of the paper case, defaults.
+    let mut err: Vec<[Vec<f64>; 2]> = vec![[Vec::new(), Vec::new()]; truth.len()];
+    let mut exact = 0;
+    let seeds = 8;
+    for seed in 100..100 + seeds {
+        let d = synthetic::ambient(&truth, FS, n, 0.08, seed);
+        let r = pipeline(&d, &ids, &cfg);
+        if r.modes.len() == truth.len() {
+            exact += 1;
+        }
+        for (k, t) in truth.iter().enumerate() {
+            let near: Vec<&Mode> = r
+                .modes
+                .iter()
+                .filter(|m| (m.frequency_hz - t.frequency_hz).abs() < 0.05 * t.frequency_hz)
+                .collect();
+            if near.len() == 1 {
+                err[k][0].push(100.0 * (near[0].frequency_hz - t.frequency_hz) / t.frequency_hz);
+                err[k][1].push(100.0 * (near[0].damping_ratio - t.damping_ratio));
+            }
+        }
+    }
+    println!(
+        "  {seeds} independent 10-min records (seeds 100..{}): exactly 3 modes in {exact}/{seeds}",
+        100 + seeds - 1
+    );
+    for (k, t) in truth.iter().enumerate() {
+        let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt();
+        let max = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        println!(
+            "    {:6.2} Hz: found {}/{seeds}, freq err RMS {:.3} % max {:.3} %, damping err RMS {:.3} pp max {:.3} pp",
+            t.frequency_hz,
+            err[k][0].len(),
+            rms(&err[k][0]),
+            max(&err[k][0]),
+            rms(&err[k][1]),
+            max(&err[k][1])
+        );
+    }
 
     let mut spanwatch_json = serde_json::json!({
         "tool": "spanwatch",
@@ -185,8 +280,14 @@ fn main() {
             1e3 * ratio,
             ratio / total
         );
-        println!("  (baseline stage incl. its checks {:.1} ms)", 1e3 * t0.elapsed().as_secs_f64());
-        println!("peak memory (VmHWM) after the baseline: {:.1} MiB", vm_hwm_kib() as f64 / 1024.0);
+        println!(
+            "  (baseline stage incl. its checks {:.1} ms)",
+            1e3 * t0.elapsed().as_secs_f64()
+        );
+        println!(
+            "peak memory (VmHWM) after the baseline: {:.1} MiB",
+            vm_hwm_kib() as f64 / 1024.0
+        );
         spanwatch_json["baseline_qr_s"] = serde_json::json!(ratio);
     }
 
@@ -208,8 +309,11 @@ fn main() {
                 "frequency_hz": t.frequency_hz, "damping_ratio": t.damping_ratio, "shape": t.shape
             })).collect::<Vec<_>>(),
         });
-        std::fs::write(dir.join("meta.json"), serde_json::to_string_pretty(&meta).expect("json"))
-            .expect("write meta");
+        std::fs::write(
+            dir.join("meta.json"),
+            serde_json::to_string_pretty(&meta).expect("json"),
+        )
+        .expect("write meta");
         std::fs::write(
             dir.join("spanwatch.json"),
             serde_json::to_string_pretty(&spanwatch_json).expect("json"),
@@ -237,9 +341,15 @@ fn baseline_qr(data: &[f64], l: usize, i: usize, ids: &[String], cfg: &OmaConfig
         let (a, c) = (col / l, col % l);
         (data[(k + a) * l + c] - mean[c]) * s
     });
+    let t_build = t0.elapsed().as_secs_f64();
     let qr = ht.qr();
     let r = qr.thin_R();
     let elapsed = t0.elapsed().as_secs_f64();
+    println!(
+        "  baseline: Hankel build {:.1} ms + thin QR {:.1} ms",
+        1e3 * t_build,
+        1e3 * (elapsed - t_build)
+    );
     let r21 = r.transpose().submatrix(i * l, 0, i * l, i * l).to_owned();
     let sv = r21.singular_values().expect("svd");
     let rec = Record::from_interleaved(FS, ids.to_vec(), data).expect("record");
@@ -250,6 +360,9 @@ fn baseline_qr(data: &[f64], l: usize, i: usize, ids: &[String], cfg: &OmaConfig
         .take(cfg.ssi.max_order)
         .map(|(a, b)| ((a - b) / sv[0]).abs())
         .fold(0.0, f64::max);
-    println!("  QR oracle vs Gram/Cholesky: max |sv difference| / sv_1 over the first {} = {worst:.2e}", cfg.ssi.max_order);
+    println!(
+        "  QR oracle vs Gram/Cholesky: max |sv difference| / sv_1 over the first {} = {worst:.2e}",
+        cfg.ssi.max_order
+    );
     elapsed
 }

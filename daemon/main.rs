@@ -2,7 +2,7 @@
 //! library, and turns its error into a message and an exit code.
 
 use clap::{Parser, Subcommand};
-use spanwatch::cli;
+use spanwatch::cli::{self, predict::ModelKind, predict::PredictArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -33,9 +33,44 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Simulate one walker crossing; peak, MTVV and comfort class per sensor.
+    Predict {
+        #[arg(long, value_enum, default_value = "msda")]
+        model: ModelKind,
+        /// Walker's total mass (kg).
+        #[arg(long, default_value_t = 70.8)]
+        mass: f64,
+        #[arg(long, default_value_t = 1.9)]
+        step_hz: f64,
+        /// Walking speed (m/s).
+        #[arg(long, default_value_t = 1.3)]
+        speed: f64,
+        /// Transverse position of the walking line (m, 0 = centre).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        lane: f64,
+        /// Walk from x = L towards x = 0.
+        #[arg(long)]
+        backward: bool,
+        /// Simulate all of bridge.modes instead of the prediction model.
+        #[arg(long)]
+        all_modes: bool,
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Write the time history as CSV to this file.
+        #[arg(long)]
+        history: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
+    // Die quietly on a closed pipe (`spanwatch replay ... | head`) like other
+    // command-line tools, instead of panicking in println!.
+    // SAFETY: called before any thread starts; resets one signal disposition.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let args = Args::parse();
     let result = match args.command {
         Command::CheckConfig { file } => cli::check_config(&file),
@@ -45,6 +80,29 @@ fn main() -> ExitCode {
             json,
             quiet,
         } => cli::replay(&file, &config, json, quiet),
+        Command::Predict {
+            model,
+            mass,
+            step_hz,
+            speed,
+            lane,
+            backward,
+            all_modes,
+            config,
+            json,
+            history,
+        } => cli::predict(&PredictArgs {
+            model,
+            mass_kg: mass,
+            step_hz,
+            speed_mps: speed,
+            lane_y_m: lane,
+            backward,
+            all_modes,
+            config,
+            json,
+            history,
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -169,7 +169,11 @@ def describe(modes, truth):
     for t in truth:
         near = [m for m in modes if abs(m["frequency_hz"] - t["frequency_hz"]) < 0.05 * t["frequency_hz"]]
         exact &= len(near) == 1
-        for m in near:
+        # Nearest first; a selection that returns dozens is summarised.
+        near.sort(key=lambda m: abs(m["frequency_hz"] - t["frequency_hz"]))
+        if len(near) > 3:
+            lines.append(f"      {t['frequency_hz']:6.2f} Hz -> {len(near)} modes within 5 %, the 3 nearest:")
+        for m in near[:3]:
             df = 100 * (m["frequency_hz"] - t["frequency_hz"]) / t["frequency_hz"]
             dz = 100 * (m["damping_ratio"] - t["damping_ratio"])
             mm = mac(t["shape"], m["shape"]) if m.get("shape") else float("nan")
@@ -179,9 +183,12 @@ def describe(modes, truth):
                          f"zeta {100 * m['damping_ratio']:.3f} % ({dz:+.3f} pp), MAC {mm:.4f}")
         if not near:
             lines.append(f"      {t['frequency_hz']:6.2f} Hz -> MISSED")
-    for m in modes:
-        if not any(abs(m["frequency_hz"] - t["frequency_hz"]) < 0.05 * t["frequency_hz"] for t in truth):
-            lines.append(f"      spurious {m['frequency_hz']:.4f} Hz zeta {100 * m['damping_ratio']:.3f} %")
+    spurious = [m for m in modes
+                if not any(abs(m["frequency_hz"] - t["frequency_hz"]) < 0.05 * t["frequency_hz"] for t in truth)]
+    for m in spurious[:5]:
+        lines.append(f"      spurious {m['frequency_hz']:.4f} Hz zeta {100 * m['damping_ratio']:.3f} %")
+    if len(spurious) > 5:
+        lines.append(f"      ... and {len(spurious) - 5} more spurious modes")
     return exact, worst_f, worst_z, min_mac, lines
 
 

@@ -4,13 +4,16 @@
 use crate::config::{Config, ConfigError, EXIT_CONFIG};
 use std::path::{Path, PathBuf};
 
-mod replay;
+pub mod predict;
+pub mod replay;
+pub use predict::predict;
 pub use replay::replay;
 
 /// The configuration used when `--config` is not given.
 pub const DEFAULT_CONFIG: &str = "config/frp-footbridge.toml";
 
 /// sysexits.h codes used by the binary.
+pub const EXIT_USAGE: u8 = 64;
 pub const EXIT_DATAERR: u8 = 65;
 pub const EXIT_NOINPUT: u8 = 66;
 pub const EXIT_SOFTWARE: u8 = 70;
@@ -24,6 +27,9 @@ pub enum CliError {
     /// The input was damaged or faulty; what could be used was used and reported.
     #[error("{path}: {reason}")]
     Data { path: PathBuf, reason: String },
+    /// Arguments that cannot be acted on (out of a model's range, ...).
+    #[error("{0}")]
+    Usage(String),
     #[error("{0}")]
     Other(String),
 }
@@ -34,6 +40,7 @@ impl CliError {
             CliError::Config(_) => EXIT_CONFIG as u8,
             CliError::NoInput { .. } => EXIT_NOINPUT,
             CliError::Data { .. } => EXIT_DATAERR,
+            CliError::Usage(_) => EXIT_USAGE,
             CliError::Other(_) => EXIT_SOFTWARE,
         }
     }

@@ -27,7 +27,11 @@ pub struct FreeDecayConfig {
 
 impl Default for FreeDecayConfig {
     fn default() -> Self {
-        FreeDecayConfig { band_hz: None, start: None, min_peak_fraction: 0.1 }
+        FreeDecayConfig {
+            band_hz: None,
+            start: None,
+            min_peak_fraction: 0.1,
+        }
     }
 }
 
@@ -60,11 +64,19 @@ pub fn free_decay(x: &[f64], fs: f64, cfg: &FreeDecayConfig) -> Result<FreeDecay
     if x.iter().any(|v| !v.is_finite()) {
         return Err(OmaError::NonFinite { channel: 0 });
     }
+    if x.len() < 8 {
+        return Err(OmaError::NotEnoughData {
+            columns: x.len(),
+            needed: 8,
+        });
+    }
     let filtered;
     let y: &[f64] = match cfg.band_hz {
         Some((lo, hi)) => {
             if !(lo > 0.0 && hi > lo && hi < fs / 2.0) {
-                return Err(OmaError::BadConfig(format!("band ({lo}, {hi}) Hz at fs {fs}")));
+                return Err(OmaError::BadConfig(format!(
+                    "band ({lo}, {hi}) Hz at fs {fs}"
+                )));
             }
             filtered = bandpass_zero_phase(x, fs, lo, hi);
             &filtered
@@ -73,8 +85,15 @@ pub fn free_decay(x: &[f64], fs: f64, cfg: &FreeDecayConfig) -> Result<FreeDecay
     };
     let start = match cfg.start {
         Some(s) if s < y.len() => s,
-        Some(s) => return Err(OmaError::BadConfig(format!("start {s} beyond {} samples", y.len()))),
-        None => (0..y.len()).max_by(|&a, &b| y[a].abs().total_cmp(&y[b].abs())).unwrap_or(0),
+        Some(s) => {
+            return Err(OmaError::BadConfig(format!(
+                "start {s} beyond {} samples",
+                y.len()
+            )))
+        }
+        None => (0..y.len())
+            .max_by(|&a, &b| y[a].abs().total_cmp(&y[b].abs()))
+            .unwrap_or(0),
     };
     // Positive peaks: the largest sample of each positive lobe, lobes split
     // with hysteresis so that noise near a crest cannot make extra peaks;
@@ -96,7 +115,11 @@ pub fn free_decay(x: &[f64], fs: f64, cfg: &FreeDecayConfig) -> Result<FreeDecay
             }
             let (a, b, c) = (y[m - 1], y[m], y[m + 1]);
             let den = a - 2.0 * b + c;
-            let dk = if den < 0.0 { (0.5 * (a - c) / den).clamp(-0.5, 0.5) } else { 0.0 };
+            let dk = if den < 0.0 {
+                (0.5 * (a - c) / den).clamp(-0.5, 0.5)
+            } else {
+                0.0
+            };
             let amp = b - 0.25 * (a - c) * dk;
             if let Some(&(_, first)) = peaks.first() {
                 if amp < cfg.min_peak_fraction * first {
@@ -108,7 +131,10 @@ pub fn free_decay(x: &[f64], fs: f64, cfg: &FreeDecayConfig) -> Result<FreeDecay
         }
     }
     if peaks.len() < 4 {
-        return Err(OmaError::NotEnoughData { columns: peaks.len(), needed: 4 });
+        return Err(OmaError::NotEnoughData {
+            columns: peaks.len(),
+            needed: 4,
+        });
     }
     let t: Vec<f64> = peaks.iter().map(|p| p.0 / fs).collect();
     let lnp: Vec<f64> = peaks.iter().map(|p| p.1.ln()).collect();
@@ -145,7 +171,11 @@ fn line_fit(x: &[f64], y: &[f64]) -> (f64, f64, f64) {
     let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
     let syy: f64 = y.iter().map(|b| (b - my).powi(2)).sum();
     let a = sxy / sxx;
-    let r2 = if syy > 0.0 { sxy * sxy / (sxx * syy) } else { 1.0 };
+    let r2 = if syy > 0.0 {
+        sxy * sxy / (sxx * syy)
+    } else {
+        1.0
+    };
     (a, my - a * mx, r2)
 }
 
@@ -182,14 +212,20 @@ fn fit_damped_cosine(y: &[f64], fs: f64, sigma0: f64, wd0: f64) -> (f64, f64, f6
     let mut lambda = 1e-3;
     for _ in 0..100 {
         let (hs, hw) = (1e-4 * w.max(1.0) * 1e-2, 1e-6 * w);
-        let g = [(f(s + hs, w) - f(s - hs, w)) / (2.0 * hs), (f(s, w + hw) - f(s, w - hw)) / (2.0 * hw)];
+        let g = [
+            (f(s + hs, w) - f(s - hs, w)) / (2.0 * hs),
+            (f(s, w + hw) - f(s, w - hw)) / (2.0 * hw),
+        ];
         let hss = (f(s + hs, w) - 2.0 * cur + f(s - hs, w)) / (hs * hs);
         let hww = (f(s, w + hw) - 2.0 * cur + f(s, w - hw)) / (hw * hw);
         let hsw = (f(s + hs, w + hw) - f(s + hs, w - hw) - f(s - hs, w + hw) + f(s - hs, w - hw))
             / (4.0 * hs * hw);
         let mut improved = false;
         for _ in 0..20 {
-            let (a11, a22) = (hss.abs() * (1.0 + lambda) + 1e-30, hww.abs() * (1.0 + lambda) + 1e-30);
+            let (a11, a22) = (
+                hss.abs() * (1.0 + lambda) + 1e-30,
+                hww.abs() * (1.0 + lambda) + 1e-30,
+            );
             let det = a11 * a22 - hsw * hsw;
             if det <= 0.0 {
                 lambda *= 10.0;
@@ -284,7 +320,10 @@ mod tests {
         let a = free_decay_signal(7.66, 0.014, fs, 12000, 0, 0.0, 0);
         let b = free_decay_signal(15.01, 0.01, fs, 12000, 0, 0.002, 9);
         let x: Vec<f64> = a.iter().zip(&b).map(|(u, v)| u + 0.8 * v).collect();
-        let cfg = FreeDecayConfig { band_hz: Some((6.0, 9.5)), ..Default::default() };
+        let cfg = FreeDecayConfig {
+            band_hz: Some((6.0, 9.5)),
+            ..Default::default()
+        };
         let fit = free_decay(&x, fs, &cfg).unwrap();
         assert!((fit.frequency_hz - 7.66).abs() < 0.02, "{fit:?}");
         assert!((fit.damping_ratio - 0.014).abs() < 0.001, "{fit:?}");
@@ -295,9 +334,13 @@ mod tests {
 
     #[test]
     fn bad_input_is_an_error() {
+        assert!(free_decay(&[], 80.0, &FreeDecayConfig::default()).is_err());
         assert!(free_decay(&[0.0; 10], 80.0, &FreeDecayConfig::default()).is_err());
         assert!(free_decay(&[f64::NAN; 10], 80.0, &FreeDecayConfig::default()).is_err());
-        let cfg = FreeDecayConfig { band_hz: Some((5.0, 50.0)), ..Default::default() };
+        let cfg = FreeDecayConfig {
+            band_hz: Some((5.0, 50.0)),
+            ..Default::default()
+        };
         assert!(free_decay(&[1.0; 100], 80.0, &cfg).is_err());
     }
 }

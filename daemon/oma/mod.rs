@@ -20,7 +20,7 @@ mod window;
 mod synthetic;
 
 pub use decay::{free_decay, FreeDecayConfig, FreeDecayFit};
-pub use select::{select_modes, Mode, SelectionConfig, Shape, StabilityCriteria};
+pub use select::{realize, select_modes, Mode, SelectionConfig, Shape, StabilityCriteria};
 pub use ssi::{ssi_data, ssi_data_with_timings, Pole, SsiTimings, StabilizationDiagram};
 pub use tracker::{ModeTracker, Track, TrackPoint, TrackerConfig};
 pub use window::{OmaWindow, PushOutcome, WindowConfig};
@@ -110,7 +110,11 @@ impl Record {
         if channels.is_empty() {
             return Err(OmaError::NoChannels);
         }
-        Ok(Record { sample_rate_hz, channels, segments: Vec::new() })
+        Ok(Record {
+            sample_rate_hz,
+            channels,
+            segments: Vec::new(),
+        })
     }
 
     /// A single gap-free record from row-major interleaved samples
@@ -129,7 +133,10 @@ impl Record {
     pub fn push_segment_interleaved(&mut self, data: &[f64]) -> Result<(), OmaError> {
         let l = self.channels.len();
         if data.len() % l != 0 {
-            return Err(OmaError::RaggedData { len: data.len(), channels: l });
+            return Err(OmaError::RaggedData {
+                len: data.len(),
+                channels: l,
+            });
         }
         let n = data.len() / l;
         let mut col = vec![0.0; data.len()];
@@ -145,7 +152,10 @@ impl Record {
     pub fn push_segment_columns(&mut self, data: Vec<f64>) -> Result<(), OmaError> {
         let l = self.channels.len();
         if data.len() % l != 0 {
-            return Err(OmaError::RaggedData { len: data.len(), channels: l });
+            return Err(OmaError::RaggedData {
+                len: data.len(),
+                channels: l,
+            });
         }
         let n = data.len() / l;
         for c in 0..l {
@@ -170,7 +180,10 @@ impl Record {
     }
     /// Samples per channel, all segments together.
     pub fn n_samples(&self) -> usize {
-        self.segments.iter().map(|s| s.len() / self.channels.len()).sum()
+        self.segments
+            .iter()
+            .map(|s| s.len() / self.channels.len())
+            .sum()
     }
     /// Segment `s`, column-major.
     pub fn segment(&self, s: usize) -> Option<&[f64]> {
@@ -190,7 +203,10 @@ pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaErro
     let mut diagram = ssi_data(record, &config.ssi)?;
     diagram.mark_stability(&config.stability);
     let modes = select_modes(&diagram, &config.stability, &config.selection);
-    Ok(OmaResult { modes, stabilization: diagram })
+    Ok(OmaResult {
+        modes,
+        stabilization: diagram,
+    })
 }
 
 /// Modal assurance criterion of two complex vectors, in [0, 1].
@@ -231,7 +247,10 @@ mod tests {
         let ch = vec!["a".to_string(), "b".to_string()];
         assert_eq!(
             Record::from_interleaved(80.0, ch.clone(), &[1.0, 2.0, 3.0]).unwrap_err(),
-            OmaError::RaggedData { len: 3, channels: 2 }
+            OmaError::RaggedData {
+                len: 3,
+                channels: 2
+            }
         );
         assert_eq!(
             Record::from_interleaved(0.0, ch.clone(), &[]).unwrap_err(),
@@ -257,6 +276,8 @@ mod tests {
     }
 }
 
+/// End-to-end accuracy on SYNTHETIC ambient data (issue 4, item 6): the
+/// generator's modal parameters are the truth.
 #[cfg(test)]
 mod accuracy {
     use super::synthetic::{self, SynthMode};
@@ -264,7 +285,20 @@ mod accuracy {
 
     fn layout() -> (Vec<String>, Vec<(f64, f64)>) {
         let l = crate::campaign::reference_layout(9.7);
-        (l.iter().map(|s| s.id.clone()).collect(), l.iter().map(|s| (s.x_m, s.y_m)).collect())
+        (
+            l.iter().map(|s| s.id.clone()).collect(),
+            l.iter().map(|s| (s.x_m, s.y_m)).collect(),
+        )
+    }
+
+    fn cfg(max_order: usize) -> OmaConfig {
+        OmaConfig {
+            ssi: SsiConfig {
+                max_order,
+                ..Default::default()
+            },
+            ..Default::default()
+        }
     }
 
     fn run(modes: &[SynthMode], minutes: f64, seed: u64, cfg: &OmaConfig) -> OmaResult {
@@ -275,23 +309,158 @@ mod accuracy {
         run_oma(&rec, cfg).unwrap()
     }
 
+    /// Each true mode exactly once, nothing else, within the issue's limits.
+    fn assert_modes(found: &[Mode], truth: &[SynthMode], f_rel: f64, z_abs: f64, mac_min: f64) {
+        assert_eq!(found.len(), truth.len(), "{found:#?}");
+        // Each found mode belongs to the true mode nearest in frequency.
+        let nearest = |m: &Mode| {
+            (0..truth.len())
+                .min_by(|&a, &b| {
+                    let da = (m.frequency_hz - truth[a].frequency_hz).abs();
+                    let db = (m.frequency_hz - truth[b].frequency_hz).abs();
+                    da.total_cmp(&db)
+                })
+                .unwrap()
+        };
+        for (k, t) in truth.iter().enumerate() {
+            let near: Vec<&Mode> = found.iter().filter(|m| nearest(m) == k).collect();
+            assert_eq!(near.len(), 1, "mode {} Hz: {found:#?}", t.frequency_hz);
+            let m = near[0];
+            let df = (m.frequency_hz - t.frequency_hz).abs() / t.frequency_hz;
+            let dz = (m.damping_ratio - t.damping_ratio).abs();
+            let mac = mac_real(&t.shape, &m.shape.values());
+            assert!(
+                df <= f_rel,
+                "{} Hz: frequency {} ({df})",
+                t.frequency_hz,
+                m.frequency_hz
+            );
+            assert!(
+                dz <= z_abs,
+                "{} Hz: damping {} vs {}",
+                t.frequency_hz,
+                m.damping_ratio,
+                t.damping_ratio
+            );
+            assert!(mac >= mac_min, "{} Hz: MAC {mac}", t.frequency_hz);
+            assert!(m.frequency_std_hz > 0.0 && m.damping_std > 0.0);
+        }
+    }
+
     #[test]
-    #[ignore]
-    fn explore() {
+    fn paper_modes_10_minutes() {
         let (_, pos) = layout();
         let truth = synthetic::paper_modes(&pos, 9.7);
-        for (minutes, order) in [(3.0, 80), (3.0, 160), (10.0, 160)] {
-            let cfg = OmaConfig {
-                ssi: SsiConfig { max_order: order, ..Default::default() },
-                ..Default::default()
-            };
-            let t = std::time::Instant::now();
-            let r = run(&truth, minutes, 1, &cfg);
-            println!("{minutes} min order {order}: {:?} stable {}", t.elapsed(), r.stabilization.n_stable());
-            for m in &r.modes {
-                let best = truth.iter().map(|t| mac_real(&t.shape, &m.shape.values())).fold(0.0, f64::max);
-                println!("  f {:.4} z {:.4} sf {:.4} sz {:.5} n {} mac {:.4} mpc {:.3}", m.frequency_hz, m.damping_ratio*100.0, m.frequency_std_hz, m.damping_std*100.0, m.n_poles, best, m.mpc);
-            }
+        let r = run(&truth, 10.0, 1, &cfg(80));
+        assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
+    }
+
+    #[test]
+    fn other_campaign_with_the_same_defaults() {
+        // Nothing about the reference bridge is baked in: other frequencies
+        // and damping, the same settings.
+        let (_, pos) = layout();
+        let truth = synthetic::other_modes(&pos, 9.7);
+        let r = run(&truth, 10.0, 2, &cfg(80));
+        assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
+    }
+
+    #[test]
+    #[ignore = "full paper case, order 160; also in benches/oma.rs"]
+    fn paper_and_other_modes_full_order_160() {
+        let (_, pos) = layout();
+        for (truth, seed) in [
+            (synthetic::paper_modes(&pos, 9.7), 1),
+            (synthetic::other_modes(&pos, 9.7), 2),
+        ] {
+            let r = run(&truth, 10.0, seed, &OmaConfig::default());
+            assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
         }
+    }
+
+    #[test]
+    fn window_with_a_gap_analyses_two_segments() {
+        // Blocks of 0.5 s; 40 s missing after 4 minutes. The window must hold
+        // two segments and the modes come out as from gap-free data.
+        let (ids, pos) = layout();
+        let truth = synthetic::paper_modes(&pos, 9.7);
+        let wcfg = WindowConfig {
+            length_s: 600.0,
+            update_interval_s: 60.0,
+            min_length_s: 120.0,
+        };
+        let mut w = OmaWindow::new(wcfg, 80.0, ids).unwrap();
+        let block = 40 * 18;
+        let mut t_ns = 1_700_000_000_000_000_000u64;
+        for (seg, seed) in [(0, 10u64), (1, 11)] {
+            let d = synthetic::ambient(&truth, 80.0, 4 * 60 * 80, 0.08, seed);
+            for (k, chunk) in d.chunks(block).enumerate() {
+                let out = w.push(t_ns, chunk).unwrap();
+                assert_eq!(
+                    out == PushOutcome::NewSegment,
+                    k == 0,
+                    "segment {seg} block {k}"
+                );
+                t_ns += 500_000_000;
+            }
+            t_ns += 40_000_000_000;
+        }
+        assert_eq!(w.n_segments(), 2);
+        assert!((w.covered_s() - 480.0).abs() < 1e-9);
+        let r = w.update(t_ns, &cfg(80)).unwrap().expect("due");
+        assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
+        assert!(
+            w.update(t_ns + 1, &cfg(80)).unwrap().is_none(),
+            "not due again at once"
+        );
+    }
+
+    #[test]
+    fn reference_channel_subset() {
+        // Six references on the outer lines (they see all three modes).
+        let (_, pos) = layout();
+        let truth = synthetic::paper_modes(&pos, 9.7);
+        let mut c = cfg(80);
+        c.ssi.reference_channels = Some(vec![0, 2, 6, 8, 12, 14]);
+        let r = run(&truth, 10.0, 3, &c);
+        assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
+    }
+
+    #[test]
+    fn close_and_weakly_excited_modes_are_each_found_once() {
+        // 7.66 and 7.95 Hz (4 % apart, orthogonal shapes), the second at a
+        // fifth of the others' amplitude, 10 % measurement noise.
+        let (ids, pos) = layout();
+        let mut truth =
+            synthetic::bridge_modes(&pos, 9.7, [7.66, 7.95, 15.01], [0.014, 0.013, 0.01]);
+        truth[1].amplitude = 0.2;
+        let d = synthetic::ambient(&truth, 80.0, 10 * 60 * 80, 0.10, 5);
+        let rec = Record::from_interleaved(80.0, ids, &d).unwrap();
+        let r = run_oma(&rec, &cfg(80)).unwrap();
+        assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
+    }
+
+    #[test]
+    fn json_has_the_fields_the_cli_promises() {
+        let (_, pos) = layout();
+        let truth = synthetic::other_modes(&pos, 9.7);
+        let r = run(&truth, 3.0, 4, &cfg(40));
+        let v = serde_json::to_value(&r).unwrap();
+        let m = &v["modes"][0];
+        for key in [
+            "frequency_hz",
+            "damping_ratio",
+            "frequency_std_hz",
+            "damping_std",
+        ] {
+            assert!(m[key].is_f64(), "{key}: {m}");
+        }
+        assert!(m["shape"]["A11"].is_f64());
+        assert_eq!(m["shape"].as_object().unwrap().len(), 18);
+        let order_poles = &v["stabilization"]["poles"][5];
+        assert!(order_poles[0]["stable"].is_boolean());
+        assert_eq!(v["stabilization"]["orders"][5], 12);
+        // The stable poles of the diagram contain every selected mode.
+        assert!(r.stabilization.n_stable() >= r.modes.iter().map(|m| m.n_poles).sum::<usize>());
     }
 }

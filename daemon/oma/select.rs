@@ -48,7 +48,10 @@ pub struct SelectionConfig {
 
 impl Default for SelectionConfig {
     fn default() -> Self {
-        SelectionConfig { cutoff: None, min_orders_fraction: 0.3 }
+        SelectionConfig {
+            cutoff: None,
+            min_orders_fraction: 0.3,
+        }
     }
 }
 
@@ -126,19 +129,32 @@ pub fn select_modes(
     crit: &super::StabilityCriteria,
     cfg: &SelectionConfig,
 ) -> Vec<Mode> {
-    let stable: Vec<&Pole> = diagram.poles.iter().flatten().filter(|p| p.stable).collect();
+    let stable: Vec<&Pole> = diagram
+        .poles
+        .iter()
+        .flatten()
+        .filter(|p| p.stable)
+        .collect();
     if stable.is_empty() {
         return Vec::new();
     }
-    let cutoff = cfg.cutoff.unwrap_or(crit.frequency_rel + (1.0 - crit.mac_min));
+    let cutoff = cfg
+        .cutoff
+        .unwrap_or(crit.frequency_rel + (1.0 - crit.mac_min));
     let labels = average_linkage_clusters(&stable, cutoff);
     let n_clusters = labels.iter().copied().max().map_or(0, |m| m + 1);
-    let min_orders = (cfg.min_orders_fraction * diagram.orders.len() as f64).ceil().max(2.0);
+    let min_orders = (cfg.min_orders_fraction * diagram.orders.len() as f64)
+        .ceil()
+        .max(2.0);
 
     let mut modes = Vec::new();
     for cl in 0..n_clusters {
-        let members: Vec<&Pole> =
-            stable.iter().zip(&labels).filter(|(_, &c)| c == cl).map(|(p, _)| *p).collect();
+        let members: Vec<&Pole> = stable
+            .iter()
+            .zip(&labels)
+            .filter(|(_, &c)| c == cl)
+            .map(|(p, _)| *p)
+            .collect();
         let med_f = median(members.iter().map(|p| p.frequency_hz).collect());
         // A physical mode has one pole per order: keep the one nearest the median.
         let mut per_order: Vec<&Pole> = Vec::new();
@@ -161,7 +177,11 @@ pub fn select_modes(
         let z = median(zs.clone());
         let rep = per_order
             .iter()
-            .min_by(|a, b| (a.frequency_hz - f).abs().total_cmp(&(b.frequency_hz - f).abs()))
+            .min_by(|a, b| {
+                (a.frequency_hz - f)
+                    .abs()
+                    .total_cmp(&(b.frequency_hz - f).abs())
+            })
             .expect("non-empty cluster");
         let (real, mpc) = realize(&rep.shape);
         modes.push(Mode {
@@ -188,9 +208,20 @@ pub fn realize(shape: &[c64]) -> (Vec<f64>, f64) {
     let n2: f64 = shape.iter().map(|z| z.norm_sqr()).sum();
     let rot = c64::from_polar(1.0, -0.5 * s2.arg());
     let re: Vec<f64> = shape.iter().map(|z| (z * rot).re).collect();
-    let big = re.iter().copied().fold(0.0f64, |m, v| if v.abs() > m.abs() { v } else { m });
-    let real = if big == 0.0 { re } else { re.iter().map(|v| v / big).collect() };
-    let mpc = if n2 > 0.0 { (s2.norm() / n2).powi(2) } else { 0.0 };
+    let big = re
+        .iter()
+        .copied()
+        .fold(0.0f64, |m, v| if v.abs() > m.abs() { v } else { m });
+    let real = if big == 0.0 {
+        re
+    } else {
+        re.iter().map(|v| v / big).collect()
+    };
+    let mpc = if n2 > 0.0 {
+        (s2.norm() / n2).powi(2)
+    } else {
+        0.0
+    };
     (real, mpc)
 }
 
@@ -225,7 +256,13 @@ fn pole_distance(a: &Pole, b: &Pole) -> f64 {
 /// algorithm and the merges at height <= cutoff are exactly the cut.
 fn average_linkage_clusters(poles: &[&Pole], cutoff: f64) -> Vec<usize> {
     let n = poles.len();
-    let idx = |a: usize, b: usize| if a < b { b * (b - 1) / 2 + a } else { a * (a - 1) / 2 + b };
+    let idx = |a: usize, b: usize| {
+        if a < b {
+            b * (b - 1) / 2 + a
+        } else {
+            a * (a - 1) / 2 + b
+        }
+    };
     let mut d = vec![0.0f64; n * (n.saturating_sub(1)) / 2];
     for b in 1..n {
         for a in 0..b {
@@ -242,7 +279,11 @@ fn average_linkage_clusters(poles: &[&Pole], cutoff: f64) -> Vec<usize> {
             chain.push(active.iter().position(|&a| a).expect("an active cluster"));
         }
         let top = *chain.last().expect("non-empty chain");
-        let prev = if chain.len() >= 2 { Some(chain[chain.len() - 2]) } else { None };
+        let prev = if chain.len() >= 2 {
+            Some(chain[chain.len() - 2])
+        } else {
+            None
+        };
         // Nearest active neighbour of top; ties go to the chain predecessor.
         let mut best = usize::MAX;
         let mut best_d = f64::INFINITY;
@@ -283,13 +324,13 @@ fn average_linkage_clusters(poles: &[&Pole], cutoff: f64) -> Vec<usize> {
     let mut label = vec![usize::MAX; n];
     let mut out = vec![0; n];
     let mut next = 0;
-    for p in 0..n {
+    for (p, o) in out.iter_mut().enumerate() {
         let r = find(&mut parent, p);
         if label[r] == usize::MAX {
             label[r] = next;
             next += 1;
         }
-        out[p] = label[r];
+        *o = label[r];
     }
     out
 }
@@ -370,14 +411,21 @@ mod tests {
                 .map(|c| (0..refs.len()).filter(|&p| labels[p] == c).collect())
                 .collect();
             got.sort();
-            assert_eq!(got, greedy_average_linkage(&refs, cutoff), "cutoff {cutoff}");
+            assert_eq!(
+                got,
+                greedy_average_linkage(&refs, cutoff),
+                "cutoff {cutoff}"
+            );
         }
     }
 
     #[test]
     fn realize_undoes_a_rotation_and_keeps_sign_convention() {
         let rot = c64::from_polar(2.0, 1.1);
-        let z: Vec<c64> = [0.5, -1.0, 0.25].iter().map(|&v| c64::new(v, 0.0) * rot).collect();
+        let z: Vec<c64> = [0.5, -1.0, 0.25]
+            .iter()
+            .map(|&v| c64::new(v, 0.0) * rot)
+            .collect();
         let (r, mpc) = realize(&z);
         for (a, b) in r.iter().zip([-0.5, 1.0, -0.25]) {
             assert!((a - b).abs() < 1e-12, "{r:?}");
@@ -401,11 +449,18 @@ mod tests {
             poles,
             singular_values: vec![],
         };
-        let modes = select_modes(&diagram, &StabilityCriteria::default(), &SelectionConfig::default());
+        let modes = select_modes(
+            &diagram,
+            &StabilityCriteria::default(),
+            &SelectionConfig::default(),
+        );
         assert_eq!(modes.len(), 2);
         assert_eq!(modes[0].frequency_hz, 4.0);
         assert_eq!(modes[1].n_poles, 20);
-        assert_eq!(modes[1].shape.0, vec![("a".into(), 1.0), ("b".into(), -1.0)]);
+        assert_eq!(
+            modes[1].shape.0,
+            vec![("a".into(), 1.0), ("b".into(), -1.0)]
+        );
         let json = serde_json::to_value(&modes[1]).unwrap();
         assert_eq!(json["shape"]["b"], -1.0);
         assert!(json.get("mac_to_previous").is_none());

@@ -95,13 +95,17 @@ pub fn ssi_data_with_timings(
     t.factorization_s = t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
-    let svd = r21.thin_svd().map_err(|e| OmaError::Numerical(format!("SVD: {e:?}")))?;
+    let svd = r21
+        .thin_svd()
+        .map_err(|e| OmaError::Numerical(format!("SVD: {e:?}")))?;
     t.svd_s = t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
     let sv: Vec<f64> = (0..svd.S().dim()).map(|k| svd.S()[k]).collect();
-    let orders: Vec<usize> = (cfg.min_order..=cfg.max_order).step_by(cfg.order_step).collect();
-    let poles = poles_all_orders(svd.U(), &sv, l, i, &orders, record.sample_rate_hz, cfg)?;
+    let orders: Vec<usize> = (cfg.min_order..=cfg.max_order)
+        .step_by(cfg.order_step)
+        .collect();
+    let poles = poles_all_orders(svd.U(), &sv, l, i, &orders, record.sample_rate_hz, cfg);
     t.poles_s = t0.elapsed().as_secs_f64();
 
     Ok((
@@ -122,7 +126,9 @@ fn check_config(cfg: &SsiConfig, l: usize, r: usize) -> Result<(), OmaError> {
         return Err(OmaError::BadConfig("block_rows must be at least 2".into()));
     }
     if cfg.order_step == 0 || cfg.min_order == 0 || cfg.min_order > cfg.max_order {
-        return Err(OmaError::BadConfig("need 0 < min_order <= max_order, order_step > 0".into()));
+        return Err(OmaError::BadConfig(
+            "need 0 < min_order <= max_order, order_step > 0".into(),
+        ));
     }
     // The shift uses (i-1) l rows and the projection has rank <= i r.
     let limit = ((i - 1) * l).min(i * r);
@@ -133,7 +139,9 @@ fn check_config(cfg: &SsiConfig, l: usize, r: usize) -> Result<(), OmaError> {
         )));
     }
     if !(cfg.freq_min_hz >= 0.0 && cfg.freq_max_hz > cfg.freq_min_hz) {
-        return Err(OmaError::BadConfig("need 0 <= freq_min_hz < freq_max_hz".into()));
+        return Err(OmaError::BadConfig(
+            "need 0 <= freq_min_hz < freq_max_hz".into(),
+        ));
     }
     Ok(())
 }
@@ -183,9 +191,7 @@ pub(crate) fn gram_blocks(
             );
             row0.push(c);
         }
-        for b in 0..i {
-            seg_corr[b] = row0[b].clone();
-        }
+        seg_corr[..i].clone_from_slice(&row0[..i]);
         for a in 1..nb {
             seg_corr[a * i] = row0[a].transpose().to_owned();
         }
@@ -234,7 +240,9 @@ pub(crate) fn projection_factor(g11: Mat<f64>, g21: Mat<f64>) -> Result<Mat<f64>
     let n = g11.nrows();
     let mean_diag = (0..n).map(|k| g11[(k, k)]).sum::<f64>() / n as f64;
     if !(mean_diag.is_finite() && mean_diag > 0.0) {
-        return Err(OmaError::Numerical("zero or non-finite signal power".into()));
+        return Err(OmaError::Numerical(
+            "zero or non-finite signal power".into(),
+        ));
     }
     // Noise-free or rank-deficient data make G11 semidefinite: a relative
     // jitter far below any measurement noise restores definiteness.
@@ -263,7 +271,7 @@ fn poles_all_orders(
     orders: &[usize],
     fs: f64,
     cfg: &SsiConfig,
-) -> Result<Vec<Vec<Pole>>, OmaError> {
+) -> Vec<Vec<Pole>> {
     let nmax = *orders.last().unwrap_or(&0);
     let gamma = Mat::<f64>::from_fn(i * l, nmax, |r, c| u[(r, c)] * sv[c].max(0.0).sqrt());
     let up = gamma.subrows(0, (i - 1) * l);
@@ -272,19 +280,33 @@ fn poles_all_orders(
     let q = qr.compute_thin_Q();
     let rr = qr.thin_R();
     let mut m = Mat::<f64>::zeros(nmax, nmax);
-    matmul(m.as_mut(), Accum::Replace, q.transpose(), down, 1.0, Par::Seq);
+    matmul(
+        m.as_mut(),
+        Accum::Replace,
+        q.transpose(),
+        down,
+        1.0,
+        Par::Seq,
+    );
 
     let mut out = Vec::with_capacity(orders.len());
     for &n in orders {
         let mut a = m.submatrix(0, 0, n, n).to_owned();
-        rr.submatrix(0, 0, n, n).solve_upper_triangular_in_place(a.as_mut());
-        if a.col_iter().flat_map(|c| c.iter().copied()).any(|v| !v.is_finite()) {
+        rr.submatrix(0, 0, n, n)
+            .solve_upper_triangular_in_place(a.as_mut());
+        if a.col_iter()
+            .flat_map(|c| c.iter().copied())
+            .any(|v| !v.is_finite())
+        {
             // A rank-deficient Gamma_up at this order: no model, no poles.
             out.push(Vec::new());
             continue;
         }
-        let eig = faer::linalg::solvers::Eigen::new_from_real(a.as_ref())
-            .map_err(|e| OmaError::Numerical(format!("eigen, order {n}: {e:?}")))?;
+        // A non-converged eigensolution loses this order only, not the analysis.
+        let Ok(eig) = faer::linalg::solvers::Eigen::new_from_real(a.as_ref()) else {
+            out.push(Vec::new());
+            continue;
+        };
         let c = gamma.submatrix(0, 0, l, n);
         let mut poles = Vec::new();
         for k in 0..n {
@@ -326,7 +348,7 @@ fn poles_all_orders(
         poles.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
         out.push(poles);
     }
-    Ok(out)
+    out
 }
 
 impl StabilizationDiagram {
@@ -465,8 +487,14 @@ mod tests {
             let x = (-z * wn * t).exp() * (wd * t).cos();
             d.extend_from_slice(&[x, -0.5 * x, 2.0 * x]);
         }
-        let rec = Record::from_interleaved(fs, vec!["a".into(), "b".into(), "c".into()], &d).unwrap();
-        let cfg = SsiConfig { block_rows: 4, min_order: 3, max_order: 3, ..SsiConfig::default() };
+        let rec =
+            Record::from_interleaved(fs, vec!["a".into(), "b".into(), "c".into()], &d).unwrap();
+        let cfg = SsiConfig {
+            block_rows: 4,
+            min_order: 3,
+            max_order: 3,
+            ..SsiConfig::default()
+        };
         let diag = ssi_data(&rec, &cfg).unwrap();
         let p = &diag.poles[0][0];
         assert!((p.frequency_hz - f).abs() < 1e-6 * f, "{}", p.frequency_hz);
@@ -478,11 +506,25 @@ mod tests {
     #[test]
     fn bad_config_and_short_data_are_errors() {
         let rec = random_record(1, 30, 3, 1);
-        let cfg = SsiConfig { max_order: 10, block_rows: 5, ..SsiConfig::default() };
-        assert!(matches!(ssi_data(&rec, &cfg), Err(OmaError::NotEnoughData { .. })));
-        let cfg = SsiConfig { max_order: 100, block_rows: 5, ..SsiConfig::default() };
+        let cfg = SsiConfig {
+            max_order: 10,
+            block_rows: 5,
+            ..SsiConfig::default()
+        };
+        assert!(matches!(
+            ssi_data(&rec, &cfg),
+            Err(OmaError::NotEnoughData { .. })
+        ));
+        let cfg = SsiConfig {
+            max_order: 100,
+            block_rows: 5,
+            ..SsiConfig::default()
+        };
         assert!(matches!(ssi_data(&rec, &cfg), Err(OmaError::BadConfig(_))));
-        let cfg = SsiConfig { reference_channels: Some(vec![5]), ..SsiConfig::default() };
+        let cfg = SsiConfig {
+            reference_channels: Some(vec![5]),
+            ..SsiConfig::default()
+        };
         assert_eq!(ssi_data(&rec, &cfg).unwrap_err(), OmaError::BadReference(5));
     }
 }

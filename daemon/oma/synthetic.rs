@@ -32,11 +32,18 @@ pub fn bridge_modes(
     freqs: [f64; 3],
     zetas: [f64; 3],
 ) -> Vec<SynthMode> {
-    let s1: Vec<f64> = positions.iter().map(|&(x, _)| (PI * x / span_m).sin()).collect();
-    let s2: Vec<f64> =
-        positions.iter().map(|&(x, y)| y / 0.75 * (PI * x / span_m).sin()).collect();
-    let s3: Vec<f64> =
-        positions.iter().map(|&(x, y)| y / 0.75 * (2.0 * PI * x / span_m).sin()).collect();
+    let s1: Vec<f64> = positions
+        .iter()
+        .map(|&(x, _)| (PI * x / span_m).sin())
+        .collect();
+    let s2: Vec<f64> = positions
+        .iter()
+        .map(|&(x, y)| y / 0.75 * (PI * x / span_m).sin())
+        .collect();
+    let s3: Vec<f64> = positions
+        .iter()
+        .map(|&(x, y)| y / 0.75 * (2.0 * PI * x / span_m).sin())
+        .collect();
     [s1, s2, s3]
         .into_iter()
         .enumerate()
@@ -51,7 +58,12 @@ pub fn bridge_modes(
 
 /// The paper's table 1 modes (7.66 / 10.96 / 15.01 Hz, 1.4 / 1.3 / 1.0 %).
 pub fn paper_modes(positions: &[(f64, f64)], span_m: f64) -> Vec<SynthMode> {
-    bridge_modes(positions, span_m, [7.66, 10.96, 15.01], [0.014, 0.013, 0.010])
+    bridge_modes(
+        positions,
+        span_m,
+        [7.66, 10.96, 15.01],
+        [0.014, 0.013, 0.010],
+    )
 }
 
 /// Modes that are not the paper's: 3.2 / 5.9 / 12.4 Hz at 2.5 / 0.8 / 1.8 %.
@@ -62,7 +74,12 @@ pub fn other_modes(positions: &[(f64, f64)], span_m: f64) -> Vec<SynthMode> {
 /// Three modes with shapes along a line of `l` sensors (small oracle cases).
 pub fn reference_modes_on_line(l: usize) -> Vec<SynthMode> {
     let pos: Vec<(f64, f64)> = (0..l)
-        .map(|c| ((c as f64 + 1.0) / (l as f64 + 1.0), if c % 2 == 0 { 0.75 } else { -0.75 }))
+        .map(|c| {
+            (
+                (c as f64 + 1.0) / (l as f64 + 1.0),
+                if c % 2 == 0 { 0.75 } else { -0.75 },
+            )
+        })
         .collect();
     paper_modes(&pos, 1.0)
 }

@@ -20,7 +20,11 @@ pub struct TrackerConfig {
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        TrackerConfig { frequency_rel: 0.05, mac_min: 0.8, max_history: 10_000 }
+        TrackerConfig {
+            frequency_rel: 0.05,
+            mac_min: 0.8,
+            max_history: 10_000,
+        }
     }
 }
 
@@ -69,7 +73,11 @@ fn shape_mac(a: &Shape, b: &Shape) -> f64 {
 
 impl ModeTracker {
     pub fn new(cfg: TrackerConfig) -> ModeTracker {
-        ModeTracker { cfg, tracks: Vec::new(), next_id: 0 }
+        ModeTracker {
+            cfg,
+            tracks: Vec::new(),
+            next_id: 0,
+        }
     }
 
     pub fn tracks(&self) -> &[Track] {
@@ -140,7 +148,13 @@ mod tests {
             frequency_hz: f,
             damping_ratio: 0.01,
             mac_to_previous: None,
-            shape: Shape(shape.iter().enumerate().map(|(c, v)| (format!("c{c}"), *v)).collect()),
+            shape: Shape(
+                shape
+                    .iter()
+                    .enumerate()
+                    .map(|(c, v)| (format!("c{c}"), *v))
+                    .collect(),
+            ),
             frequency_std_hz: 0.0,
             damping_std: 0.0,
             n_poles: 10,
@@ -151,7 +165,10 @@ mod tests {
 
     #[test]
     fn modes_keep_their_tracks_through_drift_and_order_changes() {
-        let mut tr = ModeTracker::new(TrackerConfig { max_history: 3, ..Default::default() });
+        let mut tr = ModeTracker::new(TrackerConfig {
+            max_history: 3,
+            ..Default::default()
+        });
         let bend = [1.0, 1.0, 1.0];
         let tors = [1.0, 0.0, -1.0];
         let mut a = vec![mode(7.66, &bend), mode(10.96, &tors)];
@@ -159,7 +176,11 @@ mod tests {
         assert_eq!((a[0].track_id, a[1].track_id), (Some(0), Some(1)));
         assert_eq!(a[0].mac_to_previous, None);
         // Listed in another order, drifted by 1 %, a new mode appears.
-        let mut b = vec![mode(11.07, &tors), mode(7.58, &bend), mode(15.0, &[1.0, -1.0, 1.0])];
+        let mut b = vec![
+            mode(11.07, &tors),
+            mode(7.58, &bend),
+            mode(15.0, &[1.0, -1.0, 1.0]),
+        ];
         tr.update(60, &mut b);
         assert_eq!(b[0].track_id, Some(1));
         assert_eq!(b[1].track_id, Some(0));

@@ -23,7 +23,11 @@ pub struct WindowConfig {
 
 impl Default for WindowConfig {
     fn default() -> Self {
-        WindowConfig { length_s: 600.0, update_interval_s: 60.0, min_length_s: 120.0 }
+        WindowConfig {
+            length_s: 600.0,
+            update_interval_s: 60.0,
+            min_length_s: 120.0,
+        }
     }
 }
 
@@ -74,7 +78,9 @@ impl OmaWindow {
             return Err(OmaError::NoChannels);
         }
         if !(cfg.length_s > 0.0 && cfg.update_interval_s >= 0.0 && cfg.min_length_s >= 0.0) {
-            return Err(OmaError::BadConfig("window lengths must be positive".into()));
+            return Err(OmaError::BadConfig(
+                "window lengths must be positive".into(),
+            ));
         }
         Ok(OmaWindow {
             cfg,
@@ -102,7 +108,10 @@ impl OmaWindow {
     pub fn push(&mut self, first_sample_ns: u64, data: &[f64]) -> Result<PushOutcome, OmaError> {
         let l = self.channels.len();
         if data.len() % l != 0 {
-            return Err(OmaError::RaggedData { len: data.len(), channels: l });
+            return Err(OmaError::RaggedData {
+                len: data.len(),
+                channels: l,
+            });
         }
         if let Some(k) = data.iter().position(|v| !v.is_finite()) {
             return Err(OmaError::NonFinite { channel: k % l });
@@ -115,7 +124,11 @@ impl OmaWindow {
         let outcome = if contiguous {
             PushOutcome::Appended
         } else {
-            self.segments.push_back(Segment { origin_ns: first_sample_ns, dropped: 0, data: VecDeque::new() });
+            self.segments.push_back(Segment {
+                origin_ns: first_sample_ns,
+                dropped: 0,
+                data: VecDeque::new(),
+            });
             PushOutcome::NewSegment
         };
         if let Some(s) = self.segments.back_mut() {
@@ -129,7 +142,11 @@ impl OmaWindow {
     /// rate must be the window's.
     pub fn push_block(&mut self, block: &AccelBlock) -> Result<PushOutcome, OmaError> {
         if block.channels.len() != self.channels.len()
-            || block.channels.iter().zip(&self.channels).any(|(a, b)| a != b)
+            || block
+                .channels
+                .iter()
+                .zip(&self.channels)
+                .any(|(a, b)| a != b)
         {
             return Err(OmaError::ChannelMismatch {
                 expected: self.channels.len(),
@@ -147,7 +164,9 @@ impl OmaWindow {
     fn trim(&mut self) {
         let dt = self.ns_per_sample();
         let l = self.channels.len();
-        let Some(last) = self.segments.back() else { return };
+        let Some(last) = self.segments.back() else {
+            return;
+        };
         let end = last.start_ns(dt) + self.rows(last) as f64 * dt;
         let cutoff = end - self.cfg.length_s * 1e9;
         while let Some(first) = self.segments.front_mut() {
@@ -229,7 +248,11 @@ mod tests {
     use super::*;
 
     fn window(len: f64) -> OmaWindow {
-        let cfg = WindowConfig { length_s: len, update_interval_s: 1.0, min_length_s: 0.5 };
+        let cfg = WindowConfig {
+            length_s: len,
+            update_interval_s: 1.0,
+            min_length_s: 0.5,
+        };
         OmaWindow::new(cfg, 10.0, vec!["a".into(), "b".into()]).unwrap()
     }
 
@@ -241,9 +264,15 @@ mod tests {
     fn contiguous_blocks_append_and_old_rows_are_trimmed() {
         let mut w = window(2.0);
         assert_eq!(w.push(0, &rows(0, 5)).unwrap(), PushOutcome::NewSegment);
-        assert_eq!(w.push(500_000_000, &rows(5, 5)).unwrap(), PushOutcome::Appended);
+        assert_eq!(
+            w.push(500_000_000, &rows(5, 5)).unwrap(),
+            PushOutcome::Appended
+        );
         assert!(!w.due(0) || w.covered_s() >= 0.5);
-        assert_eq!(w.push(1_000_000_000, &rows(10, 15)).unwrap(), PushOutcome::Appended);
+        assert_eq!(
+            w.push(1_000_000_000, &rows(10, 15)).unwrap(),
+            PushOutcome::Appended
+        );
         // 25 rows at 10 Hz, 2 s kept: rows 5..25.
         assert!((w.covered_s() - 2.0).abs() < 1e-12);
         let r = w.record().unwrap();
@@ -259,9 +288,15 @@ mod tests {
         let mut w = window(100.0);
         w.push(0, &rows(0, 10)).unwrap();
         // Next block expected at 1 s; it comes at 3 s.
-        assert_eq!(w.push(3_000_000_000, &rows(30, 10)).unwrap(), PushOutcome::NewSegment);
+        assert_eq!(
+            w.push(3_000_000_000, &rows(30, 10)).unwrap(),
+            PushOutcome::NewSegment
+        );
         // A small jitter (0.2 sample) is not a gap.
-        assert_eq!(w.push(4_020_000_000, &rows(40, 10)).unwrap(), PushOutcome::Appended);
+        assert_eq!(
+            w.push(4_020_000_000, &rows(40, 10)).unwrap(),
+            PushOutcome::Appended
+        );
         let r = w.record().unwrap();
         assert_eq!(r.n_segments(), 2);
         assert_eq!(r.segment(1).unwrap()[0], 30.0);
@@ -278,7 +313,10 @@ mod tests {
     fn bad_blocks_are_errors() {
         let mut w = window(10.0);
         assert!(w.push(0, &[1.0, 2.0, 3.0]).is_err());
-        assert_eq!(w.push(0, &[1.0, f64::INFINITY]).unwrap_err(), OmaError::NonFinite { channel: 1 });
+        assert_eq!(
+            w.push(0, &[1.0, f64::INFINITY]).unwrap_err(),
+            OmaError::NonFinite { channel: 1 }
+        );
         let b = AccelBlock {
             first_sample_ns: 0,
             seq: 0,
@@ -286,6 +324,9 @@ mod tests {
             channels: vec!["a".to_string()].into(),
             data: vec![1.0],
         };
-        assert!(matches!(w.push_block(&b), Err(OmaError::ChannelMismatch { .. })));
+        assert!(matches!(
+            w.push_block(&b),
+            Err(OmaError::ChannelMismatch { .. })
+        ));
     }
 }

@@ -1,4 +1,1007 @@
-//! `spanwatch synth`: the project's truth simulator. Pure: it builds blocks,
-//! trials and a truth record; the CLI writes them to MCAP and JSON.
+//! `spanwatch synth`: the project's truth simulator.
+//!
+//! A [`Scenario`] (TOML) describes an ambient or a walking campaign and the
+//! hidden effects the embedded single-mode model lacks. [`synthesize`] streams
+//! the campaign to a format v1 MCAP file (crossing by crossing, or block by
+//! block for ambient data, never the whole campaign in memory) and writes the
+//! ground truth as JSON beside it (`FILE.truth.json`), never inside it.
+//! [`ensure_generated`] regenerates a bundled recording from its recipe in
+//! `replay-data/` when it is missing or stale.
+//!
+//! Randomness: one ChaCha8 generator per purpose and index, all from the one
+//! seed (see [`stream`]), so switching a hidden effect on changes only what it
+//! is meant to change: the same subjects, crossings, forces and noise.
+//! The same scenario and seed give a byte-identical file.
 
+pub mod ambient;
 pub mod damage;
+mod emit;
+pub mod scenario;
+mod walking;
+
+pub use scenario::{
+    load_scenario_file, Ambient, Campaign, DirectionPlan, Hsi, ModeChange, ModeSet, Recipe,
+    Scenario, SensorGain, Series, Subject, Variation, Walking, Wander, DEFAULT_START_NS,
+};
+
+use crate::block::AccelBlock;
+use crate::campaign::{CampaignInfo, Trial};
+use crate::model::{Body, ModalModel, ModelError, WalkerModel};
+use crate::record::{RecordError, Writer, WriterOptions};
+use damage::FaultPlan;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::io::{Seek, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Bumped whenever the generator's output for a given recipe changes, so
+/// that `ensure_generated` regenerates recordings made by an older one.
+pub const GENERATOR_VERSION: &str = "spanwatch-synth/1";
+
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    #[error("scenario: {field}: {reason}")]
+    Invalid { field: &'static str, reason: String },
+    #[error("scenario TOML: {0}")]
+    Toml(String),
+    #[error("model: {0}")]
+    Model(#[from] ModelError),
+    #[error("dsp: {0}")]
+    Dsp(#[from] crate::dsp::DspError),
+    #[error("recording: {0}")]
+    Record(#[from] RecordError),
+    #[error("I/O: {0}")]
+    Io(#[from] std::io::Error),
+    #[error("JSON: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Where generated data goes. The MCAP writer is one; a CAN (candump) writer
+/// can be another.
+pub trait Sink {
+    fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError>;
+    fn trial(&mut self, t: &Trial) -> Result<(), SynthError>;
+}
+
+impl<W: Write + Seek> Sink for Writer<W> {
+    fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError> {
+        Ok(self.write_block(b)?)
+    }
+    fn trial(&mut self, t: &Trial) -> Result<(), SynthError> {
+        Ok(self.write_trial(t)?)
+    }
+}
+
+/// Purposes of the random streams.
+pub mod stream {
+    pub const SUBJECTS: u64 = 1;
+    pub const CROSSINGS: u64 = 2;
+    pub const NOISE: u64 = 3;
+    pub const AMBIENT_MODE: u64 = 4;
+}
+
+/// The generator for `purpose` and `index` derived from `seed`.
+pub fn rng(seed: u64, purpose: u64, index: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream((purpose << 40) | index);
+    r
+}
+
+/// A subject's drawn parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SubjectTruth {
+    pub id: String,
+    pub mass_kg: f64,
+    /// m_h, f_h, zeta_h of the MSDA body (m_h = drawn ratio x mass).
+    pub body: Body,
+    /// GLFs before `load_factor_scale`.
+    pub glf: [f64; 4],
+}
+
+/// One crossing as simulated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CrossingTruth {
+    /// The `/campaign/trial` message written for it.
+    pub trial: Trial,
+    /// The walker exactly as simulated (scaled load factors, entry phase).
+    pub walker: WalkerModel,
+    /// Mean of the wandering step frequency while on the span (Hz).
+    pub step_hz_mean: f64,
+    /// Step phase at entry (rad), already folded into `walker`'s phases.
+    pub entry_phase_rad: f64,
+    /// Time on the span (s): span / speed.
+    pub exit_s: f64,
+    /// Peak noise-free acceleration of this crossing alone at the comfort
+    /// channel (m/s^2).
+    pub peak_comfort_mps2: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HiddenEffect {
+    pub name: String,
+    pub value: f64,
+    pub detail: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FaultTruth {
+    pub plan: FaultPlan,
+    /// seq of every block dropped by a gap.
+    pub dropped_seqs: Vec<u64>,
+}
+
+/// Ground truth of one synthetic recording.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Truth {
+    pub generator: String,
+    /// Hash of the recipe it was made from (set by `ensure_generated`).
+    pub recipe_hash: Option<String>,
+    pub seed: u64,
+    pub scenario: Scenario,
+    pub nominal_model: ModalModel,
+    /// The bridge the data was simulated with.
+    pub true_model: ModalModel,
+    pub hidden_effects: Vec<HiddenEffect>,
+    pub comfort_channel: Option<String>,
+    pub subjects: Vec<SubjectTruth>,
+    pub crossings: Vec<CrossingTruth>,
+    pub ambient: Vec<ambient::AmbientModeTruth>,
+    pub faults: FaultTruth,
+    pub start_ns: u64,
+    /// Blocks generated, dropped ones included (last seq + 1).
+    pub n_blocks: u64,
+    pub duration_s: f64,
+}
+
+fn hidden_effects(sc: &Scenario) -> Vec<HiddenEffect> {
+    let set = |m: ModeSet| match m {
+        ModeSet::First => "mode 1".to_string(),
+        ModeSet::All => "all modes".to_string(),
+    };
+    let mut v = Vec::new();
+    if matches!(sc.campaign, Campaign::Walking(_)) {
+        v.push(HiddenEffect {
+            name: "hsi".into(),
+            value: if sc.hsi.enabled { 1.0 } else { 0.0 },
+            detail: if sc.hsi.enabled {
+                "MSDA walkers (human-structure interaction)".into()
+            } else {
+                "moving forces with VDLFs (no body on the deck)".into()
+            },
+        });
+    }
+    if let Some(f) = &sc.frequency_shift {
+        v.push(HiddenEffect {
+            name: "frequency_shift".into(),
+            value: f.value,
+            detail: format!("relative, {}", set(f.modes)),
+        });
+    }
+    if let Some(d) = &sc.damping {
+        v.push(HiddenEffect {
+            name: "damping".into(),
+            value: d.value,
+            detail: format!("damping ratio, {}", set(d.modes)),
+        });
+    }
+    if sc.load_factor_scale != 1.0 {
+        v.push(HiddenEffect {
+            name: "load_factor_scale".into(),
+            value: sc.load_factor_scale,
+            detail: "all GLFs (and VDLFs)".into(),
+        });
+    }
+    for g in &sc.sensor_gain {
+        v.push(HiddenEffect {
+            name: "sensor_gain".into(),
+            value: g.gain,
+            detail: g.channel.clone(),
+        });
+    }
+    if sc.lane_y_m != 0.0 && matches!(sc.campaign, Campaign::Walking(_)) {
+        v.push(HiddenEffect {
+            name: "lane_y_m".into(),
+            value: sc.lane_y_m,
+            detail: "walking line off the centre".into(),
+        });
+    }
+    if !sc.faults.is_empty() {
+        let f = &sc.faults;
+        v.push(HiddenEffect {
+            name: "faults".into(),
+            value: (f.gaps.len() + f.nan_runs.len() + f.stuck.len() + f.clipped.len()) as f64,
+            detail: "see faults.plan".into(),
+        });
+    }
+    v
+}
+
+/// The `spanwatch.campaign` record: says synthetic, names scenario and seed,
+/// and nothing of the truth.
+pub fn campaign_info(sc: &Scenario, seed: u64) -> CampaignInfo {
+    let kind = match sc.campaign {
+        Campaign::Ambient(_) => "ambient",
+        Campaign::Walking(_) => "walking",
+    };
+    let mut description = format!(
+        "synthetic {kind} campaign '{}' generated by spanwatch synth, seed {seed}",
+        sc.name
+    );
+    if !sc.description.is_empty() {
+        description.push_str(": ");
+        description.push_str(&sc.description);
+    }
+    CampaignInfo {
+        format: crate::record::FORMAT_VERSION.into(),
+        bridge: "FRP footbridge (simulated)".into(),
+        description,
+        synthetic: true,
+        extra: Default::default(),
+    }
+}
+
+/// Generates the campaign into `sink` and returns its truth.
+pub fn generate_into(sc: &Scenario, seed: u64, sink: &mut dyn Sink) -> Result<Truth, SynthError> {
+    sc.validate()?;
+    let layout = sc.layout();
+    let nominal = sc.nominal_model();
+    let model = sc.true_model();
+    let channels: Arc<[String]> = layout.iter().map(|s| s.id.clone()).collect();
+    let gains: Vec<f64> = layout
+        .iter()
+        .map(|s| {
+            sc.sensor_gain
+                .iter()
+                .filter(|g| g.channel == s.id)
+                .map(|g| g.gain)
+                .product()
+        })
+        .collect();
+    let mut em = emit::Emitter::new(
+        channels,
+        sc.sample_rate_hz,
+        sc.block_samples,
+        sc.start_ns,
+        sc.sensor_noise_rms_mps2,
+        rng(seed, stream::NOISE, 0),
+        gains,
+        &sc.faults,
+    );
+    let comfort = walking::comfort_sensor(&layout, model.span_m).map(|i| layout[i].id.clone());
+    let mut truth = Truth {
+        generator: GENERATOR_VERSION.into(),
+        recipe_hash: None,
+        seed,
+        scenario: sc.clone(),
+        nominal_model: nominal.clone(),
+        true_model: model.clone(),
+        hidden_effects: hidden_effects(sc),
+        comfort_channel: comfort,
+        subjects: Vec::new(),
+        crossings: Vec::new(),
+        ambient: Vec::new(),
+        faults: FaultTruth {
+            plan: sc.faults.clone(),
+            dropped_seqs: Vec::new(),
+        },
+        start_ns: sc.start_ns,
+        n_blocks: 0,
+        duration_s: 0.0,
+    };
+    match &sc.campaign {
+        Campaign::Walking(w) => {
+            let subjects = walking::draw_subjects(sc, w, seed);
+            let (crossings, n) =
+                walking::generate(sc, w, seed, &model, &layout, &mut em, sink, &subjects)?;
+            truth.subjects = subjects;
+            truth.crossings = crossings;
+            truth.n_blocks = n;
+        }
+        Campaign::Ambient(a) => {
+            let mut gen = ambient::AmbientGen::new(a, &nominal, &model, sc.sample_rate_hz, |j| {
+                rng(seed, stream::AMBIENT_MODE, j as u64)
+            })?;
+            let bs = sc.block_samples;
+            let n_blocks = ((a.duration_s * sc.sample_rate_hz).round() as u64).div_ceil(bs as u64);
+            let phis: Vec<Vec<f64>> = layout
+                .iter()
+                .map(|s| {
+                    (0..gen.n_modes())
+                        .map(|j| {
+                            if s.has_geometry() && s.axis == "z" {
+                                model.phi(j, s.x_m, s.y_m)
+                            } else {
+                                0.0
+                            }
+                        })
+                        .collect()
+                })
+                .collect();
+            let nch = layout.len();
+            let mut modal = Vec::new();
+            let mut rows = vec![0.0; bs * nch];
+            for _ in 0..n_blocks {
+                gen.fill(bs, &mut modal);
+                for k in 0..bs {
+                    for (c, phi) in phis.iter().enumerate() {
+                        rows[k * nch + c] = phi
+                            .iter()
+                            .enumerate()
+                            .map(|(j, p)| p * modal[j * bs + k])
+                            .sum();
+                    }
+                }
+                em.emit(&rows, sink)?;
+            }
+            truth.ambient = gen.truth;
+            truth.n_blocks = n_blocks;
+        }
+    }
+    truth.duration_s = (truth.n_blocks * sc.block_samples as u64) as f64 / sc.sample_rate_hz;
+    truth.faults.dropped_seqs = em.dropped;
+    Ok(truth)
+}
+
+/// Generates the campaign into an MCAP stream `w`.
+pub fn generate<W: Write + Seek>(sc: &Scenario, seed: u64, w: W) -> Result<(Truth, W), SynthError> {
+    sc.validate()?;
+    let mut writer = Writer::new(
+        w,
+        &campaign_info(sc, seed),
+        &sc.layout(),
+        &WriterOptions::default(),
+    )?;
+    let truth = generate_into(sc, seed, &mut writer)?;
+    Ok((truth, writer.finish()?))
+}
+
+/// `FILE.truth.json` beside `FILE.mcap` (any other name gets `.truth.json`
+/// appended).
+pub fn truth_path(mcap: &Path) -> PathBuf {
+    let name = mcap
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let stem = name.strip_suffix(".mcap").unwrap_or(&name);
+    mcap.with_file_name(format!("{stem}.truth.json"))
+}
+
+/// Writes the recording to `out` and its truth beside it; returns the truth.
+pub fn synthesize(sc: &Scenario, seed: u64, out: &Path) -> Result<Truth, SynthError> {
+    synthesize_hashed(sc, seed, out, None)
+}
+
+fn synthesize_hashed(
+    sc: &Scenario,
+    seed: u64,
+    out: &Path,
+    recipe_hash: Option<String>,
+) -> Result<Truth, SynthError> {
+    // Write under temporary names and rename, so that an interrupted run never
+    // leaves a recording that looks complete.
+    // `NAME.partial.mcap`: still covered by the `replay-data/*.mcap` ignore rule.
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = out.with_file_name(format!(
+        "{}.partial.mcap",
+        name.strip_suffix(".mcap").unwrap_or(&name)
+    ));
+    let f = std::fs::File::create(&tmp)?;
+    let (mut truth, w) = generate(sc, seed, std::io::BufWriter::with_capacity(1 << 20, f))?;
+    w.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+    truth.recipe_hash = recipe_hash;
+    let tp = truth_path(out);
+    let ttmp = tp.with_extension("json.partial");
+    std::fs::write(&ttmp, serde_json::to_vec_pretty(&truth)?)?;
+    std::fs::rename(&tmp, out)?;
+    std::fs::rename(&ttmp, &tp)?;
+    Ok(truth)
+}
+
+/// FNV-1a 64 of the recipe's canonical JSON and the generator version: it
+/// changes when the recipe's content (not its comments) or the generator does.
+pub fn recipe_hash(r: &Recipe) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let text = serde_json::to_string(r).unwrap_or_default();
+    for b in GENERATOR_VERSION.bytes().chain([0]).chain(text.bytes()) {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Makes sure the recording named by the recipe exists and matches it:
+/// regenerates it (deterministically, from the recipe's seed) when the file
+/// or its truth is missing or the truth records a different recipe hash.
+/// Returns the recording's path (the recipe's folder joined with `output`).
+pub fn ensure_generated(recipe_path: &Path) -> Result<PathBuf, SynthError> {
+    from_recipe(recipe_path, false)
+}
+
+/// Regenerates the recording named by the recipe unconditionally (what
+/// `spanwatch synth RECIPE` does when -o and --seed are omitted or match it).
+pub fn regenerate(recipe_path: &Path) -> Result<PathBuf, SynthError> {
+    from_recipe(recipe_path, true)
+}
+
+fn from_recipe(recipe_path: &Path, force: bool) -> Result<PathBuf, SynthError> {
+    let recipe = Recipe::load(recipe_path)?;
+    let dir = recipe_path.parent().unwrap_or(Path::new("."));
+    let out = dir.join(&recipe.output);
+    let hash = recipe_hash(&recipe);
+    let fresh = out.is_file()
+        && std::fs::read(truth_path(&out))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .is_some_and(|v| v["recipe_hash"].as_str() == Some(hash.as_str()));
+    if force || !fresh {
+        synthesize_hashed(&recipe.scenario, recipe.seed, &out, Some(hash))?;
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::{welch, WelchConfig};
+    use crate::record::{Item, Reader};
+
+    #[derive(Default)]
+    struct Mem {
+        blocks: Vec<AccelBlock>,
+        trials: Vec<Trial>,
+    }
+
+    impl Sink for Mem {
+        fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError> {
+            self.blocks.push(b.clone());
+            Ok(())
+        }
+        fn trial(&mut self, t: &Trial) -> Result<(), SynthError> {
+            self.trials.push(t.clone());
+            Ok(())
+        }
+    }
+
+    impl Mem {
+        fn channel(&self, id: &str) -> Vec<f64> {
+            let c = self.blocks[0]
+                .channels
+                .iter()
+                .position(|x| x == id)
+                .unwrap();
+            self.blocks
+                .iter()
+                .flat_map(|b| b.channel(c).map(f64::from).collect::<Vec<_>>())
+                .collect()
+        }
+    }
+
+    /// One subject, `n` crossings; `top` are top-level TOML lines, `tables`
+    /// further tables.
+    fn walk(fs: f64, n: u32, top: &str, tables: &str) -> Scenario {
+        Scenario::from_toml(&format!(
+            r#"
+name = "test-walk"
+sample_rate_hz = {fs}
+{top}
+[campaign]
+kind = "walking"
+subjects = [{{ id = "S1", mass_kg = 70.8 }}]
+series = [{{ subjects = ["S1"], step_hz = 1.9, speed_mps = 1.3, crossings = {n} }}]
+lead_in_s = 1.0
+quiet_s = 3.0
+{tables}
+"#
+        ))
+        .unwrap()
+    }
+
+    /// The identified walker exactly (no variation, no wander, entry phase 0).
+    fn exact_walk(fs: f64, top: &str) -> Scenario {
+        walk(
+            fs,
+            1,
+            &format!("sensor_noise_rms_mps2 = 0.0\n{top}"),
+            "random_entry_phase = false\nstep_wander = { sigma_hz = 0.0, tau_s = 5.0 }\n\
+             variation = { mass_ratio_sd = 0.0, frequency_sd_hz = 0.0, damping_sd = 0.0, glf_rel_sd = 0.0 }",
+        )
+    }
+
+    fn ambient(fs: f64, dur: f64, top: &str, tables: &str) -> Scenario {
+        Scenario::from_toml(&format!(
+            r#"
+name = "test-ambient"
+sample_rate_hz = {fs}
+{top}
+[campaign]
+kind = "ambient"
+duration_s = {dur}
+{tables}
+"#
+        ))
+        .unwrap()
+    }
+
+    fn run(sc: &Scenario, seed: u64) -> (Truth, Mem) {
+        let mut m = Mem::default();
+        let t = generate_into(sc, seed, &mut m).unwrap();
+        (t, m)
+    }
+
+    fn rms(x: &[f64]) -> f64 {
+        (x.iter().map(|v| v * v).sum::<f64>() / x.len() as f64).sqrt()
+    }
+
+    fn tmpdir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("spanwatch-synth-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn bundled_recipes_parse_and_unknown_fields_are_rejected() {
+        for name in ["walking-1.9hz", "ambient-10min"] {
+            let p = format!("/work/main/replay-data/{name}.recipe.toml");
+            let r = Recipe::load(Path::new(&p)).unwrap();
+            assert_eq!(r.output, format!("{name}.mcap"));
+            let (sc, seed, out) = load_scenario_file(Path::new(&p)).unwrap();
+            assert_eq!((sc, seed, out), (r.scenario, Some(r.seed), Some(r.output)));
+        }
+        let w = Recipe::load(Path::new(
+            "/work/main/replay-data/walking-1.9hz.recipe.toml",
+        ))
+        .unwrap();
+        let Campaign::Walking(c) = &w.scenario.campaign else {
+            panic!("walking recipe is not walking")
+        };
+        let n: u32 = c
+            .series
+            .iter()
+            .map(|s| s.crossings * s.subjects.len() as u32)
+            .sum();
+        assert_eq!(n, 6 * 3 + 2 * 3);
+        assert!(Scenario::from_toml(
+            "name='x'\nsample_rte_hz=1\n[campaign]\nkind='ambient'\nduration_s=1"
+        )
+        .is_err());
+        assert!(
+            Scenario::from_toml("name='x'\n[campaign]\nkind='ambient'\nduration_s=-1").is_err()
+        );
+        let bad_gain = "name='x'\n[campaign]\nkind='ambient'\nduration_s=1\n[[sensor_gain]]\nchannel='Z9'\ngain=2.0";
+        assert!(matches!(
+            Scenario::from_toml(bad_gain),
+            Err(SynthError::Invalid { .. })
+        ));
+        let bad_fault = "name='x'\n[campaign]\nkind='ambient'\nduration_s=1\n[faults]\nnan_runs=[{ channel='Z9', t_s=0.0, duration_s=1.0 }]";
+        assert!(matches!(
+            Scenario::from_toml(bad_fault),
+            Err(SynthError::Invalid { .. })
+        ));
+    }
+
+    #[test]
+    fn same_seed_same_bytes_other_seed_other_bytes() {
+        let sc = walk(2560.0, 2, "", "");
+        let a = generate(&sc, 7, std::io::Cursor::new(Vec::new()))
+            .unwrap()
+            .1
+            .into_inner();
+        let b = generate(&sc, 7, std::io::Cursor::new(Vec::new()))
+            .unwrap()
+            .1
+            .into_inner();
+        let c = generate(&sc, 8, std::io::Cursor::new(Vec::new()))
+            .unwrap()
+            .1
+            .into_inner();
+        assert_eq!(crc32fast::hash(&a), crc32fast::hash(&b));
+        assert!(a == b, "same seed, different bytes");
+        assert!(a != c, "different seed, same bytes");
+        let amb = ambient(512.0, 4.0, "", "");
+        let a = generate(&amb, 1, std::io::Cursor::new(Vec::new()))
+            .unwrap()
+            .1
+            .into_inner();
+        let b = generate(&amb, 1, std::io::Cursor::new(Vec::new()))
+            .unwrap()
+            .1
+            .into_inner();
+        assert!(a == b);
+    }
+
+    #[test]
+    fn recording_reads_back_and_truth_lives_beside_it() {
+        let dir = tmpdir("readback");
+        let out = dir.join("w.mcap");
+        let sc = walk(2560.0, 2, "", "");
+        let truth = synthesize(&sc, 3, &out).unwrap();
+        let tp = dir.join("w.truth.json");
+        assert_eq!(truth_path(&out), tp);
+        let back: Truth = serde_json::from_slice(&std::fs::read(&tp).unwrap()).unwrap();
+        assert_eq!(back.crossings.len(), 2);
+        // serde_json may lose the last ulp of an f64.
+        for (a, b) in back.subjects.iter().zip(&truth.subjects) {
+            assert_eq!(a.id, b.id);
+            assert!((a.body.frequency_hz - b.body.frequency_hz).abs() < 1e-12);
+            assert!(a.glf.iter().zip(&b.glf).all(|(x, y)| (x - y).abs() < 1e-15));
+        }
+        let bytes = std::fs::read(&out).unwrap();
+        let has = |s: &str| bytes.windows(s.len()).any(|w| w == s.as_bytes());
+        for key in [
+            "recipe_hash",
+            "glf",
+            "true_model",
+            "damping_ratio",
+            "hidden_effects",
+            "peak_comfort",
+        ] {
+            assert!(!has(key), "truth key {key} inside the recording");
+        }
+        let r = Reader::open(&out).unwrap();
+        let info = r.campaign().unwrap();
+        assert!(info.synthetic);
+        assert!(info.description.contains("test-walk") && info.description.contains("seed 3"));
+        assert!(info.extra.is_empty());
+        let (sensors, badk) = r.sensors().unwrap();
+        assert!(badk.is_empty());
+        assert_eq!(sensors.len(), 18);
+        let (mut blocks, mut trials) = (Vec::new(), Vec::new());
+        for it in r {
+            match it {
+                Item::Accel(b) => blocks.push(b),
+                Item::Trial(t) => trials.push(t),
+                Item::Damage { reason, .. } => panic!("{reason}"),
+                _ => {}
+            }
+        }
+        assert_eq!(blocks.len() as u64, truth.n_blocks);
+        for (i, b) in blocks.iter().enumerate() {
+            assert_eq!(b.seq, i as u64);
+            assert_eq!(b.n_samples(), 256);
+            assert_eq!(b.first_sample_ns, DEFAULT_START_NS + i as u64 * 100_000_000);
+        }
+        let want: Vec<Trial> = truth.crossings.iter().map(|c| c.trial.clone()).collect();
+        assert_eq!(trials, want);
+        assert_eq!(trials[0].trial, "S1-T1");
+        assert_eq!(trials[1].direction, "-x");
+        assert_eq!(trials[0].enter_ns, DEFAULT_START_NS + 1_000_000_000);
+        let on = trials[0].exit_ns - trials[0].enter_ns;
+        assert!((on as f64 * 1e-9 - 9.7 / trials[0].speed_mps).abs() < 1e-6);
+        // The next walker steps on after the quiet time.
+        assert!(trials[1].enter_ns >= trials[0].exit_ns + 3_000_000_000);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn identified_walker_peak_matches_the_model() {
+        use crate::model::{
+            predict, Direction, Path as WPath, SensorPoint, SimConfig, StepFrequency,
+        };
+        let sc = exact_walk(5120.0, "");
+        let (t, m) = run(&sc, 1);
+        let peak = t.crossings[0].peak_comfort_mps2;
+        let p = predict(
+            &ModalModel::prediction(),
+            &WalkerModel::identified_msda(),
+            &StepFrequency::Constant { hz: 1.9 },
+            &WPath::Crossing {
+                speed_mps: 1.3,
+                lane_y_m: 0.0,
+                direction: Direction::Forward,
+            },
+            &[SensorPoint {
+                x_m: 9.7 / 2.0,
+                y_m: 0.0,
+            }],
+            &SimConfig::default(),
+        )
+        .unwrap();
+        let want = p.accel[0].iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+        eprintln!("identified walker: synth peak {peak:.4}, model {want:.4}");
+        assert!((peak / want - 1.0).abs() < 1e-6, "{peak} vs {want}");
+        assert!((peak - 1.35).abs() < 0.03, "{peak}");
+        let rec = m.channel("A11").iter().fold(0.0f64, |a, &b| a.max(b.abs()));
+        assert!((rec / peak - 1.0).abs() < 1e-5, "{rec} vs {peak}");
+    }
+
+    #[test]
+    fn subject_variation_spreads_peaks_around_the_model() {
+        let sc = Scenario::from_toml(
+            r#"
+name = "six"
+sample_rate_hz = 1280.0
+sensor_noise_rms_mps2 = 0.0
+layout = [{ id = "A11", x_m = 4.85, y_m = 0.0, axis = "z" }]
+[campaign]
+kind = "walking"
+subjects = [{ id = "S1", mass_kg = 71.8 }, { id = "S2", mass_kg = 68.8 }, { id = "S3", mass_kg = 78.2 },
+            { id = "S4", mass_kg = 68.0 }, { id = "S5", mass_kg = 71.9 }, { id = "S6", mass_kg = 65.8 }]
+series = [{ subjects = ["S1", "S2", "S3", "S4", "S5", "S6"], step_hz = 1.9, speed_mps = 1.3 }]
+quiet_s = 1.0
+"#,
+        )
+        .unwrap();
+        let (t, _) = run(&sc, 11);
+        let peaks: Vec<f64> = t.crossings.iter().map(|c| c.peak_comfort_mps2).collect();
+        let mean = peaks.iter().sum::<f64>() / 6.0;
+        let sd = (peaks.iter().map(|p| (p - mean).powi(2)).sum::<f64>() / 5.0).sqrt();
+        eprintln!("six subjects: peaks {peaks:.3?}, mean {mean:.3}, sd {sd:.3}");
+        assert!(
+            peaks.iter().all(|&p| (p / 1.35 - 1.0).abs() < 0.35),
+            "{peaks:?}"
+        );
+        assert!((mean / 1.35 - 1.0).abs() < 0.15, "{peaks:?}");
+        assert!(sd / mean > 0.01, "no subject variation: {peaks:?}");
+        // Drawn parameters stay in the paper's search box.
+        for s in &t.subjects {
+            let r = s.body.mass_kg / s.mass_kg;
+            assert!((0.9..=1.0).contains(&r));
+            assert!((1.5..=3.0).contains(&s.body.frequency_hz));
+            assert!((0.1..=0.6).contains(&s.body.damping_ratio));
+        }
+    }
+
+    #[test]
+    fn load_factor_scale_scales_the_response_exactly() {
+        let (a, _) = run(&exact_walk(1280.0, ""), 1);
+        let (b, _) = run(&exact_walk(1280.0, "load_factor_scale = 1.2"), 1);
+        let r = b.crossings[0].peak_comfort_mps2 / a.crossings[0].peak_comfort_mps2;
+        assert!((r - 1.2).abs() < 1e-9, "{r}");
+        assert!(b
+            .hidden_effects
+            .iter()
+            .any(|e| e.name == "load_factor_scale" && e.value == 1.2));
+    }
+
+    #[test]
+    fn hsi_off_walker_is_a_vdlf_moving_force_and_responds_more() {
+        let (on, _) = run(&exact_walk(1280.0, ""), 1);
+        let off_sc = exact_walk(1280.0, "hsi = { enabled = false }");
+        let (off, _) = run(&off_sc, 1);
+        assert!(matches!(
+            off.crossings[0].walker,
+            WalkerModel::MovingForce { .. }
+        ));
+        let (p_on, p_off) = (
+            on.crossings[0].peak_comfort_mps2,
+            off.crossings[0].peak_comfort_mps2,
+        );
+        // Without the body's damping on the deck the resonant response grows.
+        eprintln!("HSI on {p_on:.4}, HSI off (VDLF moving force) {p_off:.4}");
+        assert!(p_off > 1.05 * p_on, "{p_off} vs {p_on}");
+        if let WalkerModel::MovingForce { dlf, weight_n } = &off.crossings[0].walker {
+            assert!((weight_n - 70.8 * 9.81).abs() < 1e-9);
+            let want = [0.231, 0.218, 0.112, 0.034];
+            for (g, w) in dlf.factors.iter().zip(want) {
+                assert!((g - w).abs() < 0.0015, "{:?}", dlf.factors);
+            }
+        }
+    }
+
+    #[test]
+    fn damping_switch_sets_the_free_decay_rate() {
+        for (top, zeta) in [("", 0.0155), ("damping = { value = 0.010 }", 0.010)] {
+            let fs = 1280.0;
+            let sc = exact_walk(fs, top);
+            let (t, m) = run(&sc, 1);
+            let a = m.channel("A11");
+            let exit = (1.0 + t.crossings[0].exit_s) * fs;
+            let (i0, i1) = ((exit + 0.3 * fs) as usize, (exit + 2.8 * fs) as usize);
+            // Local maxima of the decaying response, then a log-linear fit.
+            let pts: Vec<(f64, f64)> = (i0..i1)
+                .filter(|&i| a[i] > a[i - 1] && a[i] >= a[i + 1] && a[i] > 0.0)
+                .map(|i| (i as f64 / fs, a[i].ln()))
+                .collect();
+            let n = pts.len() as f64;
+            let (mx, my) = (
+                pts.iter().map(|p| p.0).sum::<f64>() / n,
+                pts.iter().map(|p| p.1).sum::<f64>() / n,
+            );
+            let slope = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum::<f64>()
+                / pts.iter().map(|p| (p.0 - mx).powi(2)).sum::<f64>();
+            let w = t.true_model.modes[0].omega();
+            let got = -slope / w;
+            eprintln!("decay fit: zeta {got:.5} (set {zeta})");
+            assert!((got / zeta - 1.0).abs() < 0.02, "zeta {got} vs {zeta}");
+        }
+    }
+
+    #[test]
+    fn frequency_shift_moves_the_midspan_peak() {
+        let fs = 256.0;
+        let cfg = WelchConfig::new(2048);
+        let peak = |top: &str| {
+            let (t, m) = run(&ambient(fs, 120.0, top, ""), 5);
+            (welch(&m.channel("A11"), fs, &cfg).unwrap(), t)
+        };
+        let (base, tb) = peak("");
+        let (shift, ts) = peak("frequency_shift = { value = 0.05 }");
+        let df = base.df();
+        assert!(
+            (base.peak_freq() - 7.66).abs() <= df,
+            "{}",
+            base.peak_freq()
+        );
+        let moved = shift.peak_freq() - base.peak_freq();
+        eprintln!(
+            "frequency shift: moved {moved:.4} Hz, requested {:.4}, bin {df}",
+            0.05 * 7.66
+        );
+        assert!((moved - 0.05 * 7.66).abs() <= df, "moved {moved}");
+        assert!((ts.true_model.modes[0].frequency_hz - 1.05 * 7.66).abs() < 1e-12);
+        assert_eq!(
+            ts.true_model.modes[1], tb.true_model.modes[1],
+            "mode 2 untouched"
+        );
+    }
+
+    #[test]
+    fn ambient_level_is_the_requested_one_and_damping_lowers_it() {
+        let sc = ambient(128.0, 300.0, "sensor_noise_rms_mps2 = 0.0", "");
+        let (t, m) = run(&sc, 9);
+        let got = rms(&m.channel("A11"));
+        let want = t.ambient[0].true_rms_mps2;
+        assert!((want - 0.008).abs() < 1e-12);
+        eprintln!(
+            "ambient A11 rms {got:.5} vs {want:.5}, A10 {:.5}",
+            rms(&m.channel("A10"))
+        );
+        assert!((got / want - 1.0).abs() < 0.12, "{got} vs {want}");
+        // Outer sensors see the torsional modes, the centre line does not.
+        let outer = rms(&m.channel("A10"));
+        assert!(outer > 1.2 * got, "{outer} vs {got}");
+        let sc2 = ambient(128.0, 1.0, "damping = { value = 0.028 }", "");
+        let (t2, _) = run(&sc2, 9);
+        // Resonant response under white force: RMS ~ zeta^-1/2 (twice zeta).
+        let r = t2.ambient[0].true_rms_mps2 / t2.ambient[0].nominal_rms_mps2;
+        eprintln!("ambient rms ratio at twice the damping {r:.4}");
+        assert!((r - 0.5f64.sqrt()).abs() < 0.05, "{r}");
+    }
+
+    #[test]
+    fn sensor_gain_scales_exactly_one_channel() {
+        let (_, a) = run(&walk(1280.0, 1, "", ""), 4);
+        let (_, b) = run(
+            &walk(
+                1280.0,
+                1,
+                "",
+                "[[sensor_gain]]\nchannel = 'A05'\ngain = 0.8",
+            ),
+            4,
+        );
+        assert_eq!(a.blocks.len(), b.blocks.len());
+        for id in ["A01", "A04", "A06", "A11", "A18"] {
+            assert_eq!(a.channel(id), b.channel(id), "{id} changed");
+        }
+        let (x, y) = (a.channel("A05"), b.channel("A05"));
+        for (p, q) in x.iter().zip(&y) {
+            assert!((q - 0.8 * p).abs() <= 1e-6 * p.abs() + 1e-12, "{q} vs {p}");
+        }
+        assert!(x != y);
+    }
+
+    #[test]
+    fn off_centre_lane_excites_torsion_at_the_outer_sensors() {
+        let tors = |top: &str| {
+            let (_, m) = run(&exact_walk(1280.0, top), 1);
+            let (l, r, c) = (m.channel("A10"), m.channel("A12"), m.channel("A11"));
+            let d: Vec<f64> = l.iter().zip(&r).map(|(a, b)| 0.5 * (b - a)).collect();
+            (rms(&d), rms(&c))
+        };
+        let (t0, c0) = tors("");
+        let (t1, c1) = tors("lane_y_m = 0.5");
+        eprintln!("torsion rms lane 0: {t0}, lane 0.5: {t1:.5}; A11 rms {c0:.4} / {c1:.4}");
+        assert_eq!(t0, 0.0, "centre-lane walker must not excite torsion");
+        assert!(t1 > 0.01 * c1, "torsional part {t1} vs centre {c1}");
+        // The bending response on the centre line hardly depends on the lane.
+        assert!((c1 / c0 - 1.0).abs() < 0.05, "{c1} vs {c0}");
+    }
+
+    #[test]
+    fn faults_appear_where_planned() {
+        let dir = tmpdir("faults");
+        let out = dir.join("f.mcap");
+        let fs = 512.0;
+        let sc = ambient(
+            fs,
+            8.0,
+            "block_samples = 64",
+            "[faults]\ngaps = [{ t_s = 2.0, duration_s = 0.5 }]\n\
+             nan_runs = [{ channel = 'A07', t_s = 3.0, duration_s = 0.5 }]\n\
+             stuck = [{ channel = 'A03', t_s = 4.0, duration_s = 1.0 }]\n\
+             clipped = [{ channel = 'A11', t_s = 5.0, duration_s = 2.0, level_mps2 = 0.002 }]",
+        );
+        let truth = synthesize(&sc, 2, &out).unwrap();
+        // 64 samples = 0.125 s: blocks 16..19 start in [2.0, 2.5).
+        assert_eq!(truth.faults.dropped_seqs, vec![16, 17, 18, 19]);
+        let mut blocks = Vec::new();
+        for it in Reader::open(&out).unwrap() {
+            if let Item::Accel(b) = it {
+                blocks.push(b);
+            }
+        }
+        let seqs: Vec<u64> = blocks.iter().map(|b| b.seq).collect();
+        assert_eq!(
+            seqs.iter().position(|&s| s == 20),
+            Some(16),
+            "seq jump 15 -> 20"
+        );
+        assert_eq!(blocks.len() as u64, truth.n_blocks - 4);
+        let col = |id: &str| blocks[0].channels.iter().position(|c| c == id).unwrap();
+        let (c7, c3, c11) = (col("A07"), col("A03"), col("A11"));
+        let mut stuck_val = None;
+        for b in &blocks {
+            for k in 0..b.n_samples() {
+                let t = (b.sample_time_ns(k) - DEFAULT_START_NS) as f64 * 1e-9;
+                let v7 = b.data[k * b.n_channels() + c7];
+                assert_eq!(v7.is_nan(), (3.0..3.5).contains(&t), "A07 at {t}");
+                for (c, v) in b.data[k * b.n_channels()..(k + 1) * b.n_channels()]
+                    .iter()
+                    .enumerate()
+                {
+                    assert!(c == c7 || v.is_finite());
+                }
+                let v3 = b.data[k * b.n_channels() + c3];
+                if (4.0..5.0).contains(&t) {
+                    assert_eq!(*stuck_val.get_or_insert(v3), v3, "A03 not stuck at {t}");
+                }
+                let v11 = b.data[k * b.n_channels() + c11];
+                if (5.0..7.0).contains(&t) {
+                    assert!(v11.abs() <= 0.002);
+                }
+            }
+        }
+        // The clip level is below the signal, so it bites.
+        let clipped = blocks.iter().filter(|b| {
+            let t = (b.first_sample_ns - DEFAULT_START_NS) as f64 * 1e-9;
+            (5.0..7.0).contains(&t) && b.channel(c11).any(|v| v.abs() == 0.002)
+        });
+        assert!(clipped.count() > 4);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn ensure_generated_makes_missing_files_and_keeps_fresh_ones() {
+        let dir = tmpdir("ensure");
+        let rp = dir.join("tiny.recipe.toml");
+        let recipe =
+            "output = 'tiny.mcap'\nseed = 5\n[scenario]\nname = 'tiny'\nsample_rate_hz = 256.0\n\
+                      [scenario.campaign]\nkind = 'ambient'\nduration_s = 2.0\n";
+        std::fs::write(&rp, recipe).unwrap();
+        let out = ensure_generated(&rp).unwrap();
+        assert_eq!(out, dir.join("tiny.mcap"));
+        let first = std::fs::read(&out).unwrap();
+        let t: Truth =
+            serde_json::from_slice(&std::fs::read(dir.join("tiny.truth.json")).unwrap()).unwrap();
+        assert_eq!(
+            t.recipe_hash.as_deref(),
+            Some(recipe_hash(&Recipe::from_toml(recipe).unwrap()).as_str())
+        );
+        // Fresh: not rewritten (a marker appended to the file survives).
+        std::fs::write(&out, [first.as_slice(), b"marker"].concat()).unwrap();
+        ensure_generated(&rp).unwrap();
+        assert!(std::fs::read(&out).unwrap().ends_with(b"marker"));
+        // A changed recipe regenerates, deterministically.
+        std::fs::write(&rp, recipe.replace("seed = 5", "seed = 6")).unwrap();
+        ensure_generated(&rp).unwrap();
+        let second = std::fs::read(&out).unwrap();
+        assert!(second != first);
+        std::fs::write(&rp, recipe).unwrap();
+        ensure_generated(&rp).unwrap();
+        assert!(std::fs::read(&out).unwrap() == first);
+        regenerate(&rp).unwrap();
+        assert!(std::fs::read(&out).unwrap() == first);
+        // A missing recording is regenerated.
+        std::fs::remove_file(&out).unwrap();
+        ensure_generated(&rp).unwrap();
+        assert!(std::fs::read(&out).unwrap() == first);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

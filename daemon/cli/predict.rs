@@ -1,0 +1,230 @@
+//! `spanwatch predict`: one walker crossing the bridge, simulated with the
+//! chosen walker model, and the comfort figures at every sensor.
+
+use super::CliError;
+use crate::comfort::ComfortLimits;
+use crate::config::Config;
+use crate::dsp::{comfort_figures, ComfortProcessing};
+use crate::model::{
+    self, Direction, ModalModel, Path as WalkPath, SensorPoint, SimConfig, StepFrequency,
+    WalkerModel,
+};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelKind {
+    /// Moving force, ISO 10137 DLFs, W = walker weight (sec. 4.4).
+    Mf,
+    /// Moving mass-spring-damper-actuator (HSI, eqs. 10-12).
+    Msda,
+    /// Moving mass-spring-damper plus external force with VDLFs (eq. 14).
+    Msd,
+}
+
+pub struct PredictArgs {
+    pub model: ModelKind,
+    pub mass_kg: f64,
+    pub step_hz: f64,
+    pub speed_mps: f64,
+    pub lane_y_m: f64,
+    pub backward: bool,
+    /// Simulate every mode of `bridge.modes` instead of the prediction model.
+    pub all_modes: bool,
+    pub config: PathBuf,
+    pub json: bool,
+    /// Write the time history (CSV: t, x_walker, one column per sensor).
+    pub history: Option<PathBuf>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PredictReport {
+    pub model: ModelKind,
+    pub walker: WalkerModel,
+    pub structure: ModalModel,
+    pub step_hz: f64,
+    pub speed_mps: f64,
+    pub lane_y_m: f64,
+    pub exit_s: f64,
+    /// The comfort channel first, then the others in layout order.
+    pub sensors: Vec<SensorFigures>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct SensorFigures {
+    pub id: String,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Band-passed as the measured data are (processing section).
+    pub peak_mps2: f64,
+    pub mtvv_mps2: f64,
+    pub comfort_class: String,
+    /// Peak of the unfiltered simulated acceleration.
+    pub raw_peak_mps2: f64,
+}
+
+/// Builds the walker model the CLI names from the configuration's walker.
+pub fn walker_model(
+    cfg: &Config,
+    kind: ModelKind,
+    mass_kg: f64,
+    step_hz: f64,
+) -> Result<WalkerModel, CliError> {
+    Ok(match kind {
+        ModelKind::Msda => cfg.walker.msda(mass_kg),
+        ModelKind::Msd => cfg.walker.msd_force(mass_kg),
+        ModelKind::Mf => WalkerModel::MovingForce {
+            weight_n: mass_kg * model::GRAVITY,
+            dlf: model::Harmonics::paper(
+                model::iso10137_dlf(step_hz).map_err(|e| CliError::Usage(e.to_string()))?,
+            ),
+        },
+    })
+}
+
+pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
+    let cfg = Config::load(&a.config)?;
+    let structure = if a.all_modes {
+        cfg.structural_model()
+    } else {
+        cfg.prediction_model()
+    };
+    let walker = walker_model(&cfg, a.model, a.mass_kg, a.step_hz)?;
+    let layout = cfg
+        .sensor_layout()
+        .unwrap_or_else(|| crate::campaign::reference_layout(cfg.bridge.span_m));
+    let points: Vec<SensorPoint> = layout
+        .iter()
+        .map(|s| SensorPoint {
+            x_m: s.x_m,
+            y_m: s.y_m,
+        })
+        .collect();
+    let path = WalkPath::Crossing {
+        speed_mps: a.speed_mps,
+        lane_y_m: a.lane_y_m,
+        direction: if a.backward {
+            Direction::Backward
+        } else {
+            Direction::Forward
+        },
+    };
+    let sim = SimConfig::default();
+    let pred = model::predict(
+        &structure,
+        &walker,
+        &StepFrequency::Constant { hz: a.step_hz },
+        &path,
+        &points,
+        &sim,
+    )
+    .map_err(|e| CliError::Usage(e.to_string()))?;
+    let proc = ComfortProcessing {
+        band_low_hz: cfg.processing.bandpass_low_hz,
+        band_high_hz: cfg.processing.bandpass_high_hz,
+        band_order: cfg.processing.bandpass_order,
+        rms_window_s: cfg.processing.rms_window_s,
+        curve_step_s: 1.0 / cfg.processing.rms_publish_hz,
+    };
+    let limits = ComfortLimits::from_config(&cfg.comfort);
+    let mut sensors = Vec::with_capacity(layout.len());
+    for (s, acc) in layout.iter().zip(&pred.accel) {
+        let f = comfort_figures(acc, pred.sample_rate_hz, &proc)
+            .map_err(|e| CliError::Other(e.to_string()))?;
+        let verdict = limits.assess_crossing(f.peak_mps2, f.mtvv_mps2);
+        sensors.push(SensorFigures {
+            id: s.id.clone(),
+            x_m: s.x_m,
+            y_m: s.y_m,
+            peak_mps2: f.peak_mps2,
+            mtvv_mps2: f.mtvv_mps2,
+            comfort_class: verdict.class.to_string(),
+            raw_peak_mps2: acc.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+        });
+    }
+    if let Some(k) = sensors
+        .iter()
+        .position(|s| s.id == cfg.sensors.comfort_channel)
+    {
+        let c = sensors.remove(k);
+        sensors.insert(0, c);
+    }
+    if let Some(h) = &a.history {
+        write_history(
+            h,
+            &layout.iter().map(|s| s.id.as_str()).collect::<Vec<_>>(),
+            &pred,
+        )?;
+    }
+    Ok(PredictReport {
+        model: a.model,
+        walker,
+        structure,
+        step_hz: a.step_hz,
+        speed_mps: a.speed_mps,
+        lane_y_m: a.lane_y_m,
+        exit_s: pred.exit_s,
+        sensors,
+    })
+}
+
+fn write_history(path: &Path, ids: &[&str], p: &model::Prediction) -> Result<(), CliError> {
+    use std::io::Write;
+    let err = |e: std::io::Error| CliError::Other(format!("{}: {e}", path.display()));
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(err)?);
+    write!(w, "t_s,walker_x_m").map_err(err)?;
+    for id in ids {
+        write!(w, ",{id}").map_err(err)?;
+    }
+    writeln!(w).map_err(err)?;
+    for k in 0..p.walker_x_m.len() {
+        write!(
+            w,
+            "{:.6},{:.4}",
+            k as f64 / p.sample_rate_hz,
+            p.walker_x_m[k]
+        )
+        .map_err(err)?;
+        for a in &p.accel {
+            write!(w, ",{:.6e}", a[k]).map_err(err)?;
+        }
+        writeln!(w).map_err(err)?;
+    }
+    w.flush().map_err(err)
+}
+
+pub fn predict(a: &PredictArgs) -> Result<(), CliError> {
+    let r = run_predict(a)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| CliError::Other(e.to_string()))?
+        );
+        return Ok(());
+    }
+    println!(
+        "{:?} walker, {:.1} kg, {:.2} Hz, {:.2} m/s, lane y = {:.2} m; {} mode(s); on the span for {:.2} s",
+        r.model,
+        a.mass_kg,
+        r.step_hz,
+        r.speed_mps,
+        r.lane_y_m,
+        r.structure.modes.len(),
+        r.exit_s
+    );
+    println!(
+        "{:<8} {:>7} {:>7} {:>11} {:>11} {:>6} {:>15}",
+        "sensor", "x m", "y m", "peak m/s^2", "MTVV m/s^2", "class", "raw peak m/s^2"
+    );
+    for s in &r.sensors {
+        println!(
+            "{:<8} {:>7.2} {:>7.2} {:>11.3} {:>11.3} {:>6} {:>15.3}",
+            s.id, s.x_m, s.y_m, s.peak_mps2, s.mtvv_mps2, s.comfort_class, s.raw_peak_mps2
+        );
+    }
+    println!(
+        "(peak, MTVV and class after the configured band-pass, as measured data are processed)"
+    );
+    Ok(())
+}

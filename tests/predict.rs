@@ -1,0 +1,82 @@
+//! `spanwatch predict` against the paper's figures (sec. 4.4, 4.6, 5.1) and
+//! the cross-checks between walker models.
+
+mod common;
+use common::{json, spanwatch, tmp};
+
+fn sensors(model: &str, extra: &[&str]) -> Vec<serde_json::Value> {
+    let mut args = vec!["predict", "--model", model, "--json"];
+    args.extend_from_slice(extra);
+    let out = spanwatch(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json(&out)["sensors"].as_array().unwrap().clone()
+}
+
+fn num(v: &serde_json::Value, k: &str) -> f64 {
+    v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"))
+}
+
+#[test]
+fn identified_walker_peak_is_near_the_papers_and_models_agree() {
+    let msda = sensors("msda", &[]);
+    let msd = sensors("msd", &[]);
+    let mf = sensors("mf", &[]);
+    assert_eq!(msda[0]["id"], "A11", "comfort channel first");
+    // Sec. 4.6: 1.30 m/s^2 (paper); W_h = walker weight gives 1.35, see README.
+    let peak = num(&msda[0], "raw_peak_mps2");
+    assert!((1.28..1.40).contains(&peak), "{peak}");
+    // Sec. 5.1: MSD + external force against the closed loop.
+    assert!((num(&msd[0], "mtvv_mps2") / num(&msda[0], "mtvv_mps2") - 1.0).abs() < 0.01);
+    // Sec. 4.4: the moving force far above (MTVV ratio about 2.6 in the paper).
+    let ratio = num(&mf[0], "mtvv_mps2") / num(&msda[0], "mtvv_mps2");
+    assert!((2.3..3.0).contains(&ratio), "{ratio}");
+    assert_eq!(msda[0]["comfort_class"], "CL2");
+    assert_eq!(mf[0]["comfort_class"], "CL3");
+}
+
+#[test]
+fn off_centre_lane_twists_the_deck_only_with_the_torsional_modes() {
+    let centre = sensors("msda", &["--all-modes"]);
+    let off = sensors("msda", &["--all-modes", "--lane", "0.6"]);
+    let get = |v: &[serde_json::Value], id: &str| {
+        v.iter()
+            .find(|s| s["id"] == id)
+            .map(|s| num(s, "mtvv_mps2"))
+            .unwrap()
+    };
+    // Centre lane: left and right stringers alike (torsion not excited).
+    assert!((get(&centre, "A10") / get(&centre, "A12") - 1.0).abs() < 0.01);
+    // Lane at +0.6 m: the right stringer (y = +0.75) moves more than the left.
+    assert!(
+        get(&off, "A12") > 1.03 * get(&off, "A10"),
+        "{} {}",
+        get(&off, "A12"),
+        get(&off, "A10")
+    );
+}
+
+#[test]
+fn time_history_is_written_on_request() {
+    let path = tmp("history.csv");
+    let out = spanwatch(&["predict", "--history", path.to_str().unwrap()]);
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with("t_s,walker_x_m,A01,"));
+    let rows = lines.count();
+    // 9.7 m at 1.3 m/s plus the 2 s free-decay tail, at 5120 Hz.
+    let want = ((9.7 / 1.3 + 2.0) * 5120.0) as usize;
+    assert!(rows.abs_diff(want) <= 2, "{rows} vs {want}");
+}
+
+#[test]
+fn step_frequency_outside_iso_range_is_a_usage_error() {
+    let out = spanwatch(&["predict", "--model", "mf", "--step-hz", "3.0"]);
+    assert_eq!(out.status.code(), Some(64));
+    assert!(!String::from_utf8_lossy(&out.stderr).is_empty());
+}
