@@ -48,6 +48,10 @@ pub struct Config {
     /// The embedded walker (HSI) model predictions use.
     #[serde(default)]
     pub walker: WalkerConfig,
+    /// Operational modal analysis: SSI-data settings, stability criteria,
+    /// mode selection, the daemon's sliding window and mode tracking.
+    #[serde(default)]
+    pub oma: OmaSection,
     #[serde(default)]
     pub alerts: AlertsConfig,
     /// Where the daemon reads from; `replay FILE` does not need it.
@@ -173,6 +177,31 @@ impl Default for ComfortConfig {
             hysteresis: 0.1,
             hold_s: 2.0,
             crossing_metric: "mtvv".into(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields)]
+pub struct OmaSection {
+    #[serde(default)]
+    pub ssi: crate::oma::SsiConfig,
+    #[serde(default)]
+    pub stability: crate::oma::StabilityCriteria,
+    #[serde(default)]
+    pub selection: crate::oma::SelectionConfig,
+    #[serde(default)]
+    pub window: crate::oma::WindowConfig,
+    #[serde(default)]
+    pub tracker: crate::oma::TrackerConfig,
+}
+
+impl OmaSection {
+    pub fn analysis(&self) -> crate::oma::OmaConfig {
+        crate::oma::OmaConfig {
+            ssi: self.ssi.clone(),
+            stability: self.stability.clone(),
+            selection: self.selection.clone(),
         }
     }
 }
@@ -603,6 +632,25 @@ impl Config {
                     "at most {} modes are simulated",
                     crate::model::sim::MAX_MODES
                 ),
+            );
+        }
+        let o = &self.oma;
+        if o.ssi.block_rows < 2 || o.ssi.max_order < o.ssi.min_order || o.ssi.order_step == 0 {
+            return bad(
+                "oma.ssi",
+                format!(
+                    "need block_rows >= 2, max_order >= min_order, order_step >= 1 (got {}, {}..{} step {})",
+                    o.ssi.block_rows, o.ssi.min_order, o.ssi.max_order, o.ssi.order_step
+                ),
+            );
+        }
+        if !(o.window.length_s > 0.0
+            && o.window.min_length_s <= o.window.length_s
+            && o.window.update_interval_s > 0.0)
+        {
+            return bad(
+                "oma.window",
+                "need length_s > 0, min_length_s <= length_s, update_interval_s > 0".into(),
             );
         }
         let w = &self.walker;

@@ -53,7 +53,7 @@ pub enum OmaError {
 /// SSI-data settings. Defaults follow sec. 3.2 of the paper (MACEC, i = 20
 /// block rows, orders up to 160, band up to 20 Hz).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SsiConfig {
     /// Block rows i of the Hankel matrix (past and future each have i blocks).
     pub block_rows: usize,
@@ -84,7 +84,7 @@ impl Default for SsiConfig {
 
 /// Full OMA settings: identification plus automated selection.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct OmaConfig {
     pub ssi: SsiConfig,
     pub stability: StabilityCriteria,

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 /// Stability between consecutive orders. Defaults: 1 % frequency, 5 %
 /// damping (relative), MAC >= 0.98, damping strictly inside (0, 20 %).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct StabilityCriteria {
     pub frequency_rel: f64,
     pub damping_rel: f64,
@@ -36,7 +36,7 @@ impl Default for StabilityCriteria {
 
 /// Clustering settings. Defaults need no tuning per site.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct SelectionConfig {
     /// Dendrogram cut height; `None` = frequency_rel + (1 - mac_min) of the
     /// stability criteria (0.03 by default): two poles that would pass the
