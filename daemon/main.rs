@@ -2,7 +2,7 @@
 //! library, and turns its error into a message and an exit code.
 
 use clap::{Parser, Subcommand};
-use spanwatch::cli::{self, predict::ModelKind, predict::PredictArgs};
+use spanwatch::cli::{self, predict::ModelKind, predict::PredictArgs, synth::SynthArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -62,6 +62,54 @@ enum Command {
         #[arg(long)]
         history: Option<PathBuf>,
     },
+    /// Generate a synthetic campaign (the truth simulator) from a recipe or
+    /// scenario file, or a bundled recipe name (walking-1.9hz, ambient-10min).
+    Synth {
+        scenario: PathBuf,
+        /// Output recording (default: the recipe's).
+        #[arg(short, long)]
+        output: Option<PathBuf>,
+        /// Seed (default: the recipe's).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Also write the campaign as a candump log of CAN FD sensor-node frames.
+        #[arg(long)]
+        candump: Option<PathBuf>,
+    },
+    /// Operational modal analysis (SSI-data, automated mode selection).
+    Oma {
+        file: PathBuf,
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Identify the MSDA walker (HSI model) from a walking campaign (sec. 4.6).
+    Identify {
+        file: PathBuf,
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Optimiser runs (default: the paper's 100).
+        #[arg(long)]
+        runs: Option<usize>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
+    /// Parametric analysis of the identified walker (sec. 5.3).
+    Parametric {
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+        #[arg(long, default_value_t = 1000)]
+        samples: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
 }
 
 fn main() -> ExitCode {
@@ -103,6 +151,36 @@ fn main() -> ExitCode {
             json,
             history,
         }),
+        Command::Synth {
+            scenario,
+            output,
+            seed,
+            candump,
+        } => cli::synth::synth(&SynthArgs {
+            scenario,
+            output,
+            seed,
+            candump,
+        }),
+        Command::Oma {
+            file,
+            config,
+            json,
+            quiet,
+        } => cli::oma::oma(&file, &config, json, quiet),
+        Command::Identify {
+            file,
+            config,
+            json,
+            runs,
+            seed,
+        } => cli::identify::identify(&file, &config, json, runs, seed),
+        Command::Parametric {
+            config,
+            json,
+            samples,
+            seed,
+        } => cli::identify::parametric_cmd(&config, json, samples, seed),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,8 +4,11 @@
 use crate::config::{Config, ConfigError, EXIT_CONFIG};
 use std::path::{Path, PathBuf};
 
+pub mod identify;
+pub mod oma;
 pub mod predict;
 pub mod replay;
+pub mod synth;
 pub use predict::predict;
 pub use replay::replay;
 
@@ -49,6 +52,28 @@ impl CliError {
 /// The recording to read: `file` itself, or, when it is missing and a recipe
 /// (`NAME.recipe.toml`) stands beside it, the recording regenerated from it.
 pub fn ensure_recording(file: &Path) -> Result<PathBuf, CliError> {
+    let name = file
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default();
+    let recipe = file.with_file_name(format!(
+        "{}.recipe.toml",
+        name.strip_suffix(".mcap").unwrap_or(name)
+    ));
+    if recipe.exists() {
+        if !file.exists() {
+            eprintln!(
+                "{}: not here yet, generating it from {} ...",
+                file.display(),
+                recipe.display()
+            );
+        }
+        // Also regenerates a recording that no longer matches its recipe.
+        return crate::synth::ensure_generated(&recipe).map_err(|e| CliError::NoInput {
+            path: file.to_path_buf(),
+            reason: format!("regenerating from {}: {e}", recipe.display()),
+        });
+    }
     if file.exists() {
         return Ok(file.to_path_buf());
     }

@@ -79,6 +79,18 @@ pub fn process_recording(
     opts: PipelineOptions,
     progress: bool,
 ) -> Result<ReplayReport, CliError> {
+    process_recording_with(path, cfg, opts, progress, &mut |_| {})
+}
+
+/// [`process_recording`], also showing every event to `tap` (OMA takes the
+/// decimated rows this way).
+pub fn process_recording_with(
+    path: &Path,
+    cfg: &Config,
+    opts: PipelineOptions,
+    progress: bool,
+    tap: &mut dyn FnMut(&Event),
+) -> Result<ReplayReport, CliError> {
     let reader = Reader::open(path).map_err(|e| CliError::NoInput {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -139,13 +151,13 @@ pub fn process_recording(
             }
             Item::Metadata { .. } | Item::Other { .. } => {}
         }
-        drain(&mut events, &mut report, first_ns);
+        drain(&mut events, &mut report, first_ns, tap);
         if let Some(bar) = &bar {
             bar.set_position(reader.byte_offset());
         }
     }
     report.channels = pipeline.finish(&mut events);
-    drain(&mut events, &mut report, first_ns);
+    drain(&mut events, &mut report, first_ns, tap);
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
@@ -158,8 +170,14 @@ pub fn process_recording(
     Ok(report)
 }
 
-fn drain(events: &mut Vec<Event>, report: &mut ReplayReport, first_ns: Option<u64>) {
+fn drain(
+    events: &mut Vec<Event>,
+    report: &mut ReplayReport,
+    first_ns: Option<u64>,
+    tap: &mut dyn FnMut(&Event),
+) {
     for e in events.drain(..) {
+        tap(&e);
         match e {
             Event::Fault(f) => report.faults.push(FaultRow {
                 t_s: first_ns.map(|s| (f.t_ns() as f64 - s as f64) * 1e-9),
@@ -280,7 +298,7 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
         for t in &r.trials {
             let note = if t.interrupted {
                 format!("interrupted ({:.0} % covered)", t.coverage * 100.0)
-            } else if t.coverage < 0.999 {
+            } else if t.coverage < 0.99 {
                 format!("{:.0} % covered", t.coverage * 100.0)
             } else if t.en1990_exceeded {
                 "above EN 1990".to_string()

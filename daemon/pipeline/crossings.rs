@@ -99,8 +99,13 @@ impl CrossingTracker {
     /// Feeds one interval; returns the crossings whose window has ended.
     pub fn interval(&mut self, s: IntervalStats<'_>, done: &mut Vec<CrossingFigures>) {
         for a in &mut self.active {
-            // An interval belongs to a trial when its end lies in the window.
-            if s.end_ns <= a.trial.enter_ns || s.end_ns > a.end_ns + 1 {
+            if s.end_ns <= a.trial.enter_ns || s.start_ns >= a.end_ns {
+                continue;
+            }
+            // Coverage counts the part of the interval inside the window...
+            a.covered_ns += s.end_ns.min(a.end_ns) - s.start_ns.max(a.trial.enter_ns);
+            // ...the figures only intervals that end inside it.
+            if s.end_ns > a.end_ns + 1 {
                 continue;
             }
             for c in 0..self.n_channels.min(s.rms_max.len()) {
@@ -110,7 +115,6 @@ impl CrossingTracker {
             if let Some(c) = self.comfort_channel {
                 a.curve.push(s.rms[c]);
             }
-            a.covered_ns += s.end_ns - s.start_ns.max(a.trial.enter_ns);
         }
         let mut k = 0;
         while k < self.active.len() {

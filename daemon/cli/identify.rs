@@ -1,0 +1,251 @@
+//! `spanwatch identify FILE` (the MSDA walker from a walking campaign, sec.
+//! 4.6) and `spanwatch parametric` (sec. 5.3).
+
+use super::replay::process_recording;
+use super::CliError;
+use crate::campaign::Sensor;
+use crate::config::Config;
+use crate::dsp::Decimator;
+use crate::identify::{
+    identify_msda, parametric, IdentifyConfig, IdentifyReport, MeasuredTrial, ParametricConfig,
+    ParametricReport,
+};
+use crate::model::SensorPoint;
+use crate::pipeline::PipelineOptions;
+use crate::record::Reader;
+use serde::Serialize;
+use std::path::Path;
+
+/// The walking trials of a recording as identification wants them: the
+/// comfort channel's decimated signal from each crossing's capture, its time
+/// corrected for the decimator's delay.
+pub fn measured_trials(
+    file: &Path,
+    cfg: &Config,
+    progress: bool,
+) -> Result<(Vec<MeasuredTrial>, Vec<Sensor>), CliError> {
+    let sensors = recording_sensors(file, cfg)?;
+    let report = process_recording(file, cfg, PipelineOptions::default(), progress)?;
+    let comfort = &cfg.sensors.comfort_channel;
+    let sensor = sensors
+        .iter()
+        .find(|s| &s.id == comfort)
+        .ok_or_else(|| CliError::Data {
+            path: file.to_path_buf(),
+            reason: format!(
+                "the comfort channel {comfort} has no position in the recording or configuration"
+            ),
+        })?;
+    let mut out = Vec::new();
+    for c in &report.crossings {
+        let Some(cap) = &c.capture else { continue };
+        if c.figures.interrupted || cap.interrupted {
+            continue;
+        }
+        let col = sensors.iter().position(|s| &s.id == comfort).unwrap_or(0);
+        // The decimator delays the signal: shift it back, at mode 1.
+        let f1 = cfg.prediction_modes()[0].frequency_hz;
+        let fs_in = cap.sample_rate_hz * cfg.processing.decimation as f64;
+        let delay = Decimator::new(fs_in, cfg.processing.decimation, 1)
+            .map(|d| d.group_delay_s(f1))
+            .unwrap_or(0.0);
+        out.push(MeasuredTrial {
+            trial: cap.trial.clone(),
+            sample_rate_hz: cap.sample_rate_hz,
+            signal: cap.channel(col),
+            t0_s: cap.t0_s - delay,
+            sensor: SensorPoint {
+                x_m: sensor.x_m,
+                y_m: sensor.y_m,
+            },
+        });
+    }
+    if out.is_empty() {
+        return Err(CliError::Data {
+            path: file.to_path_buf(),
+            reason: "no complete walking trial (/campaign/trial) in the recording".into(),
+        });
+    }
+    Ok((out, sensors))
+}
+
+/// Sensor positions: the recording's `spanwatch.sensors`, else the configuration's.
+/// Columns follow the recording's channel order.
+pub fn recording_sensors(file: &Path, cfg: &Config) -> Result<Vec<Sensor>, CliError> {
+    let reader = Reader::open(file).map_err(|e| CliError::NoInput {
+        path: file.to_path_buf(),
+        reason: e.to_string(),
+    })?;
+    let from_file = reader.sensors().map(|(s, _)| s).unwrap_or_default();
+    let configured = cfg.sensor_layout().unwrap_or_default();
+    let mut channels: Vec<String> = Vec::new();
+    for item in reader {
+        if let crate::record::Item::Accel(b) = item {
+            channels = b.channels.to_vec();
+            break;
+        }
+    }
+    Ok(channels
+        .iter()
+        .map(|id| {
+            from_file
+                .iter()
+                .chain(&configured)
+                .find(|s| &s.id == id)
+                .cloned()
+                .unwrap_or(Sensor {
+                    id: id.clone(),
+                    x_m: f64::NAN,
+                    y_m: f64::NAN,
+                    axis: "z".into(),
+                })
+        })
+        .collect())
+}
+
+#[derive(Debug, Serialize)]
+pub struct IdentifyOutput {
+    pub file: String,
+    pub trials: Vec<String>,
+    #[serde(flatten)]
+    pub report: IdentifyReport,
+    pub wall_s: f64,
+}
+
+pub fn identify(
+    file: &Path,
+    config: &Path,
+    json: bool,
+    runs: Option<usize>,
+    seed: u64,
+) -> Result<(), CliError> {
+    use std::io::IsTerminal;
+    let cfg = Config::load(config)?;
+    let file = super::ensure_recording(file)?;
+    let (trials, _) = measured_trials(&file, &cfg, !json && std::io::stderr().is_terminal())?;
+    let mut icfg = IdentifyConfig {
+        seed,
+        ..IdentifyConfig::default()
+    };
+    if let Some(r) = runs {
+        icfg.runs = r;
+    }
+    let started = std::time::Instant::now();
+    let report =
+        identify_msda(&trials, &cfg.prediction_model(), &icfg).map_err(|e| CliError::Data {
+            path: file.clone(),
+            reason: format!("identification: {e}"),
+        })?;
+    let out = IdentifyOutput {
+        file: file.display().to_string(),
+        trials: trials.iter().map(|t| t.trial.trial.clone()).collect(),
+        report,
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).map_err(|e| CliError::Other(e.to_string()))?
+        );
+        return Ok(());
+    }
+    let r = &out.report;
+    println!(
+        "{}: {} trials (mean mass {:.1} kg); {:?}, {} runs, {} valid (J2 <= {} %), {} evaluations, {:.1} s",
+        out.file,
+        r.n_trials,
+        r.mean_mass_kg,
+        r.method,
+        r.runs,
+        r.valid_runs,
+        r.valid_j2_pct,
+        r.evaluations,
+        out.wall_s
+    );
+    println!(
+        "J2 of the mean parameters {:.2} %, best run {:.2} %  (J2 = RMSE of the 1 s running RMS / measured MTVV)",
+        r.mean_params_j2_pct, r.best_j2_pct
+    );
+    println!(
+        "{:<8} {:>10} {:>9} {:>10} {:>10} {:>10} {:>9}  identifiable",
+        "param", "mean", "std", "min", "max", "spread/box", "dJ2 %"
+    );
+    for p in &r.summary {
+        println!(
+            "{:<8} {:>10.4} {:>9.4} {:>10.4} {:>10.4} {:>10.2} {:>9.3}  {:?}",
+            p.name, p.mean, p.std, p.min, p.max, p.rel_spread, p.delta_j2, p.verdict
+        );
+    }
+    println!("(dJ2: the smallest rise of J2 when the parameter moves by 10 % of its box, the others re-optimised)");
+    Ok(())
+}
+
+pub fn run_parametric(
+    config: &Path,
+    samples: usize,
+    seed: u64,
+) -> Result<ParametricReport, CliError> {
+    let cfg = Config::load(config)?;
+    let pcfg = ParametricConfig {
+        samples,
+        seed,
+        ..ParametricConfig::default()
+    };
+    let base = crate::identify::MsdaParams {
+        m_h_kg: cfg.walker.body_mass_factor * pcfg.walker_mass_kg,
+        f_h_hz: cfg.walker.frequency_hz,
+        zeta_h: cfg.walker.damping_ratio,
+        glf: cfg.walker.glf,
+    };
+    parametric(&cfg.prediction_model(), &base, &pcfg).map_err(|e| CliError::Usage(e.to_string()))
+}
+
+pub fn parametric_cmd(
+    config: &Path,
+    json: bool,
+    samples: usize,
+    seed: u64,
+) -> Result<(), CliError> {
+    let r = run_parametric(config, samples, seed)?;
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| CliError::Other(e.to_string()))?
+        );
+        return Ok(());
+    }
+    println!(
+        "sec. 5.3 parametric analysis: {} samples per parameter, base MTVV {:.3} m/s^2",
+        samples, r.base_mtvv
+    );
+    println!(
+        "{:<8} {:>12} {:>12} {:>11} {:>10} {:>9}",
+        "param", "MTVV min", "MTVV max", "MTVV std", "CV %", "Spearman"
+    );
+    for p in &r.parameters {
+        let (lo, hi) = p
+            .mtvv
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(*v), b.max(*v))
+            });
+        println!(
+            "{:<8} {:>12.3} {:>12.3} {:>11.4} {:>10.2} {:>9.2}",
+            p.name,
+            lo,
+            hi,
+            p.mtvv_std,
+            p.mtvv_cv * 100.0,
+            p.spearman
+        );
+    }
+    println!(
+        "influence by band width (the paper's reading): {}",
+        r.ranking.join(" > ")
+    );
+    println!(
+        "influence by MTVV std:                         {}",
+        r.ranking_std.join(" > ")
+    );
+    Ok(())
+}

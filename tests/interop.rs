@@ -1,0 +1,197 @@
+//! Interop: files spanwatch writes decode with other people's readers.
+//! - MCAP recordings with the Python `mcap` + `mcap-ros2-support` readers;
+//! - candump logs with python-can.
+//! The Python side is `tests/interop/*.py`. The interpreter is
+//! `$SPANWATCH_PYTHON` (CI sets it to a venv with tests/interop/requirements.txt);
+//! without it the tests say so and pass, unless `SPANWATCH_REQUIRE_INTEROP=1`.
+
+mod common;
+use common::*;
+use std::process::Command;
+
+/// A small walking scenario (synthetic): 2 subjects x 1 crossing, a gap and a
+/// NaN run, so every topic and an irregular seq appear in the file.
+const SCENARIO: &str = r#"
+name = "interop"
+description = "synthetic: tiny campaign for the interop tests"
+[campaign]
+kind = "walking"
+lead_in_s = 1.0
+quiet_s = 2.0
+subjects = [{ id = "S1", mass_kg = 71.8 }, { id = "S2", mass_kg = 68.8 }]
+series = [{ subjects = ["S1", "S2"], step_hz = 1.9, speed_mps = 1.3, crossings = 1 }]
+[faults]
+gaps = [{ t_s = 4.0, duration_s = 0.2 }]
+nan_runs = [{ channel = "A05", t_s = 6.0, duration_s = 0.1 }]
+"#;
+
+fn python() -> Option<String> {
+    match std::env::var("SPANWATCH_PYTHON") {
+        Ok(p) if !p.is_empty() => Some(p),
+        _ => {
+            assert!(
+                std::env::var("SPANWATCH_REQUIRE_INTEROP").as_deref() != Ok("1"),
+                "SPANWATCH_REQUIRE_INTEROP=1 but SPANWATCH_PYTHON is not set"
+            );
+            eprintln!("interop: SPANWATCH_PYTHON not set, Python readers not run (CI runs them)");
+            None
+        }
+    }
+}
+
+fn run_py(py: &str, script: &str, args: &[&str]) {
+    let out = Command::new(py)
+        .arg(format!(
+            "{}/tests/interop/{script}",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .args(args)
+        .output()
+        .expect("run python");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    eprintln!("{text}");
+    assert!(out.status.success(), "{script} failed:\n{text}");
+}
+
+fn synth_files(name: &str, candump: bool) -> (std::path::PathBuf, std::path::PathBuf) {
+    let scen = tmp(&format!("{name}.toml"));
+    std::fs::write(&scen, SCENARIO).unwrap();
+    let mcap = tmp(&format!("{name}.mcap"));
+    let log = tmp(&format!("{name}.log"));
+    let mut args = vec![
+        "synth",
+        scen.to_str().unwrap(),
+        "-o",
+        mcap.to_str().unwrap(),
+        "--seed",
+        "7",
+    ];
+    if candump {
+        args.extend(["--candump", log.to_str().unwrap()]);
+    }
+    let out = spanwatch(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (mcap, log)
+}
+
+#[test]
+fn python_mcap_readers_decode_every_topic_of_written_files() {
+    let Some(py) = python() else { return };
+    let (mcap, _) = synth_files("interop-mcap", false);
+    run_py(&py, "check_mcap.py", &[mcap.to_str().unwrap()]);
+    // A hand-made file too (different writer path: tests/common).
+    let hand = tmp("interop-hand.mcap");
+    write(
+        &hand,
+        &Recipe {
+            seconds: 3.0,
+            signal: &|c, t| sine(0.01 * c as f64, 5.0, t),
+            trials: vec![trial("S1-T1", 1.0, 2.0)],
+            drop_blocks: vec![5],
+            nan_runs: vec![],
+        },
+    );
+    run_py(&py, "check_mcap.py", &[hand.to_str().unwrap()]);
+}
+
+#[test]
+fn python_can_reads_the_candump_log_frame_for_frame() {
+    let (_, log) = synth_files("interop-can", true);
+    // Our own reading of the log is the sidecar python-can is held to.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut frames = Vec::new();
+    for line in spanwatch::ingest::can::candump::Reader::new(text.as_bytes()) {
+        let l = line.expect("spanwatch reads its own log");
+        let f = &l.frame;
+        frames.push(serde_json::json!({
+            "time_us": l.time_ns / 1000,
+            "channel": l.iface,
+            "id": f.id,
+            "extended": f.extended,
+            "fd": f.fd,
+            "brs": f.brs,
+            "esi": f.esi,
+            "data": f.data().iter().map(|b| format!("{b:02x}")).collect::<String>(),
+        }));
+    }
+    // 6 nodes, 5 rows per i24 frame: ~1024 frames/s per node over the campaign.
+    assert!(frames.len() > 6 * 1000 * 10, "{} frames", frames.len());
+    let side = tmp("interop-can.log.json");
+    std::fs::write(&side, serde_json::to_string(&frames).unwrap()).unwrap();
+    let Some(py) = python() else { return };
+    run_py(
+        &py,
+        "check_candump.py",
+        &[log.to_str().unwrap(), side.to_str().unwrap()],
+    );
+}
+
+#[test]
+fn candump_log_assembles_back_into_the_recorded_blocks() {
+    use spanwatch::ingest::can::assemble::{Assembler, Output};
+    use spanwatch::ingest::can::CanLayout;
+    let (mcap, log) = synth_files("roundtrip-can", true);
+    let layout = CanLayout::reference(spanwatch::cli::synth::CANDUMP_SCALE);
+    let mut asm = Assembler::new(&layout);
+    let text = std::fs::read_to_string(&log).unwrap();
+    let mut out = Vec::new();
+    let mut last = 0;
+    for line in spanwatch::ingest::can::candump::Reader::new(text.as_bytes()) {
+        let l = line.unwrap();
+        last = l.time_ns;
+        asm.push(l.time_ns, &l.frame, &mut out);
+    }
+    asm.tick(last + 1_000_000_000, &mut out);
+    let blocks: Vec<_> = out
+        .iter()
+        .filter_map(|o| {
+            if let Output::Block(b) = o {
+                Some(b)
+            } else {
+                None
+            }
+        })
+        .collect();
+    assert!(!blocks.is_empty());
+    // Every assembled sample equals the recording's sample at the same time
+    // (within the 1e-6 m/s^2 quantisation), whatever the block boundaries.
+    let mut recorded = std::collections::HashMap::new();
+    for item in spanwatch::record::Reader::open(&mcap).unwrap() {
+        if let spanwatch::record::Item::Accel(b) = item {
+            for k in 0..b.n_samples() {
+                recorded.insert(
+                    b.sample_time_ns(k) / 1000,
+                    b.data[k * 18..(k + 1) * 18].to_vec(),
+                );
+            }
+        }
+    }
+    let mut compared = 0;
+    for b in &blocks {
+        for k in 0..b.n_samples() {
+            let t = b.sample_time_ns(k) / 1000;
+            if let Some(want) = recorded
+                .get(&t)
+                .or_else(|| recorded.get(&(t + 1)))
+                .or_else(|| recorded.get(&(t.wrapping_sub(1))))
+            {
+                for c in 0..18 {
+                    let (a, w) = (b.data[k * 18 + c], want[c]);
+                    if w.is_finite() {
+                        assert!((a - w).abs() <= 6e-7, "t {t} c {c}: {a} vs {w}");
+                    }
+                }
+                compared += 1;
+            }
+        }
+    }
+    assert!(compared > 5120 * 5, "only {compared} samples compared");
+}
