@@ -98,6 +98,9 @@ enum Command {
         runs: Option<usize>,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Use every trial, not only those at the most common step frequency.
+        #[arg(long)]
+        all_trials: bool,
     },
     /// Parametric analysis of the identified walker (sec. 5.3).
     Parametric {
@@ -174,7 +177,8 @@ fn main() -> ExitCode {
             json,
             runs,
             seed,
-        } => cli::identify::identify(&file, &config, json, runs, seed),
+            all_trials,
+        } => cli::identify::identify(&file, &config, json, runs, seed, all_trials),
         Command::Parametric {
             config,
             json,

@@ -134,12 +134,20 @@ fn python_can_reads_the_candump_log_frame_for_frame() {
     );
 }
 
+/// Index of the 5120 Hz sample nearest to `t_ns` (clock alignment leaves a
+/// sub-microsecond residue).
+fn sample_index(t_ns: u64) -> i64 {
+    ((t_ns as f64 - T0_NS as f64) * FS / 1e9).round() as i64
+}
+
 #[test]
 fn candump_log_assembles_back_into_the_recorded_blocks() {
     use spanwatch::ingest::can::assemble::{Assembler, Output};
     use spanwatch::ingest::can::CanLayout;
     let (mcap, log) = synth_files("roundtrip-can", true);
-    let layout = CanLayout::reference(spanwatch::cli::synth::CANDUMP_SCALE);
+    let mut layout = CanLayout::reference(spanwatch::cli::synth::CANDUMP_SCALE);
+    // The synthetic nodes' frames arrive 150 us after their last row.
+    layout.timing.latency_us = 150;
     let mut asm = Assembler::new(&layout);
     let text = std::fs::read_to_string(&log).unwrap();
     let mut out = Vec::new();

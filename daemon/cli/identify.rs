@@ -110,6 +110,51 @@ pub struct IdentifyOutput {
     #[serde(flatten)]
     pub report: IdentifyReport,
     pub wall_s: f64,
+    /// For a synthetic recording with its truth file beside it: the mean of
+    /// the generating walkers' parameters over the trials used (PARAM_NAMES order).
+    pub truth_mean: Option<Vec<f64>>,
+}
+
+/// Mean generating parameters of the trials' subjects, from `FILE.truth.json`.
+fn truth_mean(file: &Path, trials: &[MeasuredTrial]) -> Option<Vec<f64>> {
+    let text = std::fs::read_to_string(crate::synth::truth_path(file)).ok()?;
+    let truth: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let subjects = truth["subjects"].as_array()?;
+    let mut sum = [0.0; 7];
+    for t in trials {
+        let s = subjects
+            .iter()
+            .find(|s| s["id"] == t.trial.subject.as_str())?;
+        let b = &s["body"];
+        let vals = [
+            b["mass_kg"].as_f64()?,
+            b["frequency_hz"].as_f64()?,
+            b["damping_ratio"].as_f64()?,
+            s["glf"][0].as_f64()?,
+            s["glf"][1].as_f64()?,
+            s["glf"][2].as_f64()?,
+            s["glf"][3].as_f64()?,
+        ];
+        for (a, v) in sum.iter_mut().zip(vals) {
+            *a += v;
+        }
+    }
+    Some(sum.iter().map(|v| v / trials.len().max(1) as f64).collect())
+}
+
+/// The trials walked at the most common metronome frequency: the paper's
+/// objective is the mean running-RMS curve of repeated crossings (fig. 6c),
+/// which only means something for crossings at one step frequency.
+pub fn at_common_step_frequency(trials: Vec<MeasuredTrial>) -> Vec<MeasuredTrial> {
+    let key = |t: &MeasuredTrial| (t.trial.step_hz * 100.0).round() as i64;
+    let mut counts = std::collections::BTreeMap::new();
+    for t in &trials {
+        *counts.entry(key(t)).or_insert(0usize) += 1;
+    }
+    let Some((&best, _)) = counts.iter().max_by_key(|(_, n)| **n) else {
+        return trials;
+    };
+    trials.into_iter().filter(|t| key(t) == best).collect()
 }
 
 pub fn identify(
@@ -118,11 +163,17 @@ pub fn identify(
     json: bool,
     runs: Option<usize>,
     seed: u64,
+    all_trials: bool,
 ) -> Result<(), CliError> {
     use std::io::IsTerminal;
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
-    let (trials, _) = measured_trials(&file, &cfg, !json && std::io::stderr().is_terminal())?;
+    let (all, _) = measured_trials(&file, &cfg, !json && std::io::stderr().is_terminal())?;
+    let trials = if all_trials {
+        all
+    } else {
+        at_common_step_frequency(all)
+    };
     let mut icfg = IdentifyConfig {
         seed,
         ..IdentifyConfig::default()
@@ -141,6 +192,7 @@ pub fn identify(
         trials: trials.iter().map(|t| t.trial.trial.clone()).collect(),
         report,
         wall_s: started.elapsed().as_secs_f64(),
+        truth_mean: truth_mean(&file, &trials),
     };
     if json {
         println!(
@@ -167,14 +219,29 @@ pub fn identify(
         r.mean_params_j2_pct, r.best_j2_pct
     );
     println!(
-        "{:<8} {:>10} {:>9} {:>10} {:>10} {:>10} {:>9}  identifiable",
-        "param", "mean", "std", "min", "max", "spread/box", "dJ2 %"
+        "{:<8} {:>10} {:>9} {:>10} {:>10} {:>10} {:>9}  {:<12} {:>10}",
+        "param", "mean", "std", "min", "max", "spread/box", "dJ2 %", "identifiable", "truth"
     );
-    for p in &r.summary {
+    for (k, p) in r.summary.iter().enumerate() {
+        let truth = out
+            .truth_mean
+            .as_ref()
+            .map_or("-".to_string(), |t| format!("{:.4}", t[k]));
         println!(
-            "{:<8} {:>10.4} {:>9.4} {:>10.4} {:>10.4} {:>10.2} {:>9.3}  {:?}",
-            p.name, p.mean, p.std, p.min, p.max, p.rel_spread, p.delta_j2, p.verdict
+            "{:<8} {:>10.4} {:>9.4} {:>10.4} {:>10.4} {:>10.2} {:>9.3}  {:<12} {:>10}",
+            p.name,
+            p.mean,
+            p.std,
+            p.min,
+            p.max,
+            p.rel_spread,
+            p.delta_j2,
+            format!("{:?}", p.verdict),
+            truth
         );
+    }
+    if out.truth_mean.is_some() {
+        println!("(truth: mean of the generating walkers of these trials, from the truth file beside the recording)");
     }
     println!("(dJ2: the smallest rise of J2 when the parameter moves by 10 % of its box, the others re-optimised)");
     Ok(())

@@ -116,6 +116,7 @@ fn same_file(a: &Path, b: &Path) -> bool {
 
 /// Streams the campaign through the sensor nodes' frame encoder into a
 /// `candump -l` log. Trials have no CAN frames: the log carries data only.
+/// Blocks holding NaN samples are not sent (lost frames).
 pub fn write_candump(scenario: &synth::Scenario, seed: u64, path: &Path) -> Result<(), CliError> {
     let io = |e: std::io::Error| CliError::Other(format!("{}: {e}", path.display()));
     let file = std::fs::File::create(path).map_err(io)?;
@@ -155,6 +156,11 @@ impl CandumpSink {
 
 impl Sink for CandumpSink {
     fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError> {
+        // A node's ADC gives integers, never NaN: where the scenario injects
+        // NaN runs the nodes send nothing, so the log shows lost frames.
+        if b.data.iter().any(|v| !v.is_finite()) {
+            return Ok(());
+        }
         self.enc
             .push_block(b, &mut self.frames)
             .map_err(|e| SynthError::Invalid {
