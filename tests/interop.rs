@@ -1,6 +1,7 @@
-//! Interop: files spanwatch writes decode with other people's readers.
-//! - MCAP recordings with the Python `mcap` + `mcap-ros2-support` readers;
-//! - candump logs with python-can.
+//! Interop: files spanwatch writes decode with other people's readers:
+//! MCAP recordings with the Python `mcap` + `mcap-ros2-support` readers,
+//! candump logs with python-can.
+//!
 //! The Python side is `tests/interop/*.py`. The interpreter is
 //! `$SPANWATCH_PYTHON` (CI sets it to a venv with tests/interop/requirements.txt);
 //! without it the tests say so and pass, unless `SPANWATCH_REQUIRE_INTEROP=1`.
@@ -176,7 +177,7 @@ fn candump_log_assembles_back_into_the_recorded_blocks() {
         if let spanwatch::record::Item::Accel(b) = item {
             for k in 0..b.n_samples() {
                 recorded.insert(
-                    b.sample_time_ns(k) / 1000,
+                    sample_index(b.sample_time_ns(k)),
                     b.data[k * 18..(k + 1) * 18].to_vec(),
                 );
             }
@@ -185,12 +186,8 @@ fn candump_log_assembles_back_into_the_recorded_blocks() {
     let mut compared = 0;
     for b in &blocks {
         for k in 0..b.n_samples() {
-            let t = b.sample_time_ns(k) / 1000;
-            if let Some(want) = recorded
-                .get(&t)
-                .or_else(|| recorded.get(&(t + 1)))
-                .or_else(|| recorded.get(&(t.wrapping_sub(1))))
-            {
+            let t = b.sample_time_ns(k);
+            if let Some(want) = recorded.get(&sample_index(t)) {
                 for c in 0..18 {
                     let (a, w) = (b.data[k * 18 + c], want[c]);
                     if w.is_finite() {
