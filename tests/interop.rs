@@ -188,8 +188,7 @@ fn candump_log_assembles_back_into_the_recorded_blocks() {
         for k in 0..b.n_samples() {
             let t = b.sample_time_ns(k);
             if let Some(want) = recorded.get(&sample_index(t)) {
-                for c in 0..18 {
-                    let (a, w) = (b.data[k * 18 + c], want[c]);
+                for (c, (&a, &w)) in b.data[k * 18..(k + 1) * 18].iter().zip(want).enumerate() {
                     if w.is_finite() {
                         assert!((a - w).abs() <= 6e-7, "t {t} c {c}: {a} vs {w}");
                     }
