@@ -62,6 +62,18 @@ enum Command {
         #[arg(long)]
         history: Option<PathBuf>,
     },
+    /// What the embedded model gets wrong on a walking campaign, the cause,
+    /// the extended model and its held-out gain.
+    Diagnose {
+        file: PathBuf,
+        /// Embedded walker to start from (mf = ISO moving force).
+        #[arg(long, value_enum, default_value = "msda")]
+        model: ModelKind,
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -103,6 +115,12 @@ fn main() -> ExitCode {
             json,
             history,
         }),
+        Command::Diagnose {
+            file,
+            model,
+            config,
+            json,
+        } => cli::diagnose(&file, &config, model, json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -4,8 +4,10 @@
 use crate::config::{Config, ConfigError, EXIT_CONFIG};
 use std::path::{Path, PathBuf};
 
+pub mod diagnose;
 pub mod predict;
 pub mod replay;
+pub use diagnose::diagnose;
 pub use predict::predict;
 pub use replay::replay;
 

@@ -17,6 +17,7 @@
 //! normalisation of J2 (the RMSE divided by the measured MTVV, in %).
 
 pub mod curve;
+pub mod diagnose;
 pub mod msda;
 pub mod optim;
 pub mod parametric;

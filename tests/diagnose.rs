@@ -1,0 +1,322 @@
+//! Hidden-effect tests of `spanwatch diagnose`: short SYNTHETIC campaigns
+//! generated in memory by the truth simulator (`synth::generate_into`), run
+//! through the pipeline as a recording would be, each with one effect hidden
+//! at a magnitude drawn from a seeded generator; diagnose must name it and
+//! show a held-out gain, and must name nothing when nothing is hidden.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use spanwatch::block::AccelBlock;
+use spanwatch::campaign::Trial;
+use spanwatch::config::Config;
+use spanwatch::dsp::Decimator;
+use spanwatch::identify::diagnose::{
+    diagnose, DiagnoseConfig, DiagnoseInput, DiagnoseReport, ModelSpec, WalkerSpec,
+};
+use spanwatch::pipeline::{Event, Pipeline, PipelineOptions};
+use spanwatch::synth::{self, ModeChange, ModeSet, Scenario, SensorGain, Sink, SynthError};
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::time::Instant;
+
+struct PipeSink {
+    p: Pipeline,
+    ev: Vec<Event>,
+}
+
+impl Sink for PipeSink {
+    fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError> {
+        self.p
+            .push(b, &mut self.ev)
+            .map_err(|e| SynthError::Invalid {
+                field: "pipeline",
+                reason: e.to_string(),
+            })
+    }
+    fn trial(&mut self, t: &Trial) -> Result<(), SynthError> {
+        self.p.trial(t.clone());
+        Ok(())
+    }
+}
+
+fn config() -> Config {
+    Config::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/frp-footbridge.toml"
+    )))
+    .unwrap()
+}
+
+/// 3 subjects x (2 crossings at 1.9 Hz + 1 at 1.8 Hz), centre lane.
+fn small_scenario() -> Scenario {
+    Scenario::from_toml(
+        r#"
+name = "diagnose-test"
+[campaign]
+kind = "walking"
+quiet_s = 6.0
+speed_sd_mps = 0.03
+subjects = [ { id = "S1", mass_kg = 71.8 }, { id = "S2", mass_kg = 68.8 }, { id = "S3", mass_kg = 78.2 } ]
+series = [
+  { subjects = ["S1","S2","S3"], step_hz = 1.9, speed_mps = 1.3, crossings = 2 },
+  { subjects = ["S1","S2","S3"], step_hz = 1.8, speed_mps = 1.2, crossings = 1 },
+]
+"#,
+    )
+    .unwrap()
+}
+
+/// The campaign through the pipeline, as diagnose's input.
+fn measure(sc: &Scenario, seed: u64, cfg: &Config) -> DiagnoseInput {
+    let mut sink = PipeSink {
+        p: Pipeline::new(cfg, PipelineOptions::default()),
+        ev: Vec::new(),
+    };
+    synth::generate_into(sc, seed, &mut sink).unwrap();
+    sink.p.finish(&mut sink.ev);
+    let caps: Vec<_> = sink
+        .ev
+        .iter()
+        .filter_map(|e| match e {
+            Event::Crossing(c) => c.capture.as_ref(),
+            _ => None,
+        })
+        .collect();
+    let layout = sc.layout();
+    let ids: Vec<String> = layout.iter().map(|s| s.id.clone()).collect();
+    let f1 = cfg.prediction_model().modes[0].frequency_hz;
+    let gd = Decimator::new(sc.sample_rate_hz, cfg.processing.decimation, 1)
+        .unwrap()
+        .group_delay_s(f1);
+    let (input, skipped) =
+        DiagnoseInput::from_captures(&caps, &ids, &layout, &cfg.sensors.comfort_channel, gd)
+            .unwrap();
+    assert!(skipped.is_empty(), "{skipped:?}");
+    input
+}
+
+fn base(cfg: &Config, mf: bool) -> ModelSpec {
+    ModelSpec {
+        structure: cfg.prediction_model(),
+        walker: if mf {
+            WalkerSpec::IsoMovingForce { glf_scale: 1.0 }
+        } else {
+            WalkerSpec::from_config(&cfg.walker)
+        },
+        sensor_gains: BTreeMap::new(),
+    }
+}
+
+fn run(name: &str, sc: &Scenario, seed: u64, mf: bool) -> DiagnoseReport {
+    let cfg = config();
+    let t = Instant::now();
+    let input = measure(sc, seed, &cfg);
+    let t_synth = t.elapsed();
+    let r = diagnose(&input, &base(&cfg, mf), &DiagnoseConfig::default()).unwrap();
+    eprintln!(
+        "[{name}] causes {:?} before {:.2} % (mtvv {:.3}) after held-out {:.2} % (mtvv {:.3}); synth+pipeline {:.2?}, diagnose {:.2?}",
+        r.causes,
+        r.misfit_before.rmse_pct,
+        r.misfit_before.mtvv_ratio,
+        r.misfit_after_held_out.rmse_pct,
+        r.misfit_after_held_out.mtvv_ratio,
+        t_synth,
+        t.elapsed() - t_synth
+    );
+    for e in &r.evidence {
+        eprintln!(
+            "[{name}]   {:<26} {:>10.4} {:>10.4}  {}",
+            e.id, e.value, e.model_value, e.verdict
+        );
+    }
+    for c in &r.candidates {
+        eprintln!(
+            "[{name}]   candidate {:<22} {:.2} -> {:.2} adopted {} {:?}",
+            c.id, c.held_out_before, c.held_out_after, c.adopted, c.parameters
+        );
+    }
+    r
+}
+
+fn draw(seed: u64, lo: f64, hi: f64) -> f64 {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    lo + (hi - lo) * r.random::<f64>()
+}
+
+fn assert_gain(r: &DiagnoseReport) {
+    assert!(
+        r.misfit_after_held_out.rmse_pct < 0.5 * r.misfit_before.rmse_pct,
+        "{:?} -> {:?}",
+        r.misfit_before,
+        r.misfit_after_held_out
+    );
+}
+
+#[test]
+fn no_hidden_effect_names_none() {
+    let r = run("none", &small_scenario(), 11, false);
+    assert_eq!(r.causes, vec!["none".to_string()]);
+    // Nothing adopted: the extended model is the embedded one.
+    assert!(
+        r.candidates.iter().all(|c| !c.adopted),
+        "{:?}",
+        r.candidates
+    );
+    assert_eq!(r.extended_model.model, r.base_model);
+    assert!(r.misfit_before.rmse_pct < 10.0, "{:?}", r.misfit_before);
+}
+
+#[test]
+fn hsi_absent_in_truth_is_named_against_the_msda_model() {
+    let mut sc = small_scenario();
+    sc.hsi.enabled = false;
+    let r = run("hsi-off", &sc, 12, false);
+    assert_eq!(r.causes, vec!["hsi".to_string()]);
+    assert_gain(&r);
+}
+
+#[test]
+fn paper_case_small_mf_model_names_hsi() {
+    let r = run("paper-small", &small_scenario(), 13, true);
+    assert_eq!(r.causes, vec!["hsi".to_string()]);
+    assert!(r.misfit_before.rmse_pct > 20.0, "{:?}", r.misfit_before);
+    assert!(
+        r.misfit_after_held_out.rmse_pct < 6.0,
+        "{:?}",
+        r.misfit_after_held_out
+    );
+}
+
+#[test]
+fn structural_frequency_shift_is_named() {
+    let shift = draw(101, 0.03, 0.06);
+    eprintln!("[freq] drawn shift {shift:.4}");
+    let mut sc = small_scenario();
+    sc.frequency_shift = Some(ModeChange {
+        value: shift,
+        modes: ModeSet::First,
+    });
+    let r = run("freq", &sc, 14, false);
+    assert_eq!(r.causes, vec!["structural_frequency".to_string()]);
+    assert_gain(&r);
+    let f = r.extended_model.model.structure.modes[0].frequency_hz;
+    assert!((f / (7.63 * (1.0 + shift)) - 1.0).abs() < 0.01, "{f}");
+}
+
+#[test]
+fn structural_damping_is_named() {
+    let zeta = draw(102, 0.025, 0.04);
+    eprintln!("[damping] drawn damping {zeta:.4}");
+    let mut sc = small_scenario();
+    sc.damping = Some(ModeChange {
+        value: zeta,
+        modes: ModeSet::First,
+    });
+    let r = run("damping", &sc, 15, false);
+    assert_eq!(r.causes, vec!["structural_damping".to_string()]);
+    assert_gain(&r);
+    let z = r.extended_model.model.structure.modes[0].damping_ratio;
+    assert!((z / zeta - 1.0).abs() < 0.15, "{z} vs {zeta}");
+}
+
+#[test]
+fn load_factor_scale_is_named() {
+    let s = draw(103, 1.2, 1.4);
+    eprintln!("[load] drawn scale {s:.4}");
+    let mut sc = small_scenario();
+    sc.load_factor_scale = s;
+    let r = run("load", &sc, 16, false);
+    assert_eq!(r.causes, vec!["load_factor".to_string()]);
+    assert_gain(&r);
+}
+
+fn random_channel(seed: u64) -> String {
+    // Every channel is mode-1-dominated on the centre lane; skip the comfort
+    // channel so that the comfort J2 is untouched and the test checks the
+    // shape evidence alone.
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    loop {
+        let k = r.random_range(1..=18);
+        if k != 11 {
+            return format!("A{k:02}");
+        }
+    }
+}
+
+#[test]
+fn sensor_gain_is_named() {
+    let g = draw(104, 1.3, 1.6);
+    let ch = random_channel(105);
+    eprintln!("[gain] drawn gain {g:.4} on {ch}");
+    let mut sc = small_scenario();
+    sc.sensor_gain = vec![SensorGain {
+        channel: ch.clone(),
+        gain: g,
+    }];
+    let r = run("gain", &sc, 17, false);
+    assert_eq!(r.causes, vec![format!("sensor_gain:{ch}")]);
+    let c = &r.candidates[0];
+    assert!(c.held_out_after < 0.5 * c.held_out_before, "{c:?}");
+    let fitted = r.extended_model.model.sensor_gains[&ch];
+    assert!((fitted / g - 1.0).abs() < 0.05, "{fitted} vs {g}");
+}
+
+#[test]
+fn frequency_shift_and_sensor_gain_are_both_named() {
+    let shift = draw(106, 0.03, 0.06);
+    let g = draw(107, 1.3, 1.6);
+    let ch = random_channel(108);
+    eprintln!("[combo] drawn shift {shift:.4}, gain {g:.4} on {ch}");
+    let mut sc = small_scenario();
+    sc.frequency_shift = Some(ModeChange {
+        value: shift,
+        modes: ModeSet::First,
+    });
+    sc.sensor_gain = vec![SensorGain {
+        channel: ch.clone(),
+        gain: g,
+    }];
+    let r = run("combo", &sc, 18, false);
+    let mut causes = r.causes.clone();
+    causes.sort();
+    assert_eq!(
+        causes,
+        vec![
+            format!("sensor_gain:{ch}"),
+            "structural_frequency".to_string()
+        ]
+    );
+    assert_gain(&r);
+}
+
+/// The paper's own case on the bundled campaign (24 crossings, 7 subjects):
+/// `diagnose --model mf` names `hsi`. Slow in the dev profile: run with
+/// `cargo test --release --test diagnose -- --ignored`.
+#[test]
+#[ignore]
+fn bundled_campaign_mf_names_hsi() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let t = Instant::now();
+    let file =
+        synth::ensure_generated(&root.join("replay-data/walking-1.9hz.recipe.toml")).unwrap();
+    let t_gen = t.elapsed();
+    let out = spanwatch::cli::diagnose::run(
+        &file,
+        &root.join("config/frp-footbridge.toml"),
+        spanwatch::cli::predict::ModelKind::Mf,
+    )
+    .unwrap();
+    let r = &out.report;
+    eprintln!("{}", spanwatch::cli::diagnose::render(&out));
+    eprintln!(
+        "generate/check {t_gen:.2?}, diagnose {:.2?}",
+        t.elapsed() - t_gen
+    );
+    assert_eq!(r.causes, vec!["hsi".to_string()]);
+    assert!(r.misfit_before.rmse_pct > 20.0, "{:?}", r.misfit_before);
+    assert!(
+        r.misfit_after_held_out.rmse_pct < 6.0,
+        "{:?}",
+        r.misfit_after_held_out
+    );
+}
