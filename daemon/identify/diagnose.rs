@@ -1713,8 +1713,8 @@ mod tests {
             WalkerModel::MovingForce { weight_n, dlf } => {
                 assert!((weight_n - 70.0 * GRAVITY).abs() < 1e-9);
                 let v = vdlf(&body, &[0.2, 0.4, 0.2, 0.1], 1.9);
-                for i in 0..4 {
-                    assert!((dlf.factors[i] - v[i]).abs() < 1e-12);
+                for (a, b) in dlf.factors.iter().zip(&v) {
+                    assert!((a - b).abs() < 1e-12);
                 }
             }
             other => panic!("{other:?}"),
