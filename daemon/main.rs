@@ -113,6 +113,18 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// What the embedded model gets wrong on a walking campaign, the cause,
+    /// the extended model and its held-out gain.
+    Diagnose {
+        file: PathBuf,
+        /// Embedded walker to start from (mf = ISO moving force).
+        #[arg(long, value_enum, default_value = "msda")]
+        model: ModelKind,
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -185,6 +197,12 @@ fn main() -> ExitCode {
             samples,
             seed,
         } => cli::identify::parametric_cmd(&config, json, samples, seed),
+        Command::Diagnose {
+            file,
+            model,
+            config,
+            json,
+        } => cli::diagnose(&file, &config, model, json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

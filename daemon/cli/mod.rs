@@ -4,11 +4,13 @@
 use crate::config::{Config, ConfigError, EXIT_CONFIG};
 use std::path::{Path, PathBuf};
 
+pub mod diagnose;
 pub mod identify;
 pub mod oma;
 pub mod predict;
 pub mod replay;
 pub mod synth;
+pub use diagnose::diagnose;
 pub use predict::predict;
 pub use replay::replay;
 
