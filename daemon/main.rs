@@ -32,6 +32,9 @@ enum Command {
         /// No progress bar even on a terminal.
         #[arg(long)]
         quiet: bool,
+        /// Also write an HTML report (tables and figures) to DIR/index.html.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
     },
     /// Simulate one walker crossing; peak, MTVV and comfort class per sensor.
     Predict {
@@ -61,6 +64,9 @@ enum Command {
         /// Write the time history as CSV to this file.
         #[arg(long)]
         history: Option<PathBuf>,
+        /// Also write an HTML report (tables and figures) to DIR/index.html.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
     },
 }
 
@@ -79,7 +85,8 @@ fn main() -> ExitCode {
             config,
             json,
             quiet,
-        } => cli::replay(&file, &config, json, quiet),
+            report,
+        } => cli::replay::replay_with_report(&file, &config, json, quiet, report.as_deref()),
         Command::Predict {
             model,
             mass,
@@ -91,6 +98,7 @@ fn main() -> ExitCode {
             config,
             json,
             history,
+            report,
         } => cli::predict(&PredictArgs {
             model,
             mass_kg: mass,
@@ -102,6 +110,7 @@ fn main() -> ExitCode {
             config,
             json,
             history,
+            report,
         }),
     };
     match result {

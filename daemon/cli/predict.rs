@@ -36,6 +36,8 @@ pub struct PredictArgs {
     pub json: bool,
     /// Write the time history (CSV: t, x_walker, one column per sensor).
     pub history: Option<PathBuf>,
+    /// Write an HTML report page to DIR/index.html.
+    pub report: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -49,6 +51,20 @@ pub struct PredictReport {
     pub exit_s: f64,
     /// The comfort channel first, then the others in layout order.
     pub sensors: Vec<SensorFigures>,
+    /// The signals behind the figures, for `--report` (not in the JSON).
+    #[serde(skip)]
+    pub history: PredictHistory,
+}
+
+/// Per sensor, in the order of [`PredictReport::sensors`].
+#[derive(Debug, Clone, Default)]
+pub struct PredictHistory {
+    pub sample_rate_hz: f64,
+    /// Unfiltered simulated acceleration (m/s^2).
+    pub accel: Vec<Vec<f64>>,
+    /// Band-passed running RMS, `curve_step_s` apart.
+    pub rms_curves: Vec<Vec<f64>>,
+    pub curve_step_s: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -129,6 +145,11 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
     };
     let limits = ComfortLimits::from_config(&cfg.comfort);
     let mut sensors = Vec::with_capacity(layout.len());
+    let mut history = PredictHistory {
+        sample_rate_hz: pred.sample_rate_hz,
+        curve_step_s: proc.curve_step_s,
+        ..PredictHistory::default()
+    };
     for (s, acc) in layout.iter().zip(&pred.accel) {
         let f = comfort_figures(acc, pred.sample_rate_hz, &proc)
             .map_err(|e| CliError::Other(e.to_string()))?;
@@ -142,6 +163,9 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
             comfort_class: verdict.class.to_string(),
             raw_peak_mps2: acc.iter().fold(0.0f64, |m, v| m.max(v.abs())),
         });
+        history.curve_step_s = f.curve_step_s;
+        history.rms_curves.push(f.rms_curve);
+        history.accel.push(acc.clone());
     }
     if let Some(k) = sensors
         .iter()
@@ -149,6 +173,10 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
     {
         let c = sensors.remove(k);
         sensors.insert(0, c);
+        let a = history.accel.remove(k);
+        history.accel.insert(0, a);
+        let r = history.rms_curves.remove(k);
+        history.rms_curves.insert(0, r);
     }
     if let Some(h) = &a.history {
         write_history(
@@ -166,6 +194,7 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
         lane_y_m: a.lane_y_m,
         exit_s: pred.exit_s,
         sensors,
+        history,
     })
 }
 
@@ -196,6 +225,14 @@ fn write_history(path: &Path, ids: &[&str], p: &model::Prediction) -> Result<(),
 
 pub fn predict(a: &PredictArgs) -> Result<(), CliError> {
     let r = run_predict(a)?;
+    if let Some(dir) = &a.report {
+        let cfg = Config::load(&a.config)?;
+        let html = crate::report::predict_page(&r, &cfg)
+            .map_err(|e| CliError::Other(format!("report: {e}")))?;
+        let path = crate::report::write_report(dir, &html)
+            .map_err(|e| CliError::Other(format!("report: {e}")))?;
+        eprintln!("report written to {}", path.display());
+    }
     if a.json {
         println!(
             "{}",

@@ -203,6 +203,17 @@ fn progress_bar(len: u64) -> indicatif::ProgressBar {
 }
 
 pub fn replay(file: &Path, config: &Path, json: bool, quiet: bool) -> Result<(), CliError> {
+    replay_with_report(file, config, json, quiet, None)
+}
+
+/// `replay`, and with `report = Some(dir)` also the HTML page in `dir/index.html`.
+pub fn replay_with_report(
+    file: &Path,
+    config: &Path,
+    json: bool,
+    quiet: bool,
+    report_dir: Option<&Path>,
+) -> Result<(), CliError> {
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
     let progress = !quiet && std::io::stderr().is_terminal();
@@ -218,6 +229,17 @@ pub fn replay(file: &Path, config: &Path, json: bool, quiet: bool) -> Result<(),
         );
     } else {
         print!("{}", render(&report, &cfg));
+    }
+    if let Some(dir) = report_dir {
+        // Written before the damage error below: a damaged file's report
+        // is the one a reader most needs.
+        let html = crate::report::replay_page(&report, &cfg)
+            .map_err(|e| CliError::Other(format!("report: {e}")))?;
+        let path = crate::report::write_report(dir, &html)
+            .map_err(|e| CliError::Other(format!("report: {e}")))?;
+        if !quiet {
+            eprintln!("report written to {}", path.display());
+        }
     }
     match &report.damage {
         Some(d) => Err(CliError::Data {

@@ -1,0 +1,69 @@
+//! Pictures and pages people would rather look at than tables on a terminal:
+//! SVG figures ([`plot`]) and self-contained HTML report pages ([`html`],
+//! [`pages`]), one page per command.
+//!
+//! Pure: data structs in, SVG/HTML strings out. The one exception is
+//! [`write_report`], which puts a finished page on disk for the CLI.
+//! Pages carry everything inline (CSS, SVG; no scripts, fonts or links to
+//! fetch), so a report opens the same from a USB stick as from a mail.
+
+pub mod html;
+pub mod pages;
+pub mod plot;
+
+pub use html::{Page, Table};
+pub use pages::{
+    comparison_page, identify_page, oma_page, parametric_page, predict_page, replay_page,
+    ComparisonPage, IdentifyCurves,
+};
+pub use plot::Curve;
+
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("drawing failed: {0}")]
+    Plot(String),
+    #[error("{0}")]
+    BadInput(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// Writes `html` to `dir/index.html`, creating `dir`; returns the file's path.
+pub fn write_report(dir: &Path, html: &str) -> Result<PathBuf, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let path = dir.join("index.html");
+    std::fs::write(&path, html).map_err(|source| ReportError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn write_report_creates_the_directory_and_reports_failure() {
+        let base = std::env::temp_dir().join(format!("spanwatch-report-{}", std::process::id()));
+        let dir = base.join("a/b");
+        let p = write_report(&dir, "<html></html>").unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "<html></html>");
+        // A file where the directory should be is an I/O error, not a panic.
+        let blocked = base.join("file");
+        std::fs::write(&blocked, "x").unwrap();
+        assert!(matches!(
+            write_report(&blocked.join("sub"), "x"),
+            Err(ReportError::Io { .. })
+        ));
+        std::fs::remove_dir_all(&base).unwrap();
+    }
+}

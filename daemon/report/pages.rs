@@ -1,0 +1,852 @@
+//! One report page per command, from the command's own report struct.
+//! Each page says what was analysed, how to read each figure, then shows
+//! the tables and figures.
+
+use super::html::{Page, Table};
+use super::plot::{self, Curve};
+use super::ReportError;
+use crate::campaign::Sensor;
+use crate::cli::predict::PredictReport;
+use crate::cli::replay::ReplayReport;
+use crate::comfort::ComfortLimits;
+use crate::config::Config;
+use crate::dsp::WelchPsd;
+use crate::identify::{IdentifyReport, ParametricReport};
+use crate::oma::{OmaResult, Track};
+
+fn f(v: f64, d: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.d$}")
+    } else {
+        "-".to_string()
+    }
+}
+
+fn limits_sentence(l: &ComfortLimits) -> String {
+    let mut s = String::from("Comfort classes (running RMS of the vertical acceleration): ");
+    let mut lo = 0.0;
+    for (k, hi) in l.class_limits.iter().enumerate() {
+        s.push_str(&format!("CL{} from {lo} to {hi} m/s², ", k + 1));
+        lo = *hi;
+    }
+    s.push_str(&format!(
+        "CL{} above {lo} m/s² (CL1 is the most comfortable). The EN 1990 serviceability limit for vertical deck acceleration is {} m/s².",
+        l.class_limits.len() + 1,
+        l.en1990_limit
+    ));
+    s
+}
+
+/// `spanwatch replay`: the recording, its walking trials (running RMS band
+/// per step frequency, fig. 6c), channel statistics and data faults.
+pub fn replay_page(r: &ReplayReport, cfg: &Config) -> Result<String, ReportError> {
+    let limits = ComfortLimits::from_config(&cfg.comfort);
+    let mut p = Page::new(format!("Replay of {}", r.file));
+    let synthetic = r.campaign.as_ref().is_some_and(|c| c.synthetic);
+    p.paragraph(format!(
+        "This page summarises the recording {}: {} data blocks covering {:.1} s{}. \
+         Every block went through the monitoring pipeline (fault checks, band-pass \
+         {}-{} Hz, {} s running RMS) exactly as the daemon would process it live.",
+        r.file,
+        r.blocks,
+        r.duration_s,
+        if synthetic {
+            " of synthetic (simulated) data"
+        } else {
+            ""
+        },
+        cfg.processing.bandpass_low_hz,
+        cfg.processing.bandpass_high_hz,
+        cfg.processing.rms_window_s
+    ));
+    if let Some(c) = &r.campaign {
+        if !c.description.is_empty() {
+            p.paragraph(format!("Campaign: {}", c.description));
+        }
+    }
+    p.note(format!(
+        "{} Comfort is judged on channel {}.",
+        limits_sentence(&limits),
+        cfg.sensors.comfort_channel
+    ));
+    if let Some(d) = &r.damage {
+        p.warning(format!(
+            "The file is damaged at byte {}: {}. Everything before that point was processed; the rest is missing from this report.",
+            d.byte_offset, d.reason
+        ));
+    }
+
+    if !r.trials.is_empty() {
+        p.heading("Walking trials");
+        p.paragraph(format!(
+            "{} crossings of the bridge by a walker were found in the recording. \
+             For each group of trials at the same step frequency the figure shows the \
+             running RMS acceleration of the comfort channel against time after the \
+             walker stepped on: the black line is the mean of the trials, the grey band \
+             spans the lowest to the highest trial at each instant, and the coloured \
+             background marks the comfort classes with their limits as dashed lines.",
+            r.trials.len()
+        ));
+        // Groups by step frequency at 0.05 Hz: trials of one campaign
+        // setting differ only by the metronome's rounding.
+        let mut groups: Vec<(f64, Vec<&crate::pipeline::CrossingResult>)> = Vec::new();
+        for c in &r.crossings {
+            let hz = (c.figures.trial.step_hz / 0.05).round() * 0.05;
+            match groups.iter_mut().find(|g| (g.0 - hz).abs() < 1e-9) {
+                Some(g) => g.1.push(c),
+                None => groups.push((hz, vec![c])),
+            }
+        }
+        groups.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for (hz, cs) in &groups {
+            let curves: Vec<Vec<f64>> = cs.iter().map(|c| c.figures.rms_curve.clone()).collect();
+            let dt = cs
+                .iter()
+                .map(|c| c.figures.rms_curve_dt_s)
+                .find(|d| d.is_finite() && *d > 0.0)
+                .unwrap_or(1.0 / cfg.processing.rms_publish_hz);
+            let svg = plot::rms_comfort(
+                &curves,
+                dt,
+                &limits,
+                &format!(
+                    "Running RMS at {}, {} trials at {hz:.2} Hz",
+                    cfg.sensors.comfort_channel,
+                    cs.len()
+                ),
+            )?;
+            p.figure(
+                svg,
+                format!(
+                    "Running RMS acceleration during the {} crossings at a step frequency of {hz:.2} Hz.",
+                    cs.len()
+                ),
+            );
+        }
+        let mut t = Table::new(
+            "Trials (comfort channel figures)",
+            &[
+                "trial",
+                "subject",
+                "mass (kg)",
+                "step (Hz)",
+                "speed (m/s)",
+                "peak (m/s²)",
+                "MTVV (m/s²)",
+                "class",
+                "above EN 1990",
+                "data coverage",
+            ],
+        );
+        for tr in &r.trials {
+            t.row(vec![
+                tr.trial.clone(),
+                tr.subject.clone(),
+                f(tr.mass_kg, 1),
+                f(tr.step_hz, 2),
+                f(tr.speed_mps, 2),
+                f(tr.peak_mps2, 3),
+                f(tr.mtvv_mps2, 3),
+                tr.comfort_class.clone(),
+                if tr.en1990_exceeded { "yes" } else { "no" }.into(),
+                format!(
+                    "{:.0} %{}",
+                    tr.coverage * 100.0,
+                    if tr.interrupted { " (interrupted)" } else { "" }
+                ),
+            ]);
+        }
+        p.note(
+            "Peak is the largest band-passed acceleration during the crossing; MTVV (maximum transient vibration value) is the largest 1 s running RMS, the figure the comfort class is taken from.",
+        );
+        p.table(t);
+    }
+
+    p.heading("Channels");
+    p.paragraph(
+        "Statistics of every sensor channel over the whole recording, after the band-pass filter.",
+    );
+    let mut t = Table::new(
+        "Channel statistics",
+        &[
+            "channel",
+            "RMS (m/s²)",
+            "peak (m/s²)",
+            "MTVV (m/s²)",
+            "seconds of data",
+        ],
+    );
+    for c in &r.channels {
+        t.row(vec![
+            c.id.clone(),
+            f(c.rms_mps2, 4),
+            f(c.peak_mps2, 4),
+            f(c.mtvv_mps2, 4),
+            f(c.seconds, 1),
+        ]);
+    }
+    p.table(t);
+
+    p.heading("Data faults");
+    if r.faults.is_empty() {
+        p.paragraph("No data faults: every block arrived complete and in order.");
+    } else {
+        p.paragraph(format!(
+            "{} data fault(s) were found (gaps, repeated or damaged messages, stuck or clipped sensors). \
+             Data around a fault is not used for comfort figures; trials touched by one are marked interrupted.",
+            r.faults.len()
+        ));
+        const MAX: usize = 200;
+        let mut t = Table::new(
+            if r.faults.len() > MAX {
+                format!("First {MAX} of {} faults", r.faults.len())
+            } else {
+                "Faults".to_string()
+            },
+            &["time (s from start)", "what happened"],
+        );
+        for fr in r.faults.iter().take(MAX) {
+            t.row(vec![
+                fr.t_s.map_or("-".into(), |t| f(t, 3)),
+                fr.description.clone(),
+            ]);
+        }
+        p.table(t);
+    }
+    Ok(p.render())
+}
+
+/// `spanwatch predict`: the simulated crossing, its acceleration and running
+/// RMS at the comfort sensor, and the figures at every sensor.
+pub fn predict_page(r: &PredictReport, cfg: &Config) -> Result<String, ReportError> {
+    let limits = ComfortLimits::from_config(&cfg.comfort);
+    let mut p = Page::new(format!(
+        "Predicted response: {:?} walker at {:.2} Hz",
+        r.model, r.step_hz
+    ));
+    p.paragraph(format!(
+        "A single walker was simulated crossing the bridge at {:.2} m/s with a step frequency of {:.2} Hz \
+         on the line y = {:.2} m, using the {:?} walker model on a structural model of {} mode(s). \
+         The walker is on the span for {:.2} s. Nothing here was measured: it is a prediction.",
+        r.speed_mps,
+        r.step_hz,
+        r.lane_y_m,
+        r.model,
+        r.structure.modes.len(),
+        r.exit_s
+    ));
+    p.note(limits_sentence(&limits));
+    let h = &r.history;
+    if let (Some(s0), Some(acc), Some(curve)) =
+        (r.sensors.first(), h.accel.first(), h.rms_curves.first())
+    {
+        p.heading(format!("At the comfort sensor {}", s0.id));
+        p.paragraph("The first figure shows the simulated vertical acceleration (not filtered) with the time the walker is on the span shaded; the second its band-passed 1 s running RMS against the comfort limits, the same quantity the monitor computes from measurements.");
+        p.figure(
+            plot::time_history(
+                acc,
+                h.sample_rate_hz,
+                Some((0.0, r.exit_s)),
+                "vertical acceleration (m/s²)",
+                &format!("Simulated acceleration at {}", s0.id),
+            )?,
+            format!("Acceleration at {} during the crossing.", s0.id),
+        );
+        p.figure(
+            plot::curves_comparison(
+                &[Curve::new(
+                    format!("running RMS at {}", s0.id),
+                    curve.clone(),
+                )],
+                h.curve_step_s,
+                "running RMS acceleration (m/s²)",
+                Some(&limits),
+                &format!("Running RMS at {} against the comfort limits", s0.id),
+            )?,
+            format!(
+                "Its maximum is the MTVV, {:.3} m/s² (class {}).",
+                s0.mtvv_mps2, s0.comfort_class
+            ),
+        );
+    }
+    p.heading("Every sensor");
+    let mut t = Table::new(
+        "Predicted figures per sensor (comfort sensor first)",
+        &[
+            "sensor",
+            "x (m)",
+            "y (m)",
+            "peak (m/s²)",
+            "MTVV (m/s²)",
+            "class",
+            "unfiltered peak (m/s²)",
+        ],
+    );
+    for s in &r.sensors {
+        t.row(vec![
+            s.id.clone(),
+            f(s.x_m, 2),
+            f(s.y_m, 2),
+            f(s.peak_mps2, 3),
+            f(s.mtvv_mps2, 3),
+            s.comfort_class.clone(),
+            f(s.raw_peak_mps2, 3),
+        ]);
+    }
+    p.table(t);
+    Ok(p.render())
+}
+
+/// `spanwatch oma`: the modes found, the stabilization diagram over the PSD,
+/// each mode's shape on the sensor grid and (when given) the tracked modes.
+pub fn oma_page(
+    r: &OmaResult,
+    psd: Option<&WelchPsd>,
+    sensors: &[Sensor],
+    tracks: &[Track],
+) -> Result<String, ReportError> {
+    let d = &r.stabilization;
+    let mut p = Page::new("Operational modal analysis");
+    p.paragraph(format!(
+        "The bridge's natural vibration modes were identified from {} channels of ambient \
+         vibration sampled at {} Hz, by stochastic subspace identification (SSI-data) at model \
+         orders {} to {}, and selected automatically from the poles that stay the same from one \
+         order to the next. {} mode(s) were found.",
+        d.channels.len(),
+        d.sample_rate_hz,
+        d.orders.first().copied().unwrap_or(0),
+        d.orders.last().copied().unwrap_or(0),
+        r.modes.len()
+    ));
+    let mut t = Table::new(
+        "Modes",
+        &[
+            "mode",
+            "frequency (Hz)",
+            "± (Hz)",
+            "damping (%)",
+            "± (%)",
+            "poles",
+            "MPC",
+        ],
+    );
+    for (k, m) in r.modes.iter().enumerate() {
+        t.row(vec![
+            (k + 1).to_string(),
+            f(m.frequency_hz, 3),
+            f(m.frequency_std_hz, 3),
+            f(m.damping_ratio * 100.0, 2),
+            f(m.damping_std * 100.0, 2),
+            m.n_poles.to_string(),
+            f(m.mpc, 3),
+        ]);
+    }
+    p.table(t);
+    p.note("± is the standard deviation over the poles of the mode's cluster. MPC (modal phase collinearity) near 1 means a clean, real mode shape.");
+    p.heading("Stabilization diagram");
+    p.paragraph("Each marker is a pole of the identified model at one model order (vertical axis) and frequency (horizontal axis). Filled circles are stable: frequency, damping and shape agree with the previous order. A physical mode shows as a vertical column of filled circles; the dashed red lines are the modes selected. The blue line is the power spectral density of the data (right axis, logarithmic): its peaks should line up with the columns.");
+    p.figure(
+        plot::stabilization(d, psd, &r.modes)?,
+        "Stabilization diagram over the PSD.",
+    );
+    if !r.modes.is_empty() {
+        p.heading("Mode shapes");
+        p.paragraph("For each mode: above, the deck seen from the side, one line per row of sensors across the width (equal lines: bending; lines of opposite sign: torsion); below, the deck seen from above with one disc per sensor, its area the size of the motion, red and blue moving in opposite directions.");
+        for (k, m) in r.modes.iter().enumerate() {
+            p.figure(
+                plot::mode_shape(m, sensors, &format!("Mode {}", k + 1))?,
+                format!("Shape of mode {} at {:.2} Hz.", k + 1, m.frequency_hz),
+            );
+        }
+    }
+    if !tracks.is_empty() {
+        p.heading("Modes over time");
+        p.paragraph("Frequency and damping of each mode at every analysis. A slow drift follows temperature; a lasting step in frequency can mean a change in the structure.");
+        p.figure(plot::tracks(tracks)?, "Tracked modes.");
+    }
+    Ok(p.render())
+}
+
+/// Curves for [`identify_page`]: the measured 1 s RMS curves of the trials
+/// and the predicted mean curves (moving force, identified walker, ...).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct IdentifyCurves {
+    pub dt_s: f64,
+    pub measured: Vec<Vec<f64>>,
+    pub predicted: Vec<Curve>,
+}
+
+/// `spanwatch identify`: the identified walker parameters, how well the data
+/// fix them, and measured against predicted curves (figs. 9 and 12).
+pub fn identify_page(r: &IdentifyReport, curves: &IdentifyCurves) -> Result<String, ReportError> {
+    let mut p = Page::new("Identification of the walker model");
+    p.paragraph(format!(
+        "The parameters of the walker model (a mass-spring-damper-actuator walking across the deck) \
+         were fitted so that the simulated response matches {} measured crossings (mean walker mass {:.1} kg). \
+         The fit was repeated {} times from random starts ({:?}, objective {:?}); {} runs reached a misfit \
+         J2 below {} % and were averaged. Best J2: {:.2} %; J2 of the averaged parameters: {:.2} %.",
+        r.n_trials,
+        r.mean_mass_kg,
+        r.runs,
+        r.method,
+        r.objective,
+        r.valid_runs,
+        r.valid_j2_pct,
+        r.best_j2_pct,
+        r.mean_params_j2_pct
+    ));
+    if r.valid_runs == 0 {
+        p.warning("No run reached the validity threshold: the parameters below are the best run's, not an average.");
+    }
+    let mut t = Table::new(
+        "Identified parameters",
+        &[
+            "parameter",
+            "mean",
+            "std",
+            "min",
+            "max",
+            "std / box",
+            "J2 rise (points)",
+            "identifiable",
+        ],
+    );
+    for s in &r.summary {
+        t.row(vec![
+            s.name.clone(),
+            f(s.mean, 4),
+            f(s.std, 4),
+            f(s.min, 4),
+            f(s.max, 4),
+            f(s.rel_spread, 3),
+            f(s.delta_j2, 2),
+            format!("{:?}", s.verdict).to_lowercase(),
+        ]);
+    }
+    p.table(t);
+    p.note("J2 is the root-mean-square difference between predicted and measured 1 s RMS curves, in % of the measured MTVV. 'J2 rise' is how much worse the fit gets when the parameter is moved away from its value: a parameter the fit hardly notices is not well identified by these data.");
+    let mut runs = Table::new("J2 of every run (%)", &["run", "J2 (%)", "valid"]);
+    for (k, j) in r.run_j2_pct.iter().enumerate() {
+        runs.row(vec![
+            (k + 1).to_string(),
+            f(*j, 2),
+            if *j <= r.valid_j2_pct { "yes" } else { "no" }.into(),
+        ]);
+    }
+    p.table(runs);
+    if !curves.measured.is_empty() || !curves.predicted.is_empty() {
+        p.heading("Measured against predicted");
+        p.paragraph("The grey band spans the measured trials, the black line is their mean; the coloured lines are the models' predictions of the same crossings (mean over the trials).");
+        p.figure(
+            plot::measured_vs_predicted(
+                &curves.measured,
+                curves.dt_s,
+                &curves.predicted,
+                None,
+                "1 s running RMS at the comfort sensor: measured and predicted",
+            )?,
+            "Measured and predicted running RMS.",
+        );
+    }
+    Ok(p.render())
+}
+
+/// `spanwatch parametric`: how much each walker parameter moves the
+/// response (figs. 15-16).
+pub fn parametric_page(r: &ParametricReport) -> Result<String, ReportError> {
+    let mut p = Page::new("Parametric analysis of the walker model");
+    p.paragraph(format!(
+        "Starting from the identified walker (MTVV {:.3} m/s² at the comfort sensor), one parameter at a time \
+         was drawn at random from its distribution over a population of walkers while the others stayed fixed, \
+         and the crossing was simulated for each draw. The wider a parameter's band, the more the comfort of the \
+         bridge depends on it.",
+        r.base_mtvv
+    ));
+    let mut t = Table::new(
+        "Influence of each parameter on the MTVV",
+        &[
+            "parameter",
+            "samples",
+            "MTVV mean (m/s²)",
+            "MTVV range (m/s²)",
+            "MTVV std (m/s²)",
+            "std / base",
+            "rank correlation",
+        ],
+    );
+    for q in &r.parameters {
+        t.row(vec![
+            q.name.clone(),
+            q.samples.len().to_string(),
+            f(q.mtvv_mean, 4),
+            f(q.mtvv_range, 4),
+            f(q.mtvv_std, 4),
+            f(q.mtvv_cv, 3),
+            f(q.spearman, 2),
+        ]);
+    }
+    p.table(t);
+    p.paragraph(format!(
+        "By band width (most influential first): {}. By standard deviation: {}.",
+        r.ranking.join(", "),
+        r.ranking_std.join(", ")
+    ));
+    p.heading("Bands");
+    p.paragraph("Each figure: the grey band spans the running RMS curves of all draws of one parameter, the black line is their mean, the red line the identified walker.");
+    for (name, svg) in plot::parametric_bands(r, None)? {
+        p.figure(svg, format!("Effect of {name}."));
+    }
+    Ok(p.render())
+}
+
+/// A generic comparison page (diagnose: measured, model before, model
+/// after): an explanation, tables, and the curves on one time axis, the
+/// first curve being the reference.
+pub struct ComparisonPage<'a> {
+    pub title: &'a str,
+    pub explanation: &'a str,
+    pub tables: Vec<Table>,
+    pub curves: &'a [Curve],
+    pub dt_s: f64,
+    pub y_label: &'a str,
+    pub limits: Option<&'a ComfortLimits>,
+}
+
+pub fn comparison_page(c: &ComparisonPage) -> Result<String, ReportError> {
+    let mut p = Page::new(c.title);
+    p.paragraph(c.explanation);
+    for t in &c.tables {
+        p.table(t.clone());
+    }
+    if !c.curves.is_empty() {
+        p.note("In the figure the thick black line is the reference (the measurement); the coloured lines are the models to compare with it.");
+        p.figure(
+            plot::curves_comparison(c.curves, c.dt_s, c.y_label, c.limits, c.title)?,
+            c.curves
+                .iter()
+                .map(|k| k.label.as_str())
+                .collect::<Vec<_>>()
+                .join(", "),
+        );
+    }
+    Ok(p.render())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::{reference_layout, Trial};
+    use crate::cli::replay::{FaultDetail, FaultRow, TrialRow};
+    use crate::pipeline::crossings::CrossingFigures;
+    use crate::pipeline::{ChannelStats, CrossingResult};
+    use crate::report::plot::tests::{curve, diagram, mode, psd};
+
+    fn cfg() -> Config {
+        Config::load(std::path::Path::new(crate::cli::DEFAULT_CONFIG)).unwrap()
+    }
+
+    /// Valid-enough HTML: one document, every inline SVG parses as XML,
+    /// nothing to fetch, and every expected value shown. Returns the SVGs.
+    fn check_page(html: &str, values: &[&str]) -> Vec<String> {
+        assert!(html.starts_with("<!DOCTYPE html>"));
+        assert_eq!(html.matches("<html").count(), 1);
+        assert!(html.trim_end().ends_with("</html>"));
+        assert!(!html.contains("http://") && !html.contains("https://"));
+        assert!(!html.contains("<script") && !html.contains("<link"));
+        let mut svgs = Vec::new();
+        let mut rest = html;
+        while let Some(k) = rest.find("<svg") {
+            let end = rest[k..].find("</svg>").expect("closed svg") + k + 6;
+            let svg = &rest[k..end];
+            roxmltree::Document::parse(svg).unwrap_or_else(|e| panic!("{e}"));
+            svgs.push(svg.to_string());
+            rest = &rest[end..];
+        }
+        for v in values {
+            assert!(html.contains(v), "missing {v:?}");
+        }
+        svgs
+    }
+
+    fn trial(k: usize, hz: f64) -> Trial {
+        Trial {
+            trial: format!("T{k:02}"),
+            subject: format!("S{}", k % 3),
+            mass_kg: 60.0 + k as f64,
+            step_hz: hz,
+            speed_mps: 1.3,
+            direction: "+x".into(),
+            lane_y_m: 0.0,
+            enter_ns: 0,
+            exit_ns: 7_000_000_000,
+        }
+    }
+
+    pub(crate) fn replay_report() -> ReplayReport {
+        let hz = [1.9, 1.9, 1.91, 2.2];
+        let crossings: Vec<CrossingResult> = hz
+            .iter()
+            .enumerate()
+            .map(|(k, &f)| CrossingResult {
+                figures: CrossingFigures {
+                    trial: trial(k, f),
+                    peak_mps2: vec![1.0],
+                    mtvv_mps2: vec![0.6],
+                    rms_curve: curve(80, 0.5 + 0.05 * k as f64),
+                    rms_curve_dt_s: 0.1,
+                    coverage: 1.0,
+                    interrupted: false,
+                },
+                comfort: None,
+                capture: None,
+            })
+            .collect();
+        let trials = crossings
+            .iter()
+            .map(|c| {
+                let t = &c.figures.trial;
+                TrialRow {
+                    trial: t.trial.clone(),
+                    subject: t.subject.clone(),
+                    mass_kg: t.mass_kg,
+                    step_hz: t.step_hz,
+                    speed_mps: t.speed_mps,
+                    lane_y_m: t.lane_y_m,
+                    peak_mps2: 0.987,
+                    mtvv_mps2: 0.654,
+                    comfort_class: "CL2".into(),
+                    en1990_exceeded: false,
+                    coverage: 1.0,
+                    interrupted: false,
+                }
+            })
+            .collect();
+        ReplayReport {
+            file: "walking <test>.mcap".into(),
+            campaign: None,
+            blocks: 1234,
+            duration_s: 321.5,
+            trials,
+            channels: vec![ChannelStats {
+                id: "A11".into(),
+                rms_mps2: 0.0123,
+                peak_mps2: 1.2345,
+                mtvv_mps2: 0.6543,
+                seconds: 321.5,
+            }],
+            comfort_changes: 2,
+            faults: vec![FaultRow {
+                t_s: Some(12.5),
+                description: "gap of 3 blocks on node 2".into(),
+                detail: FaultDetail::Message {
+                    kind: "bad_message",
+                    byte_offset: 99,
+                    topic: "/accel".into(),
+                },
+            }],
+            damage: None,
+            crossings,
+        }
+    }
+
+    #[test]
+    fn replay_page_has_a_figure_per_step_frequency_and_the_tables() {
+        let r = replay_report();
+        let html = replay_page(&r, &cfg()).unwrap();
+        let svgs = check_page(
+            &html,
+            &[
+                "walking &lt;test&gt;.mcap",
+                "T03",
+                "0.987",
+                "0.654",
+                "1.2345",
+                "0.0123",
+                "gap of 3 blocks on node 2",
+                "12.500",
+                "EN 1990",
+            ],
+        );
+        // 1.9 and 1.91 Hz share a figure, 2.2 Hz has its own.
+        assert_eq!(svgs.len(), 2);
+        assert!(html.contains("3 trials at 1.90 Hz") && html.contains("1 trials at 2.20 Hz"));
+    }
+
+    #[test]
+    fn predict_page_shows_the_crossing_and_every_sensor() {
+        let a = crate::cli::predict::PredictArgs {
+            model: crate::cli::predict::ModelKind::Mf,
+            mass_kg: 70.8,
+            step_hz: 1.9,
+            speed_mps: 1.3,
+            lane_y_m: 0.0,
+            backward: false,
+            all_modes: false,
+            config: crate::cli::DEFAULT_CONFIG.into(),
+            json: false,
+            history: None,
+            report: None,
+        };
+        let r = crate::cli::predict::run_predict(&a).unwrap();
+        assert_eq!(r.history.accel.len(), r.sensors.len());
+        let html = predict_page(&r, &cfg()).unwrap();
+        let first = &r.sensors[0];
+        let mtvv = format!("{:.3}", first.mtvv_mps2);
+        let mut values = vec![mtvv.as_str()];
+        values.extend(r.sensors.iter().map(|s| s.id.as_str()));
+        let svgs = check_page(&html, &values);
+        assert_eq!(svgs.len(), 2);
+        // The running RMS drawn is the one the MTVV came from: sampled every
+        // 0.1 s, its top is at most the MTVV (the max over every sample) and
+        // close to it (the RMS of a 1 s window moves little in 0.1 s).
+        let peak = r.history.rms_curves[0]
+            .iter()
+            .fold(0.0f64, |m, v| m.max(*v));
+        assert!(
+            peak <= first.mtvv_mps2 && peak >= 0.97 * first.mtvv_mps2,
+            "{peak} vs {}",
+            first.mtvv_mps2
+        );
+    }
+
+    #[test]
+    fn oma_page_has_diagram_shapes_and_tracks() {
+        let layout = reference_layout(9.7);
+        let r = OmaResult {
+            modes: vec![mode(7.66, &layout), mode(15.01, &layout)],
+            stabilization: diagram(),
+        };
+        let track = Track {
+            id: 1,
+            shape: Default::default(),
+            history: (0..3)
+                .map(|k| crate::oma::TrackPoint {
+                    time_ns: k * 600_000_000_000,
+                    frequency_hz: 7.66,
+                    damping_ratio: 0.014,
+                    frequency_std_hz: 0.01,
+                    damping_std: 0.001,
+                    mac_to_previous: None,
+                })
+                .collect(),
+        };
+        let html = oma_page(&r, Some(&psd()), &layout, &[track]).unwrap();
+        let svgs = check_page(&html, &["7.660", "15.010", "1.40", "0.990"]);
+        // Diagram, two shapes, tracks.
+        assert_eq!(svgs.len(), 4);
+        let without = oma_page(&r, None, &layout, &[]).unwrap();
+        assert_eq!(check_page(&without, &[]).len(), 3);
+    }
+
+    fn identify_report() -> IdentifyReport {
+        let params = serde_json::json!({"m_h_kg": 65.8, "f_h_hz": 2.12, "zeta_h": 0.31, "glf": [0.107, 0.172, 0.101, 0.032]});
+        let summary: Vec<serde_json::Value> = crate::identify::PARAM_NAMES
+            .iter()
+            .enumerate()
+            .map(|(k, n)| {
+                serde_json::json!({"name": n, "mean": 1.5 + k as f64, "std": 0.25, "min": 1.0, "max": 2.0,
+                    "box_width": 3.0, "rel_spread": 0.083, "j2_fixed": [3.0, 4.0], "j2_reoptimised": null,
+                    "delta_j2": 1.75, "verdict": "well"})
+            })
+            .collect();
+        serde_json::from_value(serde_json::json!({
+            "objective": "mean_curve", "method": "de", "n_trials": 12, "mean_mass_kg": 70.8,
+            "runs": 3, "valid_runs": 2, "valid_j2_pct": 10.0, "params": params, "summary": summary,
+            "best_j2_pct": 4.56, "best_params": params, "mean_params_j2_pct": 5.67,
+            "run_j2_pct": [4.56, 7.89, 12.34], "evaluations": 999,
+            "bounds": {"lo": vec![0.0; 7], "hi": vec![1.0; 7]}
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn identify_page_has_parameters_runs_and_curves() {
+        let r = identify_report();
+        let c = IdentifyCurves {
+            dt_s: 0.1,
+            measured: vec![curve(60, 0.5), curve(60, 0.7)],
+            predicted: vec![
+                Curve::new("MF", curve(60, 0.9)),
+                Curve::new("MSDA", curve(60, 0.6)),
+            ],
+        };
+        let html = identify_page(&r, &c).unwrap();
+        let svgs = check_page(
+            &html,
+            &[
+                "GLF_4", "7.5000", "4.56", "7.89", "12.34", "5.67", "well", "MSDA",
+            ],
+        );
+        assert_eq!(svgs.len(), 1);
+        assert_eq!(crate::report::plot::tests::data_lines(&svgs[0]), 3);
+        let no_curves = identify_page(&r, &IdentifyCurves::default()).unwrap();
+        assert!(check_page(&no_curves, &[]).is_empty());
+    }
+
+    #[test]
+    fn parametric_page_has_a_band_per_parameter() {
+        let params: Vec<serde_json::Value> = ["m_h", "f_h"]
+            .iter()
+            .map(|n| {
+                serde_json::json!({"name": n, "samples": [1.0, 2.0], "mtvv": [0.5, 0.7],
+                  "band_min": curve(30, 0.5), "band_max": curve(30, 0.7), "band_mean": curve(30, 0.6),
+                  "mtvv_mean": 0.6, "mtvv_range": 0.2345, "mtvv_std": 0.1, "mtvv_cv": 0.16, "spearman": 0.98})
+            })
+            .collect();
+        let r: ParametricReport = serde_json::from_value(serde_json::json!({
+            "base": {"m_h_kg": 65.8, "f_h_hz": 2.12, "zeta_h": 0.31, "glf": [0.1, 0.2, 0.1, 0.03]},
+            "base_curve": curve(30, 0.62), "base_mtvv": 0.621, "step_s": 0.1, "parameters": params,
+            "ranking": ["f_h", "m_h"], "ranking_std": ["m_h", "f_h"]
+        }))
+        .unwrap();
+        let html = parametric_page(&r).unwrap();
+        let svgs = check_page(&html, &["0.2345", "0.98", "0.621", "f_h, m_h"]);
+        assert_eq!(svgs.len(), 2);
+    }
+
+    #[test]
+    fn comparison_page_holds_tables_and_curves() {
+        let mut t = Table::new("Model before and after", &["model", "J2 (%)"]);
+        t.row(vec!["before".into(), "23.4".into()])
+            .row(vec!["after".into(), "4.2".into()]);
+        let curves = [
+            Curve::new("measured", curve(50, 0.6)),
+            Curve::new("model before", curve(50, 0.9)),
+            Curve::new("model after", curve(50, 0.62)),
+        ];
+        let html = comparison_page(&ComparisonPage {
+            title: "Diagnosis",
+            explanation: "Damage at mid-span reduces the first frequency.",
+            tables: vec![t],
+            curves: &curves,
+            dt_s: 0.1,
+            y_label: "running RMS (m/s²)",
+            limits: Some(&ComfortLimits::default()),
+        })
+        .unwrap();
+        let svgs = check_page(&html, &["23.4", "4.2", "model after", "reduces the first"]);
+        assert_eq!(svgs.len(), 1);
+        assert_eq!(crate::report::plot::tests::data_lines(&svgs[0]), 3);
+    }
+
+    #[test]
+    #[ignore = "writes every page to /tmp/spanwatch-pages for looking at"]
+    fn write_pages() {
+        let dir = std::path::Path::new("/tmp/spanwatch-pages");
+        let layout = reference_layout(9.7);
+        let r = OmaResult {
+            modes: vec![mode(7.66, &layout)],
+            stabilization: diagram(),
+        };
+        crate::report::write_report(
+            &dir.join("oma"),
+            &oma_page(&r, Some(&psd()), &layout, &[]).unwrap(),
+        )
+        .unwrap();
+        crate::report::write_report(
+            &dir.join("replay"),
+            &replay_page(&replay_report(), &cfg()).unwrap(),
+        )
+        .unwrap();
+    }
+}
