@@ -14,6 +14,7 @@ p.lead{font-size:1.05em;color:#333}
 table{border-collapse:collapse;margin:1em 0;font-size:.92em}
 caption{text-align:left;font-weight:600;padding:.3em 0}
 th,td{border:1px solid #ccc;padding:.25em .6em}
+td{white-space:nowrap}
 th{background:#f0f0f0}
 td.num{text-align:right;font-variant-numeric:tabular-nums}
 tr:nth-child(even) td{background:#fafafa}

@@ -83,7 +83,7 @@ pub fn replay_page(r: &ReplayReport, cfg: &Config) -> Result<String, ReportError
              For each group of trials at the same step frequency the figure shows the \
              running RMS acceleration of the comfort channel against time after the \
              walker stepped on: the black line is the mean of the trials, the grey band \
-             spans the lowest to the highest trial at each instant, and the coloured \
+             spans the lowest to the highest trial at each instant (both drawn as long as at least half of the trials last), and the coloured \
              background marks the comfort classes with their limits as dashed lines.",
             r.trials.len()
         ));

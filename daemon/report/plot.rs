@@ -187,6 +187,21 @@ fn min_max(curves: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
     (lo, hi)
 }
 
+/// The curves cut to the length at least half of them reach: past it the
+/// mean and band would follow the one or two longest (slowest) crossings.
+pub fn trim_to_majority(curves: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let mut lens: Vec<usize> = curves.iter().map(|c| c.len()).collect();
+    lens.sort_unstable_by(|a, b| b.cmp(a));
+    let keep = lens
+        .get(lens.len().saturating_sub(1) / 2)
+        .copied()
+        .unwrap_or(0);
+    curves
+        .iter()
+        .map(|c| c[..c.len().min(keep)].to_vec())
+        .collect()
+}
+
 /// Point-wise mean over the curves that reach each point, NaNs skipped.
 pub fn mean_of(curves: &[Vec<f64>]) -> Vec<f64> {
     let n = curves.iter().map(|c| c.len()).max().unwrap_or(0);
@@ -246,13 +261,15 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
         .chain(band.iter().flat_map(|b| b.1.iter().copied()));
     let mut y_range = span(all, true);
     if let Some(l) = c.comfort {
-        // The lowest limit is always in view: it is what a reader compares with.
+        // The lowest class limit and EN 1990 (unless far above it) are always
+        // in view: they are what a reader compares the curve with.
         let first = l
             .class_limits
             .first()
             .copied()
             .unwrap_or(l.en1990_limit)
             .min(l.en1990_limit);
+        let first = first.max(l.en1990_limit.min(first * 3.0));
         if first.is_finite() && y_range.end < first * 1.15 {
             y_range.end = first * 1.15;
         }
@@ -289,12 +306,14 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
                     col.mix(0.8).filled(),
                 )))
                 .map_err(pe)?;
+            // Zone names and limit labels on the right, the legend on the
+            // left: a crossing's curve is low at the start, so that corner is free.
             chart
                 .draw_series(std::iter::once(Text::new(
                     name.clone(),
-                    (x_range.start + 0.01 * (x_range.end - x_range.start), *hi),
+                    (x_range.end - 0.005 * (x_range.end - x_range.start), *hi),
                     text_style(12).pos(plotters::style::text_anchor::Pos::new(
-                        plotters::style::text_anchor::HPos::Left,
+                        plotters::style::text_anchor::HPos::Right,
                         plotters::style::text_anchor::VPos::Top,
                     )),
                 )))
@@ -312,7 +331,7 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
             chart
                 .draw_series(std::iter::once(Text::new(
                     label.clone(),
-                    (x_range.end, *y),
+                    (x_range.end - 0.005 * (x_range.end - x_range.start), *y),
                     text_style(12)
                         .color(col)
                         .pos(plotters::style::text_anchor::Pos::new(
@@ -354,7 +373,7 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(SeriesLabelPosition::UpperLeft)
             .background_style(WHITE.mix(0.9))
             .border_style(BLACK)
             .label_font(text_style(13))
@@ -373,6 +392,8 @@ pub fn rms_comfort(
     limits: &ComfortLimits,
     title: &str,
 ) -> Result<String, ReportError> {
+    let trimmed = trim_to_majority(curves);
+    let curves = trimmed.as_slice();
     let mean = mean_of(curves);
     time_chart(&TimeChart {
         title,
@@ -393,6 +414,7 @@ pub fn measured_vs_predicted(
     limits: Option<&ComfortLimits>,
     title: &str,
 ) -> Result<String, ReportError> {
+    let measured = &trim_to_majority(measured);
     let mean = mean_of(measured);
     let mut lines = vec![("measured mean".to_string(), mean.as_slice(), BLACK, 2)];
     for (k, p) in predicted.iter().enumerate() {
@@ -405,7 +427,7 @@ pub fn measured_vs_predicted(
         dt_s,
         band: (!measured.is_empty()).then(|| {
             (
-                measured,
+                measured.as_slice(),
                 format!("measured range ({} trials)", measured.len()),
             )
         }),
@@ -1051,6 +1073,19 @@ pub(crate) mod tests {
         assert!(has_text(&s, "range of 3 trials"));
         assert!(has_text(&s, "mean of the trials"));
         assert!(has_text(&s, "Trials"));
+    }
+
+    #[test]
+    fn curves_are_cut_where_fewer_than_half_reach() {
+        let c = vec![vec![1.0; 10], vec![2.0; 8], vec![3.0; 6], vec![4.0; 3]];
+        let t = trim_to_majority(&c);
+        // Lengths 10, 8, 6, 3: at least two reach 8.
+        assert_eq!(
+            t.iter().map(|c| c.len()).collect::<Vec<_>>(),
+            vec![8, 8, 6, 3]
+        );
+        assert_eq!(mean_of(&t)[7], 1.5);
+        assert!(trim_to_majority(&[]).is_empty());
     }
 
     #[test]
