@@ -32,6 +32,9 @@ enum Command {
         /// No progress bar even on a terminal.
         #[arg(long)]
         quiet: bool,
+        /// Also write an HTML report (tables and figures) to DIR/index.html.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
     },
     /// Simulate one walker crossing; peak, MTVV and comfort class per sensor.
     Predict {
@@ -61,6 +64,9 @@ enum Command {
         /// Write the time history as CSV to this file.
         #[arg(long)]
         history: Option<PathBuf>,
+        /// Also write an HTML report (tables and figures) to DIR/index.html.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
     },
     /// Generate a synthetic campaign (the truth simulator) from a recipe or
     /// scenario file, or a bundled recipe name (walking-1.9hz, ambient-10min).
@@ -142,7 +148,8 @@ fn main() -> ExitCode {
             config,
             json,
             quiet,
-        } => cli::replay(&file, &config, json, quiet),
+            report,
+        } => cli::replay::replay_with_report(&file, &config, json, quiet, report.as_deref()),
         Command::Predict {
             model,
             mass,
@@ -154,6 +161,7 @@ fn main() -> ExitCode {
             config,
             json,
             history,
+            report,
         } => cli::predict(&PredictArgs {
             model,
             mass_kg: mass,
@@ -165,6 +173,7 @@ fn main() -> ExitCode {
             config,
             json,
             history,
+            report,
         }),
         Command::Synth {
             scenario,
