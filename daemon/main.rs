@@ -91,6 +91,12 @@ enum Command {
         json: bool,
         #[arg(long)]
         quiet: bool,
+        /// Write the stabilization diagram over the PSD (fig. 4c) as SVG.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+        /// Write an HTML report to DIR/index.html.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// Identify the MSDA walker (HSI model) from a walking campaign (sec. 4.6).
     Identify {
@@ -107,6 +113,9 @@ enum Command {
         /// Use every trial, not only those at the most common step frequency.
         #[arg(long)]
         all_trials: bool,
+        /// Write an HTML report to DIR/index.html.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// Parametric analysis of the identified walker (sec. 5.3).
     Parametric {
@@ -118,6 +127,9 @@ enum Command {
         samples: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Write an HTML report to DIR/index.html.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
     /// What the embedded model gets wrong on a walking campaign, the cause,
     /// the extended model and its held-out gain.
@@ -191,7 +203,16 @@ fn main() -> ExitCode {
             config,
             json,
             quiet,
-        } => cli::oma::oma(&file, &config, json, quiet),
+            svg,
+            report,
+        } => cli::oma::oma(
+            &file,
+            &config,
+            json,
+            quiet,
+            svg.as_deref(),
+            report.as_deref(),
+        ),
         Command::Identify {
             file,
             config,
@@ -199,13 +220,23 @@ fn main() -> ExitCode {
             runs,
             seed,
             all_trials,
-        } => cli::identify::identify(&file, &config, json, runs, seed, all_trials),
+            report,
+        } => cli::identify::identify(
+            &file,
+            &config,
+            json,
+            runs,
+            seed,
+            all_trials,
+            report.as_deref(),
+        ),
         Command::Parametric {
             config,
             json,
             samples,
             seed,
-        } => cli::identify::parametric_cmd(&config, json, samples, seed),
+            report,
+        } => cli::identify::parametric_cmd(&config, json, samples, seed, report.as_deref()),
         Command::Diagnose {
             file,
             model,

@@ -157,6 +157,51 @@ pub fn at_common_step_frequency(trials: Vec<MeasuredTrial>) -> Vec<MeasuredTrial
     trials.into_iter().filter(|t| key(t) == best).collect()
 }
 
+fn write_page(
+    dir: &Path,
+    html: Result<String, crate::report::ReportError>,
+) -> Result<(), CliError> {
+    let err = |e: String| CliError::Other(format!("{}: {e}", dir.display()));
+    let out = crate::report::write_report(dir, &html.map_err(|e| err(e.to_string()))?)
+        .map_err(|e| err(e.to_string()))?;
+    eprintln!("report: {}", out.display());
+    Ok(())
+}
+
+/// Measured and predicted running-RMS curves of the identified walker, for
+/// the report (figs. 9 and 12).
+fn identify_curves(
+    trials: &[MeasuredTrial],
+    cfg: &Config,
+    report: &IdentifyReport,
+) -> Result<crate::report::pages::IdentifyCurves, CliError> {
+    let icfg = IdentifyConfig::default();
+    let mut ev = crate::identify::msda::TrialEvaluator::new(
+        trials,
+        &cfg.prediction_model(),
+        crate::identify::Objective::PerTrial,
+        &icfg.window,
+        icfg.substeps,
+    )
+    .map_err(|e| CliError::Other(e.to_string()))?;
+    let measured: Vec<Vec<f64>> = (0..trials.len())
+        .filter_map(|i| ev.measured(i).map(|m| m.to_vec()))
+        .collect();
+    let predicted = ev
+        .predicted_curves(&report.params.to_vec())
+        .map_err(|e| CliError::Other(e.to_string()))?;
+    let mean = crate::report::plot::mean_of(&crate::report::plot::trim_to_majority(&predicted));
+    Ok(crate::report::pages::IdentifyCurves {
+        dt_s: icfg.window.step_s,
+        measured,
+        predicted: vec![crate::report::plot::Curve::new(
+            "identified MSDA walker (mean of trials)",
+            mean,
+        )],
+    })
+}
+
+#[allow(clippy::too_many_arguments)]
 pub fn identify(
     file: &Path,
     config: &Path,
@@ -164,6 +209,7 @@ pub fn identify(
     runs: Option<usize>,
     seed: u64,
     all_trials: bool,
+    report_dir: Option<&Path>,
 ) -> Result<(), CliError> {
     use std::io::IsTerminal;
     let cfg = Config::load(config)?;
@@ -194,6 +240,13 @@ pub fn identify(
         wall_s: started.elapsed().as_secs_f64(),
         truth_mean: truth_mean(&file, &trials),
     };
+    if let Some(dir) = report_dir {
+        let curves = identify_curves(&trials, &cfg, &out.report)?;
+        write_page(
+            dir,
+            crate::report::pages::identify_page(&out.report, &curves),
+        )?;
+    }
     if json {
         println!(
             "{}",
@@ -272,8 +325,12 @@ pub fn parametric_cmd(
     json: bool,
     samples: usize,
     seed: u64,
+    report_dir: Option<&Path>,
 ) -> Result<(), CliError> {
     let r = run_parametric(config, samples, seed)?;
+    if let Some(dir) = report_dir {
+        write_page(dir, crate::report::pages::parametric_page(&r))?;
+    }
     if json {
         println!(
             "{}",

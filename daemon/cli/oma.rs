@@ -91,8 +91,12 @@ pub fn decimated_record(
 
 pub fn run(file: &Path, cfg: &Config, progress: bool) -> Result<OmaReport, CliError> {
     let (record, _) = decimated_record(file, cfg, progress)?;
+    analyse(file, &record, cfg)
+}
+
+fn analyse(file: &Path, record: &Record, cfg: &Config) -> Result<OmaReport, CliError> {
     let started = cpu_time_s();
-    let result = run_oma(&record, &cfg.oma.analysis()).map_err(|e| CliError::Data {
+    let result = run_oma(record, &cfg.oma.analysis()).map_err(|e| CliError::Data {
         path: file.to_path_buf(),
         reason: format!("OMA: {e}"),
     })?;
@@ -115,11 +119,72 @@ pub fn cpu_time_s() -> f64 {
     tv(u.ru_utime) + tv(u.ru_stime)
 }
 
-pub fn oma(file: &Path, config: &Path, json: bool, quiet: bool) -> Result<(), CliError> {
+/// The PSD of every channel averaged (what fig. 4c shows behind the poles),
+/// Welch with 1024-sample Hann segments over each gap-free segment.
+pub fn mean_psd(record: &Record) -> Option<crate::dsp::WelchPsd> {
+    let welch =
+        crate::dsp::Welch::new(&crate::dsp::WelchConfig::new(1024), record.sample_rate_hz())
+            .ok()?;
+    let n_ch = record.channels().len();
+    let mut acc: Option<crate::dsp::WelchPsd> = None;
+    let mut count = 0usize;
+    for s in 0..record.n_segments() {
+        let seg = record.segment(s)?;
+        let len = seg.len() / n_ch.max(1);
+        for c in 0..n_ch {
+            let Ok(p) = welch.psd(&seg[c * len..(c + 1) * len]) else {
+                continue;
+            };
+            count += 1;
+            match acc.as_mut() {
+                None => acc = Some(p),
+                Some(a) => a
+                    .values
+                    .iter_mut()
+                    .zip(&p.values)
+                    .for_each(|(x, y)| *x += y),
+            }
+        }
+    }
+    let mut acc = acc?;
+    acc.values.iter_mut().for_each(|v| *v /= count as f64);
+    Some(acc)
+}
+
+pub fn oma(
+    file: &Path,
+    config: &Path,
+    json: bool,
+    quiet: bool,
+    svg: Option<&Path>,
+    report: Option<&Path>,
+) -> Result<(), CliError> {
     use std::io::IsTerminal;
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
-    let r = run(&file, &cfg, !quiet && std::io::stderr().is_terminal())?;
+    let (record, _) = decimated_record(&file, &cfg, !quiet && std::io::stderr().is_terminal())?;
+    let r = analyse(&file, &record, &cfg)?;
+    if svg.is_some() || report.is_some() {
+        let psd = mean_psd(&record);
+        let io = |p: &Path, e: String| CliError::Other(format!("{}: {e}", p.display()));
+        if let Some(path) = svg {
+            let text = crate::report::plot::stabilization(
+                &r.result.stabilization,
+                psd.as_ref(),
+                &r.result.modes,
+            )
+            .map_err(|e| io(path, e.to_string()))?;
+            std::fs::write(path, text).map_err(|e| io(path, e.to_string()))?;
+        }
+        if let Some(dir) = report {
+            let sensors = super::identify::recording_sensors(&file, &cfg)?;
+            let html = crate::report::pages::oma_page(&r.result, psd.as_ref(), &sensors, &[])
+                .map_err(|e| io(dir, e.to_string()))?;
+            let out =
+                crate::report::write_report(dir, &html).map_err(|e| io(dir, e.to_string()))?;
+            eprintln!("report: {}", out.display());
+        }
+    }
     if json {
         println!(
             "{}",
