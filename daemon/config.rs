@@ -59,6 +59,15 @@ pub struct Config {
     pub source: Option<SourceConfig>,
     #[serde(default)]
     pub recording: RecordingConfig,
+    /// The daemon's HTTP endpoint (`spanwatch run`).
+    #[serde(default)]
+    pub http: crate::service::settings::HttpConfig,
+    /// The daemon's channel health checks (dead, stuck, clipped channels).
+    #[serde(default)]
+    pub health: crate::service::settings::HealthConfig,
+    /// The daemon's live crossing comparison, OMA and modal-shift alerts.
+    #[serde(default)]
+    pub live: crate::service::settings::LiveConfig,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -323,6 +332,25 @@ pub struct SourceConfig {
     /// CAN interface for `socketcan`.
     #[serde(default)]
     pub interface: Option<String>,
+    /// CAN layout file (TOML, `ingest::can::CanLayout`) for `socketcan` and
+    /// `candump`, relative to the configuration file; default: the reference
+    /// bridge's six nodes at `can_scale`.
+    #[serde(default)]
+    pub can_layout: Option<PathBuf>,
+    /// m/s^2 per LSB of the default (reference) CAN layout.
+    #[serde(default = "default_can_scale")]
+    pub can_scale: f64,
+    /// What the daemon does when a replay ends: `idle` (keep serving HTTP
+    /// until stopped) or `exit` (finish the recording and exit 0).
+    #[serde(default = "default_at_end")]
+    pub at_end: String,
+}
+
+fn default_can_scale() -> f64 {
+    1e-6
+}
+fn default_at_end() -> String {
+    "idle".into()
 }
 
 fn default_speed() -> f64 {
@@ -336,6 +364,9 @@ impl Default for SourceConfig {
             path: None,
             speed: 1.0,
             interface: None,
+            can_layout: None,
+            can_scale: default_can_scale(),
+            at_end: default_at_end(),
         }
     }
 }
@@ -348,6 +379,21 @@ pub struct RecordingConfig {
     pub dir: PathBuf,
     pub rotate_mb: u64,
     pub rotate_minutes: u64,
+    /// Chunks are closed at least this often: a killed daemon loses at most
+    /// this much of the recording.
+    #[serde(default = "default_flush_s")]
+    pub flush_s: f64,
+    /// Rate of the recorded `/spanwatch/rms` topic (the pipeline's running
+    /// RMS, thinned).
+    #[serde(default = "default_rms_hz")]
+    pub rms_hz: f64,
+}
+
+fn default_flush_s() -> f64 {
+    1.0
+}
+fn default_rms_hz() -> f64 {
+    1.0
 }
 
 impl Default for RecordingConfig {
@@ -357,6 +403,8 @@ impl Default for RecordingConfig {
             dir: PathBuf::from("recordings"),
             rotate_mb: 512,
             rotate_minutes: 60,
+            flush_s: default_flush_s(),
+            rms_hz: default_rms_hz(),
         }
     }
 }
@@ -376,6 +424,16 @@ impl Config {
                 if p.is_relative() {
                     *p = base.join(&*p);
                 }
+            }
+            if let Some(p) = src.can_layout.as_mut() {
+                if p.is_relative() {
+                    *p = base.join(&*p);
+                }
+            }
+        }
+        if let Some(p) = cfg.http.address_file.as_mut() {
+            if p.is_relative() {
+                *p = base.join(&*p);
             }
         }
         if cfg.recording.dir.is_relative() {
@@ -726,6 +784,19 @@ impl Config {
                 "rotation size and time must be > 0".into(),
             );
         }
+        if !(r.flush_s > 0.0 && r.flush_s <= 60.0) {
+            return bad(
+                "recording.flush_s",
+                format!("must be in (0, 60] s, got {}", r.flush_s),
+            );
+        }
+        if !(r.rms_hz > 0.0 && r.rms_hz <= 100.0) {
+            return bad(
+                "recording.rms_hz",
+                format!("must be in (0, 100] Hz, got {}", r.rms_hz),
+            );
+        }
+        crate::service::settings::validate(self)?;
         Ok(())
     }
 
@@ -756,6 +827,18 @@ impl Config {
                     ),
                 )
             }
+        }
+        if !matches!(s.at_end.as_str(), "idle" | "exit") {
+            return bad(
+                "source.at_end",
+                format!("expected \"idle\" or \"exit\", got {:?}", s.at_end),
+            );
+        }
+        if !(s.can_scale.is_finite() && s.can_scale > 0.0) {
+            return bad(
+                "source.can_scale",
+                format!("must be > 0 m/s^2 per LSB, got {}", s.can_scale),
+            );
         }
         if !(s.speed >= 0.0 && s.speed.is_finite()) {
             return bad(

@@ -20,4 +20,5 @@ pub mod model;
 pub mod oma;
 pub mod pipeline;
 pub mod record;
+pub mod service;
 pub mod synth;

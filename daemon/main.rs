@@ -33,6 +33,11 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run the monitoring daemon (source, pipeline, recorder, hooks, HTTP).
+    Run {
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+    },
     /// Simulate one walker crossing; peak, MTVV and comfort class per sensor.
     Predict {
         #[arg(long, value_enum, default_value = "msda")]
@@ -74,6 +79,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let result = match args.command {
         Command::CheckConfig { file } => cli::check_config(&file),
+        Command::Run { config } => cli::run::run(&config),
         Command::Replay {
             file,
             config,

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 pub mod predict;
 pub mod replay;
+pub mod run;
 pub use predict::predict;
 pub use replay::replay;
 
@@ -17,6 +18,8 @@ pub const EXIT_USAGE: u8 = 64;
 pub const EXIT_DATAERR: u8 = 65;
 pub const EXIT_NOINPUT: u8 = 66;
 pub const EXIT_SOFTWARE: u8 = 70;
+pub const EXIT_UNAVAILABLE: u8 = 69;
+pub const EXIT_CANTCREAT: u8 = 73;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
@@ -32,6 +35,12 @@ pub enum CliError {
     Usage(String),
     #[error("{0}")]
     Other(String),
+    /// Something the daemon needs is not available (EX_UNAVAILABLE).
+    #[error("{0}")]
+    Unavailable(String),
+    /// An output file or directory cannot be created (EX_CANTCREAT).
+    #[error("{0}")]
+    CantCreate(String),
 }
 
 impl CliError {
@@ -42,6 +51,8 @@ impl CliError {
             CliError::Data { .. } => EXIT_DATAERR,
             CliError::Usage(_) => EXIT_USAGE,
             CliError::Other(_) => EXIT_SOFTWARE,
+            CliError::Unavailable(_) => EXIT_UNAVAILABLE,
+            CliError::CantCreate(_) => EXIT_CANTCREAT,
         }
     }
 }

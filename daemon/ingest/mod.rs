@@ -2,3 +2,6 @@
 //! [`crate::record`]), CAN FD sensor nodes (live SocketCAN and candump logs).
 
 pub mod can;
+pub mod candump_source;
+pub mod mcap_source;
+pub mod source;

@@ -18,6 +18,7 @@
 
 pub mod cdr;
 pub mod reader;
+pub mod rotate;
 pub mod writer;
 
 use std::collections::BTreeMap;

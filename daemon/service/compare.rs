@@ -1,0 +1,238 @@
+//! Live crossing comparison: each crossing (a trial's, or one found in the
+//! response) predicted with the embedded HSI model, measured against
+//! predicted peak and MTVV, and the verdict `prediction_exceeded`.
+//!
+//! The structure is the configuration's prediction model; when OMA tracks a
+//! mode within `live.tracked_mode_rel` of its first mode, that mode's latest
+//! frequency and damping replace the configured ones (the bridge as it is
+//! now). The walker is `[walker]`'s MSDA model at the trial's mass (or
+//! `live.default_mass_kg`), step frequency and speed; figures are computed
+//! at the comfort channel's position, band-passed as measured data are.
+
+use crate::comfort::CrossingMetric;
+use crate::config::Config;
+use crate::dsp::{comfort_figures, ComfortProcessing};
+use crate::model::{self, Direction, Path, SensorPoint, SimConfig, StepFrequency};
+use serde::Serialize;
+
+/// What is known about one crossing when it is compared.
+#[derive(Debug, Clone, Serialize)]
+pub struct CrossingInput {
+    /// `trial` (a `/campaign/trial` message) or `response` (detected).
+    pub source: &'static str,
+    pub id: String,
+    pub t_ns: u64,
+    pub mass_kg: f64,
+    pub step_hz: f64,
+    pub speed_mps: f64,
+    pub lane_y_m: f64,
+    pub forward: bool,
+    pub measured_peak_mps2: f64,
+    pub measured_mtvv_mps2: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Comparison {
+    #[serde(flatten)]
+    pub input: CrossingInput,
+    pub predicted_peak_mps2: f64,
+    pub predicted_mtvv_mps2: f64,
+    /// Mode 1 as predicted with, and whether it came from OMA.
+    pub model_frequency_hz: f64,
+    pub model_damping_ratio: f64,
+    pub model_from_oma: bool,
+    /// measured / predicted on the configured crossing metric.
+    pub ratio: f64,
+    pub exceeded: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    #[error("crossing {id}: {reason}")]
+    Input { id: String, reason: String },
+    #[error("crossing {id}: prediction failed: {reason}")]
+    Model { id: String, reason: String },
+}
+
+/// Predicts `input` and compares. `tracked` = latest OMA modes (frequency,
+/// damping) to pick mode 1 from.
+pub fn compare(
+    cfg: &Config,
+    input: CrossingInput,
+    tracked: &[(f64, f64)],
+) -> Result<Comparison, CompareError> {
+    let bad = |reason: String| CompareError::Input {
+        id: input.id.clone(),
+        reason,
+    };
+    for (name, v) in [
+        ("mass", input.mass_kg),
+        ("step frequency", input.step_hz),
+        ("speed", input.speed_mps),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(bad(format!("{name} {v} is not a positive number")));
+        }
+    }
+    let mut structure = cfg.prediction_model();
+    let m1 = &mut structure.modes[0];
+    let rel = cfg.live.tracked_mode_rel;
+    let pick = tracked
+        .iter()
+        .filter(|(f, z)| {
+            f.is_finite()
+                && (0.0..1.0).contains(z)
+                && ((f - m1.frequency_hz) / m1.frequency_hz).abs() <= rel
+        })
+        .min_by(|a, b| {
+            (a.0 - m1.frequency_hz)
+                .abs()
+                .total_cmp(&(b.0 - m1.frequency_hz).abs())
+        });
+    if let Some(&(f, z)) = pick {
+        m1.frequency_hz = f;
+        m1.damping_ratio = z;
+    }
+    let (model_frequency_hz, model_damping_ratio) = (m1.frequency_hz, m1.damping_ratio);
+    let layout = cfg
+        .sensor_layout()
+        .unwrap_or_else(|| crate::campaign::reference_layout(cfg.bridge.span_m));
+    let sensor = layout
+        .iter()
+        .find(|s| s.id == cfg.sensors.comfort_channel)
+        .map(|s| SensorPoint {
+            x_m: s.x_m,
+            y_m: s.y_m,
+        })
+        .unwrap_or(SensorPoint {
+            x_m: 0.5 * cfg.bridge.span_m,
+            y_m: 0.0,
+        });
+    let model_err = |e: String| CompareError::Model {
+        id: input.id.clone(),
+        reason: e,
+    };
+    let pred = model::predict(
+        &structure,
+        &cfg.walker.msda(input.mass_kg),
+        &StepFrequency::Constant { hz: input.step_hz },
+        &Path::Crossing {
+            speed_mps: input.speed_mps,
+            lane_y_m: input.lane_y_m,
+            direction: if input.forward {
+                Direction::Forward
+            } else {
+                Direction::Backward
+            },
+        },
+        &[sensor],
+        &SimConfig::default(),
+    )
+    .map_err(|e| model_err(e.to_string()))?;
+    let p = &cfg.processing;
+    let f = comfort_figures(
+        &pred.accel[0],
+        pred.sample_rate_hz,
+        &ComfortProcessing {
+            band_low_hz: p.bandpass_low_hz,
+            band_high_hz: p.bandpass_high_hz,
+            band_order: p.bandpass_order,
+            rms_window_s: p.rms_window_s,
+            curve_step_s: 1.0 / p.rms_publish_hz,
+        },
+    )
+    .map_err(|e| model_err(e.to_string()))?;
+    let metric = crate::comfort::ComfortLimits::from_config(&cfg.comfort).crossing_metric;
+    let (measured, predicted) = match metric {
+        CrossingMetric::Peak if input.measured_peak_mps2.is_finite() => {
+            (input.measured_peak_mps2, f.peak_mps2)
+        }
+        _ => (input.measured_mtvv_mps2, f.mtvv_mps2),
+    };
+    let ratio = measured / predicted;
+    Ok(Comparison {
+        exceeded: ratio > 1.0 + cfg.live.exceed_margin,
+        ratio,
+        predicted_peak_mps2: f.peak_mps2,
+        predicted_mtvv_mps2: f.mtvv_mps2,
+        model_frequency_hz,
+        model_damping_ratio,
+        model_from_oma: pick.is_some(),
+        input,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::predict::{run_predict, ModelKind, PredictArgs};
+
+    fn input(measured_mtvv: f64) -> CrossingInput {
+        CrossingInput {
+            source: "trial",
+            id: "S1-T1".into(),
+            t_ns: 0,
+            mass_kg: 70.8,
+            step_hz: 1.9,
+            speed_mps: 1.3,
+            lane_y_m: 0.0,
+            forward: true,
+            measured_peak_mps2: f64::NAN,
+            measured_mtvv_mps2: measured_mtvv,
+        }
+    }
+
+    #[test]
+    fn predicts_what_spanwatch_predict_does_and_applies_the_margin() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
+        let cfg = Config::load(&path).unwrap();
+        let cli = run_predict(&PredictArgs {
+            model: ModelKind::Msda,
+            mass_kg: 70.8,
+            step_hz: 1.9,
+            speed_mps: 1.3,
+            lane_y_m: 0.0,
+            backward: false,
+            all_modes: false,
+            config: path,
+            json: false,
+            history: None,
+        })
+        .unwrap();
+        let a11 = &cli.sensors[0];
+        assert_eq!(a11.id, "A11");
+        let c = compare(&cfg, input(1.0), &[]).unwrap();
+        assert!((c.predicted_mtvv_mps2 - a11.mtvv_mps2).abs() < 1e-12 * a11.mtvv_mps2);
+        assert!((c.predicted_peak_mps2 - a11.peak_mps2).abs() < 1e-12 * a11.peak_mps2);
+        assert!(!c.model_from_oma && c.model_frequency_hz == 7.63);
+        let m = cfg.live.exceed_margin;
+        let just_over = compare(&cfg, input(a11.mtvv_mps2 * (1.0 + m) * 1.001), &[]).unwrap();
+        let just_under = compare(&cfg, input(a11.mtvv_mps2 * (1.0 + m) * 0.999), &[]).unwrap();
+        assert!(just_over.exceeded && !just_under.exceeded);
+        assert!((just_over.ratio - (1.0 + m) * 1.001).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_tracked_mode_near_mode_1_replaces_it_and_a_far_one_does_not() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
+        let cfg = Config::load(&path).unwrap();
+        let c = compare(&cfg, input(1.0), &[(10.96, 0.013), (7.40, 0.02)]).unwrap();
+        assert!(c.model_from_oma);
+        assert_eq!((c.model_frequency_hz, c.model_damping_ratio), (7.40, 0.02));
+        let far = compare(&cfg, input(1.0), &[(10.96, 0.013)]).unwrap();
+        assert!(!far.model_from_oma);
+        // Detuning 1.9 Hz x 4 = 7.6 Hz from 7.63 to 7.40 Hz lowers the response.
+        assert!(c.predicted_mtvv_mps2 < far.predicted_mtvv_mps2);
+        let e = compare(
+            &cfg,
+            CrossingInput {
+                step_hz: f64::NAN,
+                ..input(1.0)
+            },
+            &[],
+        );
+        assert!(matches!(e, Err(CompareError::Input { .. })));
+    }
+}

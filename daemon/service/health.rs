@@ -1,0 +1,336 @@
+//! Channel health on the raw samples: stuck, dead and clipped channels. A
+//! small pure stage beside the pipeline (the pipeline itself reports gaps and
+//! non-finite samples); it reports changes only, so a stuck channel gives one
+//! event when it sticks and one when it moves again.
+//!
+//! - **stuck**: every sample identical (bit for bit) for longer than `stuck_s`.
+//!   A converter that stopped updating repeats its last word exactly; real
+//!   samples at 24 bits never do for long.
+//! - **dead**: RMS about the block mean below `dead_floor_mps2` for longer
+//!   than `dead_s` (an unpowered MEMS sensor reads its offset plus a few LSB).
+//!   Perfectly constant blocks count for stuck, not dead.
+//! - **clipped**: a run of at least `clip_run` consecutive samples at the
+//!   largest |a| the channel has shown, which then leaves it. A clipped sine
+//!   sits flat on its rail for a fraction of a period; a stuck channel (a run
+//!   that does not end within `stuck_s`) is not called clipped. Cleared after
+//!   `dead_s` without a clip.
+//!
+//! A time gap between blocks restarts the runs (nothing is judged across it);
+//! states already entered stay until the data show otherwise.
+
+use super::settings::HealthConfig;
+use crate::block::AccelBlock;
+use serde::Serialize;
+use std::sync::Arc;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HealthKind {
+    Stuck,
+    Dead,
+    Clipped,
+}
+
+impl HealthKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            HealthKind::Stuck => "stuck",
+            HealthKind::Dead => "dead",
+            HealthKind::Clipped => "clipped",
+        }
+    }
+}
+
+/// A channel entered (`active`) or left a health state at `t_ns`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HealthChange {
+    pub channel: String,
+    pub kind: HealthKind,
+    pub active: bool,
+    pub t_ns: u64,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Chan {
+    last: Option<u32>,
+    same_since_ns: u64,
+    stuck: bool,
+    quiet_since_ns: Option<u64>,
+    dead: bool,
+    max_abs: f32,
+    at_max_run: usize,
+    last_clip_ns: Option<u64>,
+    clipped: bool,
+}
+
+pub struct ChannelHealth {
+    cfg: HealthConfig,
+    channels: Option<Arc<[String]>>,
+    rate: f64,
+    next_ns: Option<u64>,
+    ch: Vec<Chan>,
+}
+
+impl ChannelHealth {
+    pub fn new(cfg: &HealthConfig) -> ChannelHealth {
+        ChannelHealth {
+            cfg: cfg.clone(),
+            channels: None,
+            rate: 0.0,
+            next_ns: None,
+            ch: Vec::new(),
+        }
+    }
+
+    /// Which states each channel is in now (for `/status`).
+    pub fn active(&self) -> Vec<(String, HealthKind)> {
+        let Some(names) = &self.channels else {
+            return Vec::new();
+        };
+        let mut v = Vec::new();
+        for (c, s) in self.ch.iter().enumerate() {
+            for (on, k) in [
+                (s.stuck, HealthKind::Stuck),
+                (s.dead, HealthKind::Dead),
+                (s.clipped, HealthKind::Clipped),
+            ] {
+                if on {
+                    v.push((names[c].clone(), k));
+                }
+            }
+        }
+        v
+    }
+
+    pub fn push(&mut self, b: &AccelBlock, out: &mut Vec<HealthChange>) {
+        let n = b.n_channels();
+        let rows = b.n_samples();
+        if n == 0 || rows == 0 || !(b.sample_rate_hz > 0.0) {
+            return;
+        }
+        let same = self
+            .channels
+            .as_ref()
+            .is_some_and(|c| c[..] == b.channels[..])
+            && self.rate == b.sample_rate_hz;
+        if !same {
+            self.channels = Some(b.channels.clone());
+            self.rate = b.sample_rate_hz;
+            self.ch = vec![Chan::default(); n];
+            self.next_ns = None;
+        }
+        let dt = 1e9 / b.sample_rate_hz;
+        let contiguous = self
+            .next_ns
+            .is_some_and(|t| (b.first_sample_ns as f64 - t as f64).abs() <= 0.5 * dt);
+        if !contiguous {
+            for s in &mut self.ch {
+                s.last = None;
+                s.quiet_since_ns = None;
+                s.at_max_run = 0;
+            }
+        }
+        self.next_ns = Some(b.end_ns());
+        let end = b.end_ns();
+        let stuck_ns = (self.cfg.stuck_s * 1e9) as u64;
+        let dead_ns = (self.cfg.dead_s * 1e9) as u64;
+        let stuck_samples = self.cfg.stuck_s * b.sample_rate_hz;
+        let names = b.channels.clone();
+        for (c, s) in self.ch.iter_mut().enumerate() {
+            let mut change = |kind, active, t_ns| {
+                out.push(HealthChange {
+                    channel: names[c].clone(),
+                    kind,
+                    active,
+                    t_ns,
+                })
+            };
+            let (mut sum, mut sum2, mut finite) = (0.0f64, 0.0f64, 0usize);
+            let mut all_same = true;
+            for k in 0..rows {
+                let v = b.data[k * n + c];
+                if !v.is_finite() {
+                    s.last = None;
+                    s.at_max_run = 0;
+                    all_same = false;
+                    continue;
+                }
+                let t = b.sample_time_ns(k);
+                let bits = v.to_bits();
+                if s.last != Some(bits) {
+                    if s.last.is_some() {
+                        all_same = false;
+                    }
+                    s.last = Some(bits);
+                    s.same_since_ns = t;
+                    if s.stuck {
+                        s.stuck = false;
+                        change(HealthKind::Stuck, false, t);
+                    }
+                }
+                let a = v.abs();
+                if a > s.max_abs {
+                    s.max_abs = a;
+                    s.at_max_run = 1;
+                } else if a == s.max_abs && a > 0.0 {
+                    s.at_max_run += 1;
+                } else {
+                    if s.at_max_run >= self.cfg.clip_run && (s.at_max_run as f64) < stuck_samples {
+                        s.last_clip_ns = Some(t);
+                        if !s.clipped {
+                            s.clipped = true;
+                            change(HealthKind::Clipped, true, t);
+                        }
+                    }
+                    s.at_max_run = 0;
+                }
+                let x = v as f64;
+                sum += x;
+                sum2 += x * x;
+                finite += 1;
+            }
+            if s.last.is_some() && !s.stuck && end.saturating_sub(s.same_since_ns) > stuck_ns {
+                s.stuck = true;
+                change(HealthKind::Stuck, true, s.same_since_ns + stuck_ns);
+            }
+            if finite > 0 {
+                let mean = sum / finite as f64;
+                let var = (sum2 / finite as f64 - mean * mean).max(0.0);
+                let quiet = var.sqrt() < self.cfg.dead_floor_mps2 && !all_same;
+                if quiet {
+                    let since = *s.quiet_since_ns.get_or_insert(b.first_sample_ns);
+                    if !s.dead && end.saturating_sub(since) > dead_ns {
+                        s.dead = true;
+                        change(HealthKind::Dead, true, end);
+                    }
+                } else if !all_same {
+                    s.quiet_since_ns = None;
+                    if s.dead {
+                        s.dead = false;
+                        change(HealthKind::Dead, false, b.first_sample_ns);
+                    }
+                }
+            }
+            if s.clipped
+                && s.last_clip_ns
+                    .is_some_and(|t| end.saturating_sub(t) > dead_ns)
+            {
+                s.clipped = false;
+                change(HealthKind::Clipped, false, end);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    const FS: f64 = 5120.0;
+
+    /// `seconds` of 3-channel blocks of 256 rows from `f(channel, t)`.
+    fn run(seconds: f64, f: &mut dyn FnMut(usize, f64) -> f32) -> Vec<HealthChange> {
+        let ch: Arc<[String]> = vec!["a".to_string(), "b".into(), "c".into()].into();
+        let mut h = ChannelHealth::new(&HealthConfig::default());
+        let mut out = Vec::new();
+        let blocks = (seconds * FS / 256.0) as usize;
+        for k in 0..blocks {
+            let mut data = Vec::new();
+            for i in 0..256 {
+                let t = (k * 256 + i) as f64 / FS;
+                for c in 0..3 {
+                    data.push(f(c, t));
+                }
+            }
+            let b = AccelBlock {
+                first_sample_ns: (k as f64 * 256.0 * 1e9 / FS).round() as u64,
+                seq: k as u64,
+                sample_rate_hz: FS,
+                channels: ch.clone(),
+                data,
+            };
+            h.push(&b, &mut out);
+        }
+        out
+    }
+
+    fn noise(rng: &mut ChaCha8Rng, amp: f64) -> f32 {
+        (rng.random_range(-1.0..1.0) * amp) as f32
+    }
+
+    #[test]
+    fn healthy_noise_and_sines_raise_nothing() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let out = run(15.0, &mut |c, t| {
+            let s = (2.0 * std::f64::consts::PI * (3.0 + c as f64) * t).sin();
+            (0.3 * s) as f32 + noise(&mut rng, 1e-3)
+        });
+        assert!(out.is_empty(), "{out:?}");
+    }
+
+    #[test]
+    fn a_frozen_channel_is_stuck_after_stuck_s_and_clears_when_it_moves() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        // Channel b freezes at 0.25 m/s^2 from 1 s to 5 s.
+        let out = run(8.0, &mut |c, t| {
+            if c == 1 && (1.0..5.0).contains(&t) {
+                0.25
+            } else {
+                noise(&mut rng, 1e-2)
+            }
+        });
+        let kinds: Vec<_> = out
+            .iter()
+            .map(|e| (e.channel.as_str(), e.kind, e.active))
+            .collect();
+        assert_eq!(
+            kinds,
+            vec![
+                ("b", HealthKind::Stuck, true),
+                ("b", HealthKind::Stuck, false)
+            ]
+        );
+        // Entered 2 s after the freeze began, left when it moved (5 s).
+        assert!((out[0].t_ns as f64 * 1e-9 - 3.0).abs() < 1e-3, "{out:?}");
+        assert!((out[1].t_ns as f64 * 1e-9 - 5.0).abs() < 1e-3, "{out:?}");
+    }
+
+    #[test]
+    fn a_channel_reading_only_its_noise_floor_is_dead() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let out = run(14.0, &mut |c, _| {
+            if c == 2 {
+                0.01 + noise(&mut rng, 1e-7)
+            } else {
+                noise(&mut rng, 1e-2)
+            }
+        });
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!(
+            (out[0].channel.as_str(), out[0].kind),
+            ("c", HealthKind::Dead)
+        );
+        let t = out[0].t_ns as f64 * 1e-9;
+        assert!(t > 10.0 && t < 10.1, "{t}");
+    }
+
+    #[test]
+    fn a_sine_cut_at_its_rail_is_clipped_and_an_unclipped_one_is_not() {
+        let out = run(3.0, &mut |c, t| {
+            let s = 2.0 * (2.0 * std::f64::consts::PI * 5.0 * t).sin();
+            match c {
+                0 => s.clamp(-1.5, 1.5) as f32,
+                _ => s as f32,
+            }
+        });
+        assert_eq!(out.len(), 1, "{out:?}");
+        assert_eq!(
+            (out[0].channel.as_str(), out[0].kind, out[0].active),
+            ("a", HealthKind::Clipped, true)
+        );
+        // First clip ends after the first crest: sin > 0.75 for t < 0.1 s.
+        assert!(out[0].t_ns < 100_000_000, "{out:?}");
+    }
+}

@@ -1,0 +1,265 @@
+//! A minimal HTTP/1.1 responder on tokio: `GET`/`HEAD` of `/health`,
+//! `/status`, `/metrics` and `/` (the live page), one request per connection
+//! (`Connection: close`). Hand-written because four read-only routes do not
+//! justify hyper's dependency tree; request heads are bounded (8 KiB, 5 s).
+
+use super::live::live_page;
+use super::metrics;
+use super::state::{Counters, Shared};
+use serde_json::json;
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream};
+
+const MAX_HEAD: usize = 8192;
+/// `/health` reports the pipeline stalled once its thread has not turned for this long.
+pub const STALL_S: f64 = 10.0;
+
+pub async fn serve(listener: TcpListener, shared: Arc<Shared>) {
+    loop {
+        let Ok((stream, _)) = listener.accept().await else {
+            // Out of descriptors and the like: back off instead of spinning.
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            continue;
+        };
+        let sh = shared.clone();
+        tokio::spawn(async move {
+            let _ = tokio::time::timeout(Duration::from_secs(10), handle(stream, sh)).await;
+        });
+    }
+}
+
+pub struct Response {
+    pub status: &'static str,
+    pub content_type: &'static str,
+    pub body: String,
+}
+
+/// Routes one request (method, path) to its response.
+pub fn route(method: &str, path: &str, shared: &Shared) -> Response {
+    let path = path.split('?').next().unwrap_or(path);
+    if method != "GET" && method != "HEAD" {
+        return Response {
+            status: "405 Method Not Allowed",
+            content_type: "text/plain; charset=utf-8",
+            body: "only GET and HEAD\n".into(),
+        };
+    }
+    match path {
+        "/health" => {
+            let age = shared.heartbeat_age_s();
+            if age < STALL_S {
+                Response {
+                    status: "200 OK",
+                    content_type: "text/plain; charset=utf-8",
+                    body: "ok\n".into(),
+                }
+            } else {
+                Response {
+                    status: "503 Service Unavailable",
+                    content_type: "text/plain; charset=utf-8",
+                    body: format!("pipeline stalled for {age:.1} s\n"),
+                }
+            }
+        }
+        "/status" => Response {
+            status: "200 OK",
+            content_type: "application/json",
+            body: status_json(shared).to_string(),
+        },
+        "/metrics" => Response {
+            status: "200 OK",
+            content_type: "text/plain; version=0.0.4; charset=utf-8",
+            body: metrics::render(shared),
+        },
+        "/" => Response {
+            status: "200 OK",
+            content_type: "text/html; charset=utf-8",
+            body: live_page().into(),
+        },
+        _ => Response {
+            status: "404 Not Found",
+            content_type: "text/plain; charset=utf-8",
+            body: "not found\n".into(),
+        },
+    }
+}
+
+pub fn status_json(shared: &Shared) -> serde_json::Value {
+    let c = &shared.counters;
+    let l = shared.live();
+    let channels: Vec<_> = l
+        .channels
+        .iter()
+        .enumerate()
+        .map(|(i, ch)| {
+            json!({
+                "id": ch,
+                "rms_mps2": l.rms.get(i).copied().filter(|v| v.is_finite()),
+                "comfort_class": l.comfort_class.get(i).map(|c| format!("CL{c}")),
+            })
+        })
+        .collect();
+    json!({
+        "source": l.source,
+        "source_done": l.source_done,
+        "uptime_s": shared.started.elapsed().as_secs_f64(),
+        "heartbeat_age_s": shared.heartbeat_age_s(),
+        "blocks": Counters::get(&c.blocks),
+        "samples": Counters::get(&c.samples),
+        "ingest_dropped_blocks": Counters::get(&c.ingest_dropped),
+        "rms_t_ns": l.rms_t_ns,
+        "channels": channels,
+        "modes": l.modes,
+        "crossings": l.crossings,
+        "faults": l.faults,
+        "faults_by_kind": l.faults_by_kind,
+        "health": l.health_active.iter().map(|(c, k)| json!({"channel": c, "state": k})).collect::<Vec<_>>(),
+        "alerts": l.alerts,
+        "hooks": l.hooks,
+        "latency_ms": {
+            "p50": l.latency.quantile(0.5).map(|v| v * 1e3),
+            "p99": l.latency.quantile(0.99).map(|v| v * 1e3),
+            "max": l.latency.max_s * 1e3,
+            "count": l.latency.total_count,
+        },
+        "pipeline_lag_s": l.lag_s,
+        "recording": l.recording,
+        "recorded_blocks": Counters::get(&c.recorded_blocks),
+    })
+}
+
+async fn handle(mut s: TcpStream, shared: Arc<Shared>) {
+    let mut buf = Vec::with_capacity(1024);
+    let mut chunk = [0u8; 1024];
+    let head_end = loop {
+        if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
+            break Some(i);
+        }
+        if buf.len() > MAX_HEAD {
+            break None;
+        }
+        match tokio::time::timeout(Duration::from_secs(5), s.read(&mut chunk)).await {
+            Ok(Ok(n)) if n > 0 => buf.extend_from_slice(&chunk[..n]),
+            _ => return,
+        }
+    };
+    Counters::inc(&shared.counters.http_requests);
+    let resp = match head_end {
+        None => Response {
+            status: "431 Request Header Fields Too Large",
+            content_type: "text/plain; charset=utf-8",
+            body: "request head too large\n".into(),
+        },
+        Some(i) => {
+            let head = String::from_utf8_lossy(&buf[..i]);
+            let mut parts = head.lines().next().unwrap_or("").split_whitespace();
+            match (parts.next(), parts.next(), parts.next()) {
+                (Some(m), Some(p), Some(v)) if v.starts_with("HTTP/1.") => {
+                    let mut r = route(m, p, &shared);
+                    if m == "HEAD" {
+                        let len = r.body.len();
+                        r.body = String::new();
+                        write(&mut s, &r, len).await;
+                        return;
+                    }
+                    r
+                }
+                _ => Response {
+                    status: "400 Bad Request",
+                    content_type: "text/plain; charset=utf-8",
+                    body: "bad request line\n".into(),
+                },
+            }
+        }
+    };
+    let len = resp.body.len();
+    write(&mut s, &resp, len).await;
+}
+
+async fn write(s: &mut TcpStream, r: &Response, len: usize) {
+    let head = format!(
+        "HTTP/1.1 {}\r\nContent-Type: {}\r\nContent-Length: {len}\r\nCache-Control: no-store\r\nConnection: close\r\n\r\n",
+        r.status, r.content_type
+    );
+    let _ = s.write_all(head.as_bytes()).await;
+    let _ = s.write_all(r.body.as_bytes()).await;
+    let _ = s.shutdown().await;
+}
+
+/// A GET for tests and benches: (status code, body).
+pub async fn get(addr: std::net::SocketAddr, path: &str) -> std::io::Result<(u16, String)> {
+    let mut s = TcpStream::connect(addr).await?;
+    s.write_all(
+        format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").as_bytes(),
+    )
+    .await?;
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await?;
+    let text = String::from_utf8_lossy(&buf).to_string();
+    let code = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = text
+        .split_once("\r\n\r\n")
+        .map(|x| x.1.to_string())
+        .unwrap_or_default();
+    Ok((code, body))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn serves_the_routes_over_a_socket() {
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let shared = Arc::new(Shared::new());
+        shared.beat();
+        Counters::add(&shared.counters.blocks, 3);
+        tokio::spawn(serve(l, shared.clone()));
+        let (code, body) = get(addr, "/health").await.unwrap();
+        assert_eq!((code, body.as_str()), (200, "ok\n"));
+        let (code, body) = get(addr, "/status").await.unwrap();
+        assert_eq!(code, 200);
+        let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(v["blocks"], 3);
+        let (code, body) = get(addr, "/metrics").await.unwrap();
+        assert_eq!(code, 200);
+        assert!(body.contains("\nspanwatch_blocks_total 3\n"));
+        let (code, body) = get(addr, "/").await.unwrap();
+        assert!(code == 200 && body.contains("<html"));
+        assert_eq!(get(addr, "/nope").await.unwrap().0, 404);
+        // A malformed request line and a POST.
+        let mut s = TcpStream::connect(addr).await.unwrap();
+        s.write_all(b"garbage\r\n\r\n").await.unwrap();
+        let mut b = String::new();
+        s.read_to_string(&mut b).await.unwrap();
+        assert!(b.starts_with("HTTP/1.1 400"));
+        assert_eq!(
+            route("POST", "/status", &shared).status,
+            "405 Method Not Allowed"
+        );
+    }
+
+    #[test]
+    fn health_turns_503_when_the_pipeline_stalls() {
+        let shared = Shared::new();
+        shared
+            .heartbeat_ms
+            .store(0, std::sync::atomic::Ordering::Relaxed);
+        // Pretend the daemon started STALL_S + 1 s ago.
+        let old =
+            Shared::started_at(std::time::Instant::now() - Duration::from_secs_f64(STALL_S + 1.0));
+        assert_eq!(
+            route("GET", "/health", &old).status,
+            "503 Service Unavailable"
+        );
+        shared.beat();
+        assert_eq!(route("GET", "/health", &shared).status, "200 OK");
+    }
+}

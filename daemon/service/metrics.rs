@@ -1,0 +1,364 @@
+//! `/metrics` in the Prometheus text exposition format (version 0.0.4).
+
+use super::state::{Counters, Shared};
+use std::fmt::Write;
+
+/// Label values escaped as the format requires (backslash, quote, newline).
+fn esc(v: &str) -> String {
+    v.replace('\\', "\\\\")
+        .replace('"', "\\\"")
+        .replace('\n', "\\n")
+}
+
+fn head(out: &mut String, name: &str, kind: &str, help: &str) {
+    let _ = writeln!(out, "# HELP {name} {help}");
+    let _ = writeln!(out, "# TYPE {name} {kind}");
+}
+
+fn num(v: f64) -> String {
+    if v.is_nan() {
+        "NaN".into()
+    } else if v.is_infinite() {
+        if v > 0.0 {
+            "+Inf".into()
+        } else {
+            "-Inf".into()
+        }
+    } else {
+        format!("{v}")
+    }
+}
+
+pub fn render(s: &Shared) -> String {
+    let c = &s.counters;
+    let mut out = String::with_capacity(8192);
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 18] = [
+        (
+            "spanwatch_blocks_total",
+            &c.blocks,
+            "Blocks processed by the pipeline.",
+        ),
+        (
+            "spanwatch_samples_total",
+            &c.samples,
+            "Sample rows processed by the pipeline.",
+        ),
+        (
+            "spanwatch_ingest_dropped_blocks_total",
+            &c.ingest_dropped,
+            "Blocks a live source dropped because the pipeline queue was full.",
+        ),
+        (
+            "spanwatch_rms_events_total",
+            &c.rms_events,
+            "Running-RMS publications.",
+        ),
+        (
+            "spanwatch_comfort_changes_total",
+            &c.comfort_changes,
+            "Comfort class changes over all channels.",
+        ),
+        (
+            "spanwatch_crossings_total",
+            &c.crossings,
+            "Crossings (trials or detected in the response).",
+        ),
+        (
+            "spanwatch_predictions_total",
+            &c.predictions,
+            "Crossings compared with the HSI model.",
+        ),
+        (
+            "spanwatch_predictions_exceeded_total",
+            &c.predictions_exceeded,
+            "Crossings whose measured response exceeded the prediction by the margin.",
+        ),
+        (
+            "spanwatch_predictions_dropped_total",
+            &c.predictions_dropped,
+            "Comparisons dropped because the prediction queue was full.",
+        ),
+        (
+            "spanwatch_oma_runs_total",
+            &c.oma_runs,
+            "OMA analyses of the sliding window.",
+        ),
+        (
+            "spanwatch_oma_failures_total",
+            &c.oma_failures,
+            "OMA analyses that failed.",
+        ),
+        (
+            "spanwatch_oma_skipped_total",
+            &c.oma_skipped,
+            "OMA analyses skipped because one was still running.",
+        ),
+        (
+            "spanwatch_recorded_blocks_total",
+            &c.recorded_blocks,
+            "Blocks written to recordings.",
+        ),
+        (
+            "spanwatch_recorder_dropped_total",
+            &c.recorder_dropped,
+            "Recorder messages dropped (live source, recorder too slow).",
+        ),
+        (
+            "spanwatch_recorder_errors_total",
+            &c.recorder_errors,
+            "Recorder write errors.",
+        ),
+        (
+            "spanwatch_recording_files_total",
+            &c.recording_files,
+            "Recording files opened.",
+        ),
+        (
+            "spanwatch_alerts_total",
+            &c.alerts,
+            "Alerts raised (before hook filtering).",
+        ),
+        (
+            "spanwatch_http_requests_total",
+            &c.http_requests,
+            "HTTP requests served.",
+        ),
+    ];
+    for (name, v, help) in counters.iter() {
+        head(&mut out, name, "counter", help);
+        let _ = writeln!(out, "{name} {}", Counters::get(v));
+    }
+    let l = s.live();
+    head(&mut out, "spanwatch_faults_total", "counter", "Data faults by kind (gaps, non-finite samples, stuck/dead/clipped channels, source faults).");
+    for (k, n) in &l.faults_by_kind {
+        let _ = writeln!(out, "spanwatch_faults_total{{kind=\"{}\"}} {n}", esc(k));
+    }
+    for (name, help, get) in [
+        (
+            "spanwatch_hook_deliveries_total",
+            "Alerts a hook delivered.",
+            (|h: &super::state::HookCounts| h.delivered) as fn(&super::state::HookCounts) -> u64,
+        ),
+        (
+            "spanwatch_hook_failures_total",
+            "Alerts a hook failed to deliver after its retries.",
+            |h| h.failed,
+        ),
+        ("spanwatch_hook_retries_total", "Delivery retries.", |h| {
+            h.retries
+        }),
+    ] {
+        head(&mut out, name, "counter", help);
+        for (hook, h) in &l.hooks {
+            let _ = writeln!(out, "{name}{{hook=\"{}\"}} {}", esc(hook), get(h));
+        }
+    }
+    head(
+        &mut out,
+        "spanwatch_hook_drops_total",
+        "counter",
+        "Alerts a hook dropped: its queue was full, or over max_per_minute.",
+    );
+    for (hook, h) in &l.hooks {
+        let _ = writeln!(
+            out,
+            "spanwatch_hook_drops_total{{hook=\"{}\",reason=\"queue_full\"}} {}",
+            esc(hook),
+            h.dropped
+        );
+        let _ = writeln!(
+            out,
+            "spanwatch_hook_drops_total{{hook=\"{}\",reason=\"rate_limited\"}} {}",
+            esc(hook),
+            h.rate_limited
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_rms_mps2",
+        "gauge",
+        "Running RMS per channel now (band-passed, m/s^2).",
+    );
+    for (ch, v) in l.channels.iter().zip(&l.rms) {
+        let _ = writeln!(
+            out,
+            "spanwatch_rms_mps2{{channel=\"{}\"}} {}",
+            esc(ch),
+            num(*v)
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_comfort_class",
+        "gauge",
+        "Comfort class per channel now (1 = CL1 ... 4 = CL4).",
+    );
+    for (ch, v) in l.channels.iter().zip(&l.comfort_class) {
+        let _ = writeln!(
+            out,
+            "spanwatch_comfort_class{{channel=\"{}\"}} {v}",
+            esc(ch)
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_mode_frequency_hz",
+        "gauge",
+        "Latest frequency of each tracked mode.",
+    );
+    for m in &l.modes {
+        let _ = writeln!(
+            out,
+            "spanwatch_mode_frequency_hz{{track=\"{}\"}} {}",
+            m.track,
+            num(m.frequency_hz)
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_mode_damping_ratio",
+        "gauge",
+        "Latest damping ratio of each tracked mode.",
+    );
+    for m in &l.modes {
+        let _ = writeln!(
+            out,
+            "spanwatch_mode_damping_ratio{{track=\"{}\"}} {}",
+            m.track,
+            num(m.damping_ratio)
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_pipeline_lag_seconds",
+        "gauge",
+        "Time the latest block waited and was processed, from its arrival.",
+    );
+    let _ = writeln!(out, "spanwatch_pipeline_lag_seconds {}", num(l.lag_s));
+    head(
+        &mut out,
+        "spanwatch_block_latency_seconds",
+        "summary",
+        "Block arrival to its RMS/comfort events (last 8192 blocks for the quantiles).",
+    );
+    for q in [0.5, 0.99] {
+        if let Some(v) = l.latency.quantile(q) {
+            let _ = writeln!(
+                out,
+                "spanwatch_block_latency_seconds{{quantile=\"{q}\"}} {}",
+                num(v)
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "spanwatch_block_latency_seconds_sum {}",
+        num(l.latency.total_s)
+    );
+    let _ = writeln!(
+        out,
+        "spanwatch_block_latency_seconds_count {}",
+        l.latency.total_count
+    );
+    head(&mut out, "spanwatch_heartbeat_age_seconds", "gauge", "Seconds since the pipeline thread last turned (the watchdog stops pinging past its interval).");
+    let _ = writeln!(
+        out,
+        "spanwatch_heartbeat_age_seconds {}",
+        num(s.heartbeat_age_s())
+    );
+    head(
+        &mut out,
+        "spanwatch_source_done",
+        "gauge",
+        "1 once a replay source has ended.",
+    );
+    let _ = writeln!(out, "spanwatch_source_done {}", u8::from(l.source_done));
+    head(
+        &mut out,
+        "spanwatch_uptime_seconds",
+        "gauge",
+        "Seconds since the daemon started.",
+    );
+    let _ = writeln!(
+        out,
+        "spanwatch_uptime_seconds {}",
+        num(s.started.elapsed().as_secs_f64())
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::service::state::FaultRow;
+
+    /// Parses the sample lines back: `name{labels} value` -> value.
+    fn value(text: &str, series: &str) -> Option<f64> {
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.parse().ok())
+    }
+
+    #[test]
+    fn renders_counters_labels_and_gauges() {
+        let s = Shared::new();
+        Counters::add(&s.counters.blocks, 7);
+        {
+            let mut l = s.live();
+            l.channels = vec!["A\"1".into(), "A02".into()];
+            l.rms = vec![0.25, f64::NAN];
+            l.comfort_class = vec![2, 1];
+            l.push_fault(FaultRow {
+                t_ns: 1,
+                kind: "gap".into(),
+                description: "x".into(),
+            });
+            l.push_fault(FaultRow {
+                t_ns: 2,
+                kind: "gap".into(),
+                description: "y".into(),
+            });
+            l.hooks.entry("ops".into()).or_default().dropped = 3;
+            l.latency.push(0.002);
+        }
+        s.hook("ops", |h| h.delivered += 1);
+        let t = render(&s);
+        assert_eq!(value(&t, "spanwatch_blocks_total"), Some(7.0));
+        assert_eq!(value(&t, "spanwatch_faults_total{kind=\"gap\"}"), Some(2.0));
+        assert_eq!(
+            value(&t, "spanwatch_rms_mps2{channel=\"A\\\"1\"}"),
+            Some(0.25)
+        );
+        assert!(t.contains("spanwatch_rms_mps2{channel=\"A02\"} NaN"));
+        assert_eq!(
+            value(&t, "spanwatch_comfort_class{channel=\"A\\\"1\"}"),
+            Some(2.0)
+        );
+        assert_eq!(
+            value(
+                &t,
+                "spanwatch_hook_drops_total{hook=\"ops\",reason=\"queue_full\"}"
+            ),
+            Some(3.0)
+        );
+        assert_eq!(
+            value(&t, "spanwatch_hook_deliveries_total{hook=\"ops\"}"),
+            Some(1.0)
+        );
+        assert_eq!(
+            value(&t, "spanwatch_block_latency_seconds_count"),
+            Some(1.0)
+        );
+        // Every sample line belongs to a family declared just before it.
+        let mut declared = std::collections::HashSet::new();
+        for l in t.lines() {
+            if let Some(r) = l.strip_prefix("# TYPE ") {
+                declared.insert(r.split(' ').next().unwrap().to_string());
+            } else if !l.starts_with('#') {
+                let name = l.split(['{', ' ']).next().unwrap();
+                let fam = name.trim_end_matches("_sum").trim_end_matches("_count");
+                assert!(declared.contains(name) || declared.contains(fam), "{l}");
+            }
+        }
+    }
+}

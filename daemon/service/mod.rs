@@ -1,0 +1,13 @@
+//! The daemon (`spanwatch run`): sources, the one pipeline, live stages,
+//! recorder, alert hooks, HTTP status and metrics, systemd integration.
+pub mod compare;
+pub mod detect;
+pub mod health;
+pub mod hooks;
+pub mod http;
+pub mod live;
+pub mod metrics;
+pub mod notify;
+pub mod run;
+pub mod settings;
+pub mod state;

@@ -1,0 +1,1093 @@
+//! `spanwatch run`: the daemon's threads and tasks.
+//!
+//! ```text
+//! source thread --(bounded, 64 blocks)--> pipeline thread --> recorder thread (bounded, 256)
+//!   mcap / candump: blocking send        Pipeline (the one replay uses),  --> hooks (tokio tasks, 64 each)
+//!     (backpressure on a replay)         health, crossing detector,       --> OMA worker (1 job; skip if busy)
+//!   socketcan: try_send, drop + count    OMA window push                  --> prediction worker (8 jobs)
+//! tokio: HTTP server, signals, sd_notify watchdog, hook deliveries
+//! ```
+//!
+//! Policies: a live source never waits for the pipeline (a dropped block is
+//! a seq gap the pipeline reports); a replay waits. The recorder may slow a
+//! replay down, never a live source (its messages are dropped and counted).
+//! Hooks, OMA and predictions never slow the pipeline: their queues drop.
+//! SIGTERM/SIGINT: the source stops, the pipeline drains what is queued,
+//! the recorder writes the summary, exit 0.
+
+use super::compare::{compare, CrossingInput};
+use super::detect::{CrossingDetector, DetectorConfig};
+use super::health::{ChannelHealth, HealthChange};
+use super::hooks::AlertBus;
+use super::notify;
+use super::state::{Alert, Counters, FaultRow, ModeRow, Shared};
+use crate::block::AccelBlock;
+use crate::campaign::{CampaignInfo, Sensor, Trial};
+use crate::comfort::ComfortClass;
+use crate::config::{Config, SourceConfig};
+use crate::ingest::can::CanLayout;
+use crate::ingest::mcap_source::McapSource;
+use crate::ingest::source::{Sink, SourceItem};
+use crate::oma::{ModeTracker, OmaWindow, Record};
+use crate::pipeline::faults::Fault;
+use crate::pipeline::{Event, Pipeline, PipelineOptions};
+use crate::record::rotate::{RotateOptions, Rotating};
+use crate::record::WriterOptions;
+use serde_json::json;
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+pub const EXIT_UNAVAILABLE: u8 = 69;
+pub const EXIT_CANTCREAT: u8 = 73;
+
+const INGEST_QUEUE: usize = 64;
+const RECORDER_QUEUE: usize = 256;
+const PREDICT_QUEUE: usize = 8;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{0}")]
+    Config(#[from] crate::config::ConfigError),
+    /// A configured key names something unusable (a bad CAN layout file).
+    #[error("{file}: {reason}")]
+    ConfigFile { file: PathBuf, reason: String },
+    #[error("{path}: {reason}")]
+    NoInput { path: PathBuf, reason: String },
+    /// What the daemon needs is not there (no CAN in the kernel, no such
+    /// interface, the HTTP port taken): EX_UNAVAILABLE, systemd retries.
+    #[error("{0}")]
+    Unavailable(String),
+    #[error("{0}")]
+    CantCreate(String),
+    #[error("{0}")]
+    Internal(String),
+}
+
+enum Ingest {
+    Item(SourceItem, Instant),
+    /// The source ended (a replay's end, or a live source's read error).
+    End(Result<String, String>),
+}
+
+enum RecMsg {
+    Block(AccelBlock),
+    Trial(Trial),
+    Json {
+        topic: &'static str,
+        schema: &'static str,
+        t_ns: u64,
+        value: serde_json::Value,
+    },
+}
+
+#[derive(Clone)]
+struct RecorderTx {
+    tx: SyncSender<RecMsg>,
+    /// Wait for the recorder (replays) or drop (live sources).
+    wait: bool,
+    shared: Arc<Shared>,
+}
+
+impl RecorderTx {
+    fn send(&self, m: RecMsg) {
+        let r = if self.wait {
+            self.tx.send(m).map_err(|_| ())
+        } else {
+            match self.tx.try_send(m) {
+                Err(TrySendError::Full(_)) => {
+                    Counters::inc(&self.shared.counters.recorder_dropped);
+                    Ok(())
+                }
+                Err(TrySendError::Disconnected(_)) => Err(()),
+                Ok(()) => Ok(()),
+            }
+        };
+        if r.is_err() {
+            Counters::inc(&self.shared.counters.recorder_dropped);
+        }
+    }
+    fn json(&self, topic: &'static str, schema: &'static str, t_ns: u64, value: serde_json::Value) {
+        // Derived topics never block the pipeline, even on a replay.
+        if self
+            .tx
+            .try_send(RecMsg::Json {
+                topic,
+                schema,
+                t_ns,
+                value,
+            })
+            .is_err()
+        {
+            Counters::inc(&self.shared.counters.recorder_dropped);
+        }
+    }
+}
+
+fn class_name(c: ComfortClass) -> String {
+    format!("CL{}", c.0)
+}
+
+pub fn fault_kind(f: &Fault) -> &'static str {
+    match f {
+        Fault::SeqGap { .. } | Fault::TimeGap { .. } => "gap",
+        Fault::TimeBackwards { .. } => "time_backwards",
+        Fault::LayoutChange { .. } => "layout_change",
+        Fault::BadBlock { .. } => "bad_block",
+        Fault::NonFinite { .. } => "nan",
+    }
+}
+
+struct OmaJob {
+    record: Record,
+    t_ns: u64,
+}
+
+/// Everything on the pipeline thread.
+struct Stages {
+    cfg: Arc<Config>,
+    pipeline: Pipeline,
+    health: Option<ChannelHealth>,
+    detector: CrossingDetector,
+    trials_seen: bool,
+    window: Option<OmaWindow>,
+    comfort_col: Option<usize>,
+    channels: Option<Arc<[String]>>,
+    events: Vec<Event>,
+    hc: Vec<HealthChange>,
+    rms_record_every_ns: u64,
+    next_rms_record_ns: u64,
+    recorder: Option<RecorderTx>,
+    alerts: Arc<AlertBus>,
+    shared: Arc<Shared>,
+    oma_tx: Option<SyncSender<OmaJob>>,
+    oma_busy: Arc<AtomicBool>,
+    predict_tx: SyncSender<CrossingInput>,
+}
+
+impl Stages {
+    fn fault(
+        &self,
+        t_ns: u64,
+        kind: &str,
+        description: String,
+        channel: Option<String>,
+        detail: serde_json::Value,
+    ) {
+        self.shared.live().push_fault(FaultRow {
+            t_ns,
+            kind: kind.to_string(),
+            description: description.clone(),
+        });
+        if let Some(r) = &self.recorder {
+            r.json(
+                "/spanwatch/faults",
+                "spanwatch.Fault",
+                t_ns,
+                json!({"t_ns": t_ns, "kind": kind, "description": description, "channel": channel}),
+            );
+        }
+        self.alerts.raise(Alert {
+            kind: "fault",
+            subkind: kind.to_string(),
+            t_ns,
+            channel,
+            message: description,
+            detail,
+        });
+    }
+
+    fn item(&mut self, item: SourceItem, arrived: Instant) {
+        match item {
+            SourceItem::Block(b) => self.block(b, arrived),
+            SourceItem::Trial(t) => {
+                self.trials_seen = true;
+                if let Some(r) = &self.recorder {
+                    r.send(RecMsg::Trial(t.clone()));
+                }
+                self.pipeline.trial(t);
+            }
+            SourceItem::Fault {
+                t_ns,
+                kind,
+                description,
+            } => self.fault(t_ns, kind, description, None, json!({})),
+        }
+    }
+
+    fn block(&mut self, b: AccelBlock, arrived: Instant) {
+        let c = &self.shared.counters;
+        Counters::inc(&c.blocks);
+        Counters::add(&c.samples, b.n_samples() as u64);
+        if self
+            .channels
+            .as_ref()
+            .is_none_or(|ch| ch[..] != b.channels[..])
+        {
+            self.channels = Some(b.channels.clone());
+            self.comfort_col = b
+                .channels
+                .iter()
+                .position(|c| *c == self.cfg.sensors.comfort_channel);
+            let mut l = self.shared.live();
+            l.channels = b.channels.to_vec();
+            l.rms = vec![f64::NAN; b.n_channels()];
+            l.comfort_class = vec![1; b.n_channels()];
+        }
+        if let Some(mut h) = self.health.take() {
+            h.push(&b, &mut self.hc);
+            let changes = std::mem::take(&mut self.hc);
+            for ch in &changes {
+                let verb = if ch.active { "is" } else { "is no longer" };
+                if ch.active {
+                    self.fault(
+                        ch.t_ns,
+                        ch.kind.as_str(),
+                        format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
+                        Some(ch.channel.clone()),
+                        json!({"active": true}),
+                    );
+                } else {
+                    self.alerts.raise(Alert {
+                        kind: "fault",
+                        subkind: ch.kind.as_str().to_string(),
+                        t_ns: ch.t_ns,
+                        channel: Some(ch.channel.clone()),
+                        message: format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
+                        detail: json!({"active": false}),
+                    });
+                }
+            }
+            let active: Vec<(String, String)> = h
+                .active()
+                .into_iter()
+                .map(|(c, k)| (c, k.as_str().to_string()))
+                .collect();
+            self.shared.live().health_active = active;
+            self.health = Some(h);
+        }
+        let mut events = std::mem::take(&mut self.events);
+        if let Err(e) = self.pipeline.push(&b, &mut events) {
+            self.fault(
+                b.first_sample_ns,
+                "pipeline",
+                format!("block seq {}: {e}", b.seq),
+                None,
+                json!({}),
+            );
+        }
+        for e in events.drain(..) {
+            self.event(e);
+        }
+        self.events = events;
+        let lat = arrived.elapsed().as_secs_f64();
+        {
+            let mut l = self.shared.live();
+            l.latency.push(lat);
+            l.lag_s = lat;
+        }
+        if let Some(r) = &self.recorder {
+            r.send(RecMsg::Block(b));
+            Counters::inc(&self.shared.counters.recorded_blocks);
+        }
+    }
+
+    fn event(&mut self, e: Event) {
+        match e {
+            Event::Rms { t_ns, rms } => {
+                Counters::inc(&self.shared.counters.rms_events);
+                {
+                    let mut l = self.shared.live();
+                    if l.rms.len() == rms.len() {
+                        l.rms.copy_from_slice(&rms);
+                    }
+                    l.rms_t_ns = t_ns;
+                }
+                if let Some(r) = &self.recorder {
+                    if t_ns >= self.next_rms_record_ns {
+                        self.next_rms_record_ns = t_ns + self.rms_record_every_ns;
+                        r.json("/spanwatch/rms", "spanwatch.Rms", t_ns, json!({"t_ns": t_ns, "channels": self.channels.as_deref(), "rms_mps2": &rms[..]}));
+                    }
+                }
+                if let (false, Some(c)) = (self.trials_seen, self.comfort_col) {
+                    if let Some(d) = self.detector.rms(t_ns, rms[c]) {
+                        Counters::inc(&self.shared.counters.crossings);
+                        let step = d.step_hz.unwrap_or(self.cfg.live.nominal_step_hz);
+                        let input = CrossingInput {
+                            source: "response",
+                            id: format!("detected-{}", d.start_ns),
+                            t_ns: d.start_ns,
+                            mass_kg: self.cfg.live.default_mass_kg,
+                            step_hz: step,
+                            speed_mps: step * self.cfg.live.step_length_m,
+                            lane_y_m: 0.0,
+                            forward: true,
+                            measured_peak_mps2: d.peak_mps2,
+                            measured_mtvv_mps2: d.mtvv_mps2,
+                        };
+                        self.predict(input);
+                    }
+                }
+            }
+            Event::Comfort {
+                channel,
+                change,
+                t_ns,
+            } => {
+                Counters::inc(&self.shared.counters.comfort_changes);
+                {
+                    let mut l = self.shared.live();
+                    if let Some(i) = l.channels.iter().position(|c| *c == channel) {
+                        l.comfort_class[i] = change.to.0;
+                    }
+                }
+                let up = change.to > change.from;
+                self.alerts.raise(Alert {
+                    kind: "comfort",
+                    subkind: if up { "entered" } else { "left" }.into(),
+                    t_ns,
+                    channel: Some(channel.clone()),
+                    message: format!(
+                        "{channel}: comfort {} -> {} (running RMS {:.3} m/s^2)",
+                        class_name(change.from),
+                        class_name(change.to),
+                        change.value_mps2
+                    ),
+                    detail: json!({"from": class_name(change.from), "to": class_name(change.to), "value_mps2": change.value_mps2}),
+                });
+            }
+            Event::Fault(f) => {
+                self.detector.interrupt();
+                let kind = fault_kind(&f);
+                let channel = match &f {
+                    Fault::NonFinite { channel, .. } => Some(channel.clone()),
+                    _ => None,
+                };
+                let detail = serde_json::to_value(&f).unwrap_or_default();
+                self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+            }
+            Event::Crossing(c) => {
+                Counters::inc(&self.shared.counters.crossings);
+                let t = &c.figures.trial;
+                let (peak, mtvv) = c
+                    .comfort
+                    .as_ref()
+                    .map_or((f64::NAN, f64::NAN), |x| (x.peak_mps2, x.mtvv_mps2));
+                if c.figures.interrupted || !mtvv.is_finite() {
+                    return;
+                }
+                let input = CrossingInput {
+                    source: "trial",
+                    id: t.trial.clone(),
+                    t_ns: t.enter_ns,
+                    mass_kg: t.mass_kg,
+                    step_hz: t.step_hz,
+                    speed_mps: t.speed_mps,
+                    lane_y_m: t.lane_y_m,
+                    forward: t.forward(),
+                    measured_peak_mps2: peak,
+                    measured_mtvv_mps2: mtvv,
+                };
+                self.predict(input);
+            }
+            Event::Decimated {
+                first_t_ns,
+                sample_rate_hz,
+                channels,
+                rows,
+                fresh,
+            } => {
+                let n = channels.len();
+                if let Some(c) = self.comfort_col {
+                    if c < n {
+                        self.detector.samples(
+                            first_t_ns,
+                            sample_rate_hz,
+                            rows.iter().skip(c).step_by(n).copied(),
+                            fresh,
+                        );
+                    }
+                }
+                if self.oma_tx.is_some() {
+                    self.oma(first_t_ns, sample_rate_hz, &channels, &rows);
+                }
+            }
+        }
+    }
+
+    fn oma(&mut self, first_t_ns: u64, fs: f64, channels: &[String], rows: &[f64]) {
+        let fits = self
+            .window
+            .as_ref()
+            .is_some_and(|w| w.channels() == channels);
+        if !fits {
+            self.window = OmaWindow::new(self.cfg.oma.window.clone(), fs, channels.to_vec()).ok();
+        }
+        let Some(w) = self.window.as_mut() else {
+            return;
+        };
+        if w.push(first_t_ns, rows).is_err() {
+            // Non-finite rows: the pipeline reported the fault; start afresh.
+            w.reset();
+            return;
+        }
+        let end_ns = first_t_ns + ((rows.len() / channels.len().max(1)) as f64 * 1e9 / fs) as u64;
+        if !w.due(end_ns) {
+            return;
+        }
+        w.mark_updated(end_ns);
+        if self.oma_busy.load(Ordering::Acquire) {
+            Counters::inc(&self.shared.counters.oma_skipped);
+            return;
+        }
+        let Ok(record) = w.record() else { return };
+        if let Some(tx) = &self.oma_tx {
+            self.oma_busy.store(true, Ordering::Release);
+            if tx
+                .try_send(OmaJob {
+                    record,
+                    t_ns: end_ns,
+                })
+                .is_err()
+            {
+                self.oma_busy.store(false, Ordering::Release);
+                Counters::inc(&self.shared.counters.oma_skipped);
+            }
+        }
+    }
+
+    fn predict(&self, input: CrossingInput) {
+        if self.predict_tx.try_send(input).is_err() {
+            Counters::inc(&self.shared.counters.predictions_dropped);
+        }
+    }
+
+    fn finish(&mut self) {
+        let mut events = Vec::new();
+        self.pipeline.finish(&mut events);
+        for e in events {
+            self.event(e);
+        }
+    }
+}
+
+fn oma_worker(
+    cfg: Arc<Config>,
+    rx: Receiver<OmaJob>,
+    busy: Arc<AtomicBool>,
+    shared: Arc<Shared>,
+    rec: Option<RecorderTx>,
+    alerts: Arc<AlertBus>,
+) {
+    let analysis = cfg.oma.analysis();
+    let mut tracker = ModeTracker::new(cfg.oma.tracker.clone());
+    let mut first: HashMap<u64, f64> = HashMap::new();
+    let mut shifted: HashMap<u64, bool> = HashMap::new();
+    while let Ok(job) = rx.recv() {
+        let r = crate::oma::run_oma(&job.record, &analysis);
+        busy.store(false, Ordering::Release);
+        let mut res = match r {
+            Ok(r) => r,
+            Err(e) => {
+                Counters::inc(&shared.counters.oma_failures);
+                eprintln!("spanwatch: OMA failed: {e}");
+                continue;
+            }
+        };
+        Counters::inc(&shared.counters.oma_runs);
+        tracker.update(job.t_ns, &mut res.modes);
+        let mut rows = Vec::new();
+        for t in tracker.tracks() {
+            let Some(p) = t.latest() else { continue };
+            let f0 = *first.entry(t.id).or_insert(p.frequency_hz);
+            rows.push(ModeRow {
+                track: t.id,
+                frequency_hz: p.frequency_hz,
+                damping_ratio: p.damping_ratio,
+                first_frequency_hz: f0,
+                time_ns: p.time_ns,
+            });
+            if p.time_ns != job.t_ns {
+                continue;
+            }
+            let rel = (p.frequency_hz - f0) / f0;
+            let was = shifted.entry(t.id).or_insert(false);
+            if !*was && rel.abs() > cfg.live.modal_shift_rel {
+                *was = true;
+                alerts.raise(Alert {
+                    kind: "modal_shift",
+                    subkind: "frequency".into(),
+                    t_ns: job.t_ns,
+                    channel: None,
+                    message: format!(
+                        "mode track {}: {:.3} Hz, {:+.1} % from its first value {:.3} Hz",
+                        t.id, p.frequency_hz, rel * 100.0, f0
+                    ),
+                    detail: json!({"track": t.id, "frequency_hz": p.frequency_hz, "first_frequency_hz": f0, "relative_shift": rel}),
+                });
+            } else if *was && rel.abs() < 0.8 * cfg.live.modal_shift_rel {
+                *was = false;
+            }
+        }
+        if let Some(r) = &rec {
+            r.json(
+                "/spanwatch/modes",
+                "spanwatch.Modes",
+                job.t_ns,
+                json!({"t_ns": job.t_ns, "modes": &rows}),
+            );
+        }
+        shared.live().modes = rows;
+    }
+}
+
+fn predict_worker(
+    cfg: Arc<Config>,
+    rx: Receiver<CrossingInput>,
+    shared: Arc<Shared>,
+    rec: Option<RecorderTx>,
+    alerts: Arc<AlertBus>,
+) {
+    while let Ok(input) = rx.recv() {
+        let tracked: Vec<(f64, f64)> = shared
+            .live()
+            .modes
+            .iter()
+            .map(|m| (m.frequency_hz, m.damping_ratio))
+            .collect();
+        let t_ns = input.t_ns;
+        match compare(&cfg, input, &tracked) {
+            Ok(c) => {
+                Counters::inc(&shared.counters.predictions);
+                if let Some(r) = &rec {
+                    r.json(
+                        "/spanwatch/crossings",
+                        "spanwatch.Crossing",
+                        t_ns,
+                        serde_json::to_value(&c).unwrap_or_default(),
+                    );
+                }
+                if c.exceeded {
+                    Counters::inc(&shared.counters.predictions_exceeded);
+                    alerts.raise(Alert {
+                        kind: "prediction_exceeded",
+                        subkind: c.input.source.into(),
+                        t_ns,
+                        channel: Some(cfg.sensors.comfort_channel.clone()),
+                        message: format!(
+                            "crossing {}: measured {:.3} m/s^2 is {:.2} x the predicted {:.3} m/s^2 (margin {:.0} %)",
+                            c.input.id,
+                            c.input.measured_mtvv_mps2,
+                            c.ratio,
+                            c.predicted_mtvv_mps2,
+                            cfg.live.exceed_margin * 100.0
+                        ),
+                        detail: serde_json::to_value(&c).unwrap_or_default(),
+                    });
+                }
+                shared.live().push_crossing(c);
+            }
+            Err(e) => {
+                shared.live().push_fault(FaultRow {
+                    t_ns,
+                    kind: "prediction".into(),
+                    description: e.to_string(),
+                });
+            }
+        }
+    }
+}
+
+fn recorder_thread(
+    mut r: Rotating,
+    rx: Receiver<RecMsg>,
+    flush: Duration,
+    shared: Arc<Shared>,
+) -> Result<Vec<PathBuf>, String> {
+    let mut errors = 0u64;
+    let mut current: Option<PathBuf> = None;
+    loop {
+        let now = Instant::now();
+        let res = match rx.recv_timeout(flush / 2) {
+            Ok(RecMsg::Block(b)) => r.write_block(&b, now),
+            Ok(RecMsg::Trial(t)) => r.write_trial(&t, now),
+            Ok(RecMsg::Json {
+                topic,
+                schema,
+                t_ns,
+                value,
+            }) => r.write_json(topic, schema, t_ns, &value, now),
+            Err(RecvTimeoutError::Timeout) => r.flush_if_due(now),
+            Err(RecvTimeoutError::Disconnected) => break,
+        };
+        if let Err(e) = res.and_then(|_| r.flush_if_due(now)) {
+            Counters::inc(&shared.counters.recorder_errors);
+            errors += 1;
+            if errors <= 10 || errors % 1000 == 0 {
+                eprintln!("spanwatch: recorder: {e} ({errors} error(s) so far)");
+            }
+        }
+        if r.current() != current.as_deref() {
+            current = r.current().map(|p| p.to_path_buf());
+            Counters::inc(&shared.counters.recording_files);
+            shared.live().recording = current.as_ref().map(|p| p.display().to_string());
+        }
+    }
+    r.finish().map_err(|e| e.to_string())
+}
+
+fn can_layout(s: &SourceConfig) -> Result<CanLayout, RunError> {
+    match &s.can_layout {
+        None => Ok(CanLayout::reference(s.can_scale)),
+        Some(p) => {
+            let text = std::fs::read_to_string(p).map_err(|e| RunError::ConfigFile {
+                file: p.clone(),
+                reason: format!("source.can_layout: cannot read: {e}"),
+            })?;
+            CanLayout::from_toml(&text).map_err(|e| RunError::ConfigFile {
+                file: p.clone(),
+                reason: format!("source.can_layout: {e}"),
+            })
+        }
+    }
+}
+
+/// Runs the daemon until SIGTERM/SIGINT (or a replay's end with `at_end = "exit"`).
+pub fn run(config: &std::path::Path) -> Result<(), RunError> {
+    let cfg = Config::load(config)?;
+    let Some(src) = cfg.source.clone() else {
+        return Err(RunError::Config(crate::config::ConfigError::Invalid {
+            file: config.to_path_buf(),
+            key: "source".into(),
+            line: None,
+            reason: "`spanwatch run` needs a [source] section".into(),
+        }));
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| RunError::Internal(format!("tokio runtime: {e}")))?;
+    rt.block_on(main(Arc::new(cfg), src))
+}
+
+type SourceFn = Box<dyn FnOnce(&mut dyn Sink, &AtomicBool) -> Result<String, String> + Send>;
+
+fn open_source(
+    cfg: &Config,
+    src: &SourceConfig,
+    shared: &Arc<Shared>,
+) -> Result<(SourceFn, CampaignInfo, Vec<Sensor>, bool), RunError> {
+    let default_sensors = cfg
+        .sensor_layout()
+        .unwrap_or_else(|| crate::campaign::reference_layout(cfg.bridge.span_m));
+    let live_info = CampaignInfo {
+        format: crate::record::FORMAT_VERSION.into(),
+        bridge: cfg.bridge.name.clone(),
+        description: format!("spanwatch run ({} source)", src.kind),
+        synthetic: false,
+        extra: Default::default(),
+    };
+    let path = src.path.clone().unwrap_or_default();
+    match src.kind.as_str() {
+        "mcap" => {
+            let s = McapSource::open(&path, src.speed).map_err(|e| RunError::NoInput {
+                path: path.clone(),
+                reason: e.source.to_string(),
+            })?;
+            let mut info = s.campaign().unwrap_or(live_info);
+            info.description = format!(
+                "spanwatch run, replay of {}: {}",
+                path.display(),
+                info.description
+            );
+            let sensors = s
+                .sensors()
+                .filter(|v| !v.is_empty())
+                .unwrap_or(default_sensors);
+            let f: SourceFn = Box::new(move |sink, stop| {
+                let st = s.run(sink, stop);
+                Ok(format!(
+                    "replay ended: {} blocks, {} trials, {} faults",
+                    st.blocks, st.trials, st.faults
+                ))
+            });
+            Ok((f, info, sensors, true))
+        }
+        "candump" => {
+            let layout = can_layout(src)?;
+            if let Err(e) = std::fs::metadata(&path) {
+                return Err(RunError::NoInput {
+                    path,
+                    reason: e.to_string(),
+                });
+            }
+            let speed = src.speed;
+            let f: SourceFn = Box::new(move |sink, stop| {
+                crate::ingest::candump_source::run_candump(&path, &layout, speed, sink, stop)
+                    .map(|st| {
+                        format!(
+                            "candump replay ended: {} blocks, {} faults",
+                            st.blocks, st.faults
+                        )
+                    })
+                    .map_err(|e| format!("{}: {e}", path.display()))
+            });
+            Ok((f, live_info, default_sensors, true))
+        }
+        "socketcan" => {
+            let layout = can_layout(src)?;
+            let iface = src.interface.clone().unwrap_or_default();
+            let source = crate::ingest::can::socket::CanSource::open(&iface)
+                .map_err(|e| RunError::Unavailable(format!("source socketcan: {e}")))?;
+            let sync = crate::ingest::can::socket::CanSource::open(&iface)
+                .map_err(|e| RunError::Unavailable(format!("source socketcan: {e}")))?;
+            let shared = shared.clone();
+            let f: SourceFn =
+                Box::new(move |sink, stop| live_can(source, sync, &layout, sink, stop, &shared));
+            Ok((f, live_info, default_sensors, false))
+        }
+        other => Err(RunError::Internal(format!("unknown source kind {other:?}"))),
+    }
+}
+
+/// The live CAN loop: frames from the reader thread into the assembler, a
+/// tick every 50 ms of silence (so a dead bus still yields gaps), SYNC
+/// frames at 8 Hz.
+fn live_can(
+    source: crate::ingest::can::socket::CanSource,
+    sync: crate::ingest::can::socket::CanSource,
+    layout: &CanLayout,
+    sink: &mut dyn Sink,
+    stop: &AtomicBool,
+    _shared: &Arc<Shared>,
+) -> Result<String, String> {
+    use crate::ingest::can::assemble::Assembler;
+    use crate::ingest::can::frame::SyncFrame;
+    let (tx, rx) = sync_channel(4096);
+    let stop_reader = Arc::new(AtomicBool::new(false));
+    let reader = crate::ingest::can::socket::spawn_reader(source, tx, stop_reader.clone())
+        .map_err(|e| e.to_string())?;
+    let mut asm = Assembler::new(layout);
+    let mut out = Vec::new();
+    let mut st = crate::ingest::mcap_source::ReplayStats::default();
+    let now_ns = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0)
+    };
+    let mut next_sync = Instant::now();
+    let result = loop {
+        if stop.load(Ordering::Relaxed) {
+            break Ok("stopped".to_string());
+        }
+        if Instant::now() >= next_sync {
+            next_sync += Duration::from_millis(125);
+            let _ = sync.send(
+                &SyncFrame {
+                    host_time_ns: now_ns(),
+                }
+                .encode(),
+            );
+        }
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(r) => asm.push(r.rx_ns, &r.frame, &mut out),
+            Err(RecvTimeoutError::Timeout) => asm.tick(now_ns(), &mut out),
+            Err(RecvTimeoutError::Disconnected) => break Err("CAN reader stopped".to_string()),
+        }
+        if !crate::ingest::candump_source::forward(&mut out, sink, &mut st, now_ns()) {
+            break Ok("stopped".to_string());
+        }
+    };
+    stop_reader.store(true, Ordering::Relaxed);
+    match reader.join() {
+        Ok(Err(e)) => Err(e.to_string()),
+        _ => result,
+    }
+}
+
+async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
+    let shared = Arc::new(Shared::new());
+    shared.beat();
+    let (source_fn, campaign, sensors, replay) = open_source(&cfg, &src, &shared)?;
+    shared.live().source = format!(
+        "{}{}",
+        src.kind,
+        src.path
+            .as_ref()
+            .map(|p| format!(" {}", p.display()))
+            .unwrap_or_default()
+    );
+
+    let listener = tokio::net::TcpListener::bind(&cfg.http.listen)
+        .await
+        .map_err(|e| RunError::Unavailable(format!("http.listen {}: {e}", cfg.http.listen)))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| RunError::Unavailable(format!("http.listen: {e}")))?;
+    if let Some(f) = &cfg.http.address_file {
+        let tmp = f.with_extension("tmp");
+        std::fs::write(&tmp, format!("{addr}\n"))
+            .and_then(|_| std::fs::rename(&tmp, f))
+            .map_err(|e| RunError::CantCreate(format!("http.address_file {}: {e}", f.display())))?;
+    }
+    println!("spanwatch: listening on http://{addr}");
+    use std::io::Write;
+    let _ = std::io::stdout().flush();
+
+    // Recorder.
+    let mut recorder_join = None;
+    let recorder = if cfg.recording.enabled {
+        let r = Rotating::new(
+            RotateOptions {
+                dir: cfg.recording.dir.clone(),
+                max_bytes: cfg.recording.rotate_mb.saturating_mul(1 << 20),
+                max_age: Duration::from_secs(cfg.recording.rotate_minutes.saturating_mul(60)),
+                flush_every: Duration::from_secs_f64(cfg.recording.flush_s),
+                writer: WriterOptions::default(),
+            },
+            campaign,
+            sensors,
+        )
+        .map_err(|e| {
+            RunError::CantCreate(format!(
+                "recording.dir {}: {e}",
+                cfg.recording.dir.display()
+            ))
+        })?;
+        let (tx, rx) = sync_channel(RECORDER_QUEUE);
+        let sh = shared.clone();
+        let flush = Duration::from_secs_f64(cfg.recording.flush_s);
+        recorder_join = Some(
+            std::thread::Builder::new()
+                .name("recorder".into())
+                .spawn(move || recorder_thread(r, rx, flush, sh))
+                .map_err(|e| RunError::Internal(e.to_string()))?,
+        );
+        Some(RecorderTx {
+            tx,
+            wait: replay,
+            shared: shared.clone(),
+        })
+    } else {
+        None
+    };
+
+    let rec_for_alerts = recorder.clone();
+    let record_alert: Option<Box<dyn Fn(&Alert) + Send + Sync>> = rec_for_alerts.map(|r| {
+        let r = std::sync::Mutex::new(r);
+        Box::new(move |a: &Alert| {
+            if let Ok(r) = r.lock() {
+                r.json(
+                    "/spanwatch/alerts",
+                    "spanwatch.Alert",
+                    a.t_ns,
+                    serde_json::to_value(a).unwrap_or_default(),
+                );
+            }
+        }) as Box<dyn Fn(&Alert) + Send + Sync>
+    });
+    let alerts = Arc::new(AlertBus::start(
+        &cfg.alerts.hooks,
+        shared.clone(),
+        &tokio::runtime::Handle::current(),
+        record_alert,
+    ));
+
+    // Workers.
+    let oma_busy = Arc::new(AtomicBool::new(false));
+    let oma_tx = if cfg.live.oma {
+        let (tx, rx) = sync_channel(1);
+        let (c, b, s, r, a) = (
+            cfg.clone(),
+            oma_busy.clone(),
+            shared.clone(),
+            recorder.clone(),
+            alerts.clone(),
+        );
+        std::thread::Builder::new()
+            .name("oma".into())
+            .spawn(move || oma_worker(c, rx, b, s, r, a))
+            .map_err(|e| RunError::Internal(e.to_string()))?;
+        Some(tx)
+    } else {
+        None
+    };
+    let (predict_tx, prx) = sync_channel(PREDICT_QUEUE);
+    {
+        let (c, s, r, a) = (
+            cfg.clone(),
+            shared.clone(),
+            recorder.clone(),
+            alerts.clone(),
+        );
+        std::thread::Builder::new()
+            .name("predict".into())
+            .spawn(move || predict_worker(c, prx, s, r, a))
+            .map_err(|e| RunError::Internal(e.to_string()))?;
+    }
+
+    // Source thread.
+    let stop = Arc::new(AtomicBool::new(false));
+    let (itx, irx) = sync_channel::<Ingest>(INGEST_QUEUE);
+    {
+        let stop = stop.clone();
+        let sh = shared.clone();
+        std::thread::Builder::new()
+            .name("source".into())
+            .spawn(move || {
+                let tx = itx.clone();
+                let st2 = stop.clone();
+                let mut sink = move |item: SourceItem| -> bool {
+                    if st2.load(Ordering::Relaxed) {
+                        return false;
+                    }
+                    let m = Ingest::Item(item, Instant::now());
+                    if replay {
+                        tx.send(m).is_ok()
+                    } else {
+                        match tx.try_send(m) {
+                            Ok(()) => true,
+                            Err(TrySendError::Full(_)) => {
+                                Counters::inc(&sh.counters.ingest_dropped);
+                                true
+                            }
+                            Err(TrySendError::Disconnected(_)) => false,
+                        }
+                    }
+                };
+                let r = source_fn(&mut sink, &stop);
+                let _ = itx.send(Ingest::End(r));
+            })
+            .map_err(|e| RunError::Internal(e.to_string()))?;
+    }
+
+    // Pipeline thread.
+    let (done_tx, mut done_rx) = tokio::sync::mpsc::channel::<Result<String, String>>(2);
+    let pipeline_join = {
+        let mut stages = Stages {
+            pipeline: Pipeline::new(
+                &cfg,
+                PipelineOptions {
+                    emit_decimated: true,
+                    capture_trials: false,
+                    ..PipelineOptions::default()
+                },
+            ),
+            health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
+            detector: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
+            trials_seen: false,
+            window: None,
+            comfort_col: None,
+            channels: None,
+            events: Vec::new(),
+            hc: Vec::new(),
+            rms_record_every_ns: (1e9 / cfg.recording.rms_hz) as u64,
+            next_rms_record_ns: 0,
+            recorder,
+            alerts: alerts.clone(),
+            shared: shared.clone(),
+            oma_tx,
+            oma_busy,
+            predict_tx,
+            cfg: cfg.clone(),
+        };
+        let sh = shared.clone();
+        let stop = stop.clone();
+        std::thread::Builder::new()
+            .name("pipeline".into())
+            .spawn(move || {
+                loop {
+                    sh.beat();
+                    match irx.recv_timeout(Duration::from_millis(500)) {
+                        Ok(Ingest::Item(item, t)) => stages.item(item, t),
+                        Ok(Ingest::End(r)) => {
+                            stages.finish();
+                            sh.live().source_done = true;
+                            let _ = done_tx.blocking_send(r);
+                        }
+                        Err(RecvTimeoutError::Timeout) => {}
+                        // The source is gone (a replay that ended): idle,
+                        // still turning, until the daemon is stopped.
+                        Err(RecvTimeoutError::Disconnected) if !stop.load(Ordering::Relaxed) => {
+                            std::thread::sleep(Duration::from_millis(500));
+                        }
+                        Err(RecvTimeoutError::Disconnected) => break,
+                    }
+                }
+                // Dropping `stages` closes the recorder's queue: it finishes the file.
+            })
+            .map_err(|e| RunError::Internal(e.to_string()))?
+    };
+
+    tokio::spawn(super::http::serve(listener, shared.clone()));
+    let _ = notify::notify("READY=1\nSTATUS=running");
+    if let Some(iv) = notify::watchdog_interval() {
+        let sh = shared.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(iv / 2);
+            loop {
+                tick.tick().await;
+                // Only a pipeline thread that keeps turning earns a ping.
+                if sh.heartbeat_age_s() < (iv / 2).as_secs_f64() {
+                    let _ = notify::notify("WATCHDOG=1");
+                }
+            }
+        });
+    }
+
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .map_err(|e| RunError::Internal(format!("SIGTERM handler: {e}")))?;
+    let mut int = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
+        .map_err(|e| RunError::Internal(format!("SIGINT handler: {e}")))?;
+    let mut failure = None;
+    loop {
+        tokio::select! {
+            _ = term.recv() => break,
+            _ = int.recv() => break,
+            r = done_rx.recv() => match r {
+                Some(Ok(msg)) => {
+                    eprintln!("spanwatch: {msg}");
+                    if !replay {
+                        failure = Some(format!("live source ended: {msg}"));
+                        break;
+                    }
+                    if src.at_end == "exit" {
+                        break;
+                    }
+                }
+                Some(Err(e)) => {
+                    failure = Some(format!("source failed: {e}"));
+                    break;
+                }
+                None => break,
+            },
+        }
+    }
+    let _ = notify::notify("STOPPING=1");
+    stop.store(true, Ordering::Relaxed);
+    let pj = tokio::task::spawn_blocking(move || pipeline_join.join());
+    let _ = pj.await;
+    // The bus holds a recorder handle (alerts are recorded): let it go so
+    // that the recorder sees its queue close once the workers are done.
+    drop(alerts);
+    if let Some(j) = recorder_join {
+        match tokio::task::spawn_blocking(move || j.join()).await {
+            Ok(Ok(Ok(files))) => {
+                for f in files {
+                    eprintln!("spanwatch: recorded {}", f.display());
+                }
+            }
+            Ok(Ok(Err(e))) => return Err(RunError::CantCreate(format!("recorder: {e}"))),
+            _ => return Err(RunError::Internal("recorder thread panicked".into())),
+        }
+    }
+    match failure {
+        Some(f) => Err(RunError::Unavailable(f)),
+        None => Ok(()),
+    }
+}

@@ -1,0 +1,245 @@
+//! What the daemon knows now, shared between the pipeline thread, the
+//! workers and the HTTP server: counters (atomics, never blocking the
+//! pipeline) and a small mutex-held snapshot updated at the RMS publish rate.
+
+use super::compare::Comparison;
+use serde::Serialize;
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, MutexGuard};
+use std::time::Instant;
+
+/// Monotonic counters, exported as `spanwatch_*_total`.
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub blocks: AtomicU64,
+    pub samples: AtomicU64,
+    /// Blocks a live source could not hand over (pipeline busy): dropped.
+    pub ingest_dropped: AtomicU64,
+    pub rms_events: AtomicU64,
+    pub comfort_changes: AtomicU64,
+    pub crossings: AtomicU64,
+    pub predictions: AtomicU64,
+    pub predictions_exceeded: AtomicU64,
+    /// Comparisons not run because the prediction worker's queue was full.
+    pub predictions_dropped: AtomicU64,
+    pub oma_runs: AtomicU64,
+    pub oma_failures: AtomicU64,
+    /// Analyses skipped because the previous one was still running.
+    pub oma_skipped: AtomicU64,
+    pub recorded_blocks: AtomicU64,
+    pub recorder_dropped: AtomicU64,
+    pub recorder_errors: AtomicU64,
+    pub recording_files: AtomicU64,
+    pub alerts: AtomicU64,
+    pub http_requests: AtomicU64,
+}
+
+impl Counters {
+    pub fn inc(c: &AtomicU64) {
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+    pub fn add(c: &AtomicU64, n: u64) {
+        c.fetch_add(n, Ordering::Relaxed);
+    }
+    pub fn get(c: &AtomicU64) -> u64 {
+        c.load(Ordering::Relaxed)
+    }
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct HookCounts {
+    pub delivered: u64,
+    pub failed: u64,
+    pub retries: u64,
+    /// The hook's queue was full (hook too slow): dropped.
+    pub dropped: u64,
+    /// Over `max_per_minute`: dropped.
+    pub rate_limited: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ModeRow {
+    pub track: u64,
+    pub frequency_hz: f64,
+    pub damping_ratio: f64,
+    pub first_frequency_hz: f64,
+    pub time_ns: u64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultRow {
+    pub t_ns: u64,
+    pub kind: String,
+    pub description: String,
+}
+
+/// One alert as hooks receive it (JSON on stdin / POST body).
+#[derive(Debug, Clone, Serialize)]
+pub struct Alert {
+    /// `comfort`, `prediction_exceeded`, `fault` or `modal_shift`.
+    pub kind: &'static str,
+    /// comfort: `entered` / `left`; fault: its kind (`gap`, `nan`, `stuck`...).
+    pub subkind: String,
+    /// Data time (ns since the epoch) the alert refers to.
+    pub t_ns: u64,
+    pub channel: Option<String>,
+    pub message: String,
+    pub detail: serde_json::Value,
+}
+
+/// Latency of blocks from their arrival at the pipeline's queue to the end
+/// of their processing (RMS and comfort events out), last `CAP` blocks.
+#[derive(Debug, Default)]
+pub struct Latency {
+    ring: VecDeque<f64>,
+    pub max_s: f64,
+    /// Over all blocks since the start (the Prometheus summary's _sum/_count).
+    pub total_s: f64,
+    pub total_count: u64,
+}
+
+impl Latency {
+    const CAP: usize = 8192;
+    pub fn push(&mut self, s: f64) {
+        if self.ring.len() == Self::CAP {
+            self.ring.pop_front();
+        }
+        self.ring.push_back(s);
+        self.max_s = self.max_s.max(s);
+        self.total_s += s;
+        self.total_count += 1;
+    }
+    /// Quantile q of the kept latencies (nearest rank), seconds.
+    pub fn quantile(&self, q: f64) -> Option<f64> {
+        if self.ring.is_empty() {
+            return None;
+        }
+        let mut v: Vec<f64> = self.ring.iter().copied().collect();
+        v.sort_by(f64::total_cmp);
+        let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
+        Some(v[k])
+    }
+    pub fn count(&self) -> usize {
+        self.ring.len()
+    }
+}
+
+#[derive(Debug, Default)]
+pub struct Live {
+    pub source: String,
+    pub source_done: bool,
+    pub channels: Vec<String>,
+    pub rms: Vec<f64>,
+    pub comfort_class: Vec<u8>,
+    pub rms_t_ns: u64,
+    pub modes: Vec<ModeRow>,
+    pub crossings: VecDeque<Comparison>,
+    pub faults: VecDeque<FaultRow>,
+    pub faults_by_kind: BTreeMap<String, u64>,
+    pub health_active: Vec<(String, String)>,
+    pub alerts: VecDeque<Alert>,
+    pub hooks: BTreeMap<String, HookCounts>,
+    pub latency: Latency,
+    /// Wall-clock lag of the latest processed block behind its arrival.
+    pub lag_s: f64,
+    pub recording: Option<String>,
+}
+
+const KEEP: usize = 50;
+
+impl Live {
+    pub fn push_fault(&mut self, f: FaultRow) {
+        *self.faults_by_kind.entry(f.kind.clone()).or_default() += 1;
+        if self.faults.len() == KEEP {
+            self.faults.pop_front();
+        }
+        self.faults.push_back(f);
+    }
+    pub fn push_alert(&mut self, a: Alert) {
+        if self.alerts.len() == KEEP {
+            self.alerts.pop_front();
+        }
+        self.alerts.push_back(a);
+    }
+    pub fn push_crossing(&mut self, c: Comparison) {
+        if self.crossings.len() == 20 {
+            self.crossings.pop_front();
+        }
+        self.crossings.push_back(c);
+    }
+}
+
+pub struct Shared {
+    pub counters: Counters,
+    live: Mutex<Live>,
+    pub started: Instant,
+    /// ms since `started` of the pipeline thread's latest loop turn: the
+    /// watchdog pings only while this moves.
+    pub heartbeat_ms: AtomicU64,
+}
+
+impl Default for Shared {
+    fn default() -> Self {
+        Shared::new()
+    }
+}
+
+impl Shared {
+    pub fn new() -> Shared {
+        Shared::started_at(Instant::now())
+    }
+
+    pub fn started_at(started: Instant) -> Shared {
+        Shared {
+            counters: Counters::default(),
+            live: Mutex::new(Live::default()),
+            started,
+            heartbeat_ms: AtomicU64::new(0),
+        }
+    }
+
+    /// The snapshot; a panic elsewhere while holding it does not poison the
+    /// daemon's status for good (the data are plain values).
+    pub fn live(&self) -> MutexGuard<'_, Live> {
+        self.live.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub fn beat(&self) {
+        self.heartbeat_ms
+            .store(self.started.elapsed().as_millis() as u64, Ordering::Relaxed);
+    }
+
+    /// Seconds since the pipeline thread last turned.
+    pub fn heartbeat_age_s(&self) -> f64 {
+        let now = self.started.elapsed().as_millis() as u64;
+        now.saturating_sub(self.heartbeat_ms.load(Ordering::Relaxed)) as f64 * 1e-3
+    }
+
+    pub fn hook<R>(&self, name: &str, f: impl FnOnce(&mut HookCounts) -> R) -> R {
+        let mut l = self.live();
+        f(l.hooks.entry(name.to_string()).or_default())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_quantiles_are_nearest_rank() {
+        let mut l = Latency::default();
+        for k in 1..=100 {
+            l.push(k as f64);
+        }
+        assert_eq!(l.quantile(0.5), Some(50.0));
+        assert_eq!(l.quantile(0.99), Some(99.0));
+        assert_eq!(l.quantile(1.0), Some(100.0));
+        for _ in 0..Latency::CAP {
+            l.push(1.0);
+        }
+        assert_eq!(l.count(), Latency::CAP);
+        assert_eq!(l.quantile(0.99), Some(1.0));
+        assert_eq!(l.max_s, 100.0);
+    }
+}
