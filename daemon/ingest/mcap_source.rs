@@ -62,7 +62,7 @@ impl McapSource {
             st.stopped |= !ok;
             ok
         };
-        while let Some(item) = self.reader.next() {
+        for item in self.reader.by_ref() {
             let ok = match item {
                 Item::Accel(b) => {
                     // A block is released when its last sample has been taken.

@@ -273,7 +273,7 @@ fn band_peak(x: &[f64], from: usize, to: usize, fs: f64, c: &DetectorConfig) -> 
 /// parabola through the log magnitudes of the top bin and its neighbours.
 pub fn dominant_frequency(x: &[f64], fs: f64, lo: f64, hi: f64) -> Option<f64> {
     let n = x.len();
-    if n < 8 || !(fs > 0.0) || !(hi > lo) {
+    if n < 8 || fs.is_nan() || fs <= 0.0 || hi.is_nan() || hi <= lo {
         return None;
     }
     let nfft = (8 * n).next_power_of_two();

@@ -105,7 +105,7 @@ impl ChannelHealth {
     pub fn push(&mut self, b: &AccelBlock, out: &mut Vec<HealthChange>) {
         let n = b.n_channels();
         let rows = b.n_samples();
-        if n == 0 || rows == 0 || !(b.sample_rate_hz > 0.0) {
+        if n == 0 || rows == 0 || b.sample_rate_hz.is_nan() || b.sample_rate_hz <= 0.0 {
             return;
         }
         let same = self

@@ -24,6 +24,9 @@ pub fn backoff(attempt: u32) -> Duration {
         .min(Duration::from_secs(30))
 }
 
+/// Records an alert (the recorder's `/spanwatch/alerts`).
+pub type RecordAlert = Box<dyn Fn(&Alert) + Send + Sync>;
+
 struct HookHandle {
     name: String,
     events: Vec<String>,
@@ -35,7 +38,7 @@ struct HookHandle {
 pub struct AlertBus {
     hooks: Vec<HookHandle>,
     shared: Arc<Shared>,
-    record: Option<Box<dyn Fn(&Alert) + Send + Sync>>,
+    record: Option<RecordAlert>,
 }
 
 impl AlertBus {
@@ -44,7 +47,7 @@ impl AlertBus {
         hooks: &[HookConfig],
         shared: Arc<Shared>,
         rt: &tokio::runtime::Handle,
-        record: Option<Box<dyn Fn(&Alert) + Send + Sync>>,
+        record: Option<RecordAlert>,
     ) -> AlertBus {
         let mut handles = Vec::new();
         for h in hooks {

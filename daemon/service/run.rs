@@ -878,7 +878,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
     };
 
     let rec_for_alerts = recorder.clone();
-    let record_alert: Option<Box<dyn Fn(&Alert) + Send + Sync>> = rec_for_alerts.map(|r| {
+    let record_alert: Option<super::hooks::RecordAlert> = rec_for_alerts.map(|r| {
         let r = std::sync::Mutex::new(r);
         Box::new(move |a: &Alert| {
             if let Ok(r) = r.lock() {
@@ -889,7 +889,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
                     serde_json::to_value(a).unwrap_or_default(),
                 );
             }
-        }) as Box<dyn Fn(&Alert) + Send + Sync>
+        }) as super::hooks::RecordAlert
     });
     let alerts = Arc::new(AlertBus::start(
         &cfg.alerts.hooks,
