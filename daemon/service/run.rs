@@ -694,6 +694,20 @@ fn open_source(
     let path = src.path.clone().unwrap_or_default();
     match src.kind.as_str() {
         "mcap" => {
+            // The default configuration replays a recording that the
+            // repository keeps as a recipe: generate it on first use.
+            let recipe = path.with_extension("recipe.toml");
+            if !path.exists() && recipe.is_file() {
+                eprintln!(
+                    "spanwatch: generating {} from {}",
+                    path.display(),
+                    recipe.display()
+                );
+                crate::synth::ensure_generated(&recipe).map_err(|e| RunError::NoInput {
+                    path: recipe.clone(),
+                    reason: e.to_string(),
+                })?;
+            }
             let s = McapSource::open(&path, src.speed).map_err(|e| RunError::NoInput {
                 path: path.clone(),
                 reason: e.source.to_string(),
