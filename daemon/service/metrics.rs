@@ -96,7 +96,7 @@ pub fn render(s: &Shared) -> String {
         (
             "spanwatch_recorded_blocks_total",
             &c.recorded_blocks,
-            "Blocks written to recordings.",
+            "Blocks queued to the recorder (written unless a recorder error is counted).",
         ),
         (
             "spanwatch_recorder_dropped_total",

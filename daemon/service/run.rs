@@ -93,22 +93,17 @@ struct RecorderTx {
 }
 
 impl RecorderTx {
-    fn send(&self, m: RecMsg) {
-        let r = if self.wait {
-            self.tx.send(m).map_err(|_| ())
+    /// Queues `m`; false (and counted) when it was dropped.
+    fn send(&self, m: RecMsg) -> bool {
+        let ok = if self.wait {
+            self.tx.send(m).is_ok()
         } else {
-            match self.tx.try_send(m) {
-                Err(TrySendError::Full(_)) => {
-                    Counters::inc(&self.shared.counters.recorder_dropped);
-                    Ok(())
-                }
-                Err(TrySendError::Disconnected(_)) => Err(()),
-                Ok(()) => Ok(()),
-            }
+            self.tx.try_send(m).is_ok()
         };
-        if r.is_err() {
+        if !ok {
             Counters::inc(&self.shared.counters.recorder_dropped);
         }
+        ok
     }
     fn json(&self, topic: &'static str, schema: &'static str, t_ns: u64, value: serde_json::Value) {
         // Derived topics never block the pipeline, even on a replay.
@@ -290,8 +285,9 @@ impl Stages {
             l.lag_s = lat;
         }
         if let Some(r) = &self.recorder {
-            r.send(RecMsg::Block(b));
-            Counters::inc(&self.shared.counters.recorded_blocks);
+            if r.send(RecMsg::Block(b)) {
+                Counters::inc(&self.shared.counters.recorded_blocks);
+            }
         }
     }
 
