@@ -21,4 +21,5 @@ pub mod oma;
 pub mod pipeline;
 pub mod record;
 pub mod report;
+pub mod service;
 pub mod synth;

@@ -9,6 +9,7 @@ pub mod identify;
 pub mod oma;
 pub mod predict;
 pub mod replay;
+pub mod run;
 pub mod synth;
 pub use diagnose::diagnose;
 pub use predict::predict;
@@ -22,6 +23,8 @@ pub const EXIT_USAGE: u8 = 64;
 pub const EXIT_DATAERR: u8 = 65;
 pub const EXIT_NOINPUT: u8 = 66;
 pub const EXIT_SOFTWARE: u8 = 70;
+pub const EXIT_UNAVAILABLE: u8 = 69;
+pub const EXIT_CANTCREAT: u8 = 73;
 
 #[derive(Debug, thiserror::Error)]
 pub enum CliError {
@@ -37,6 +40,12 @@ pub enum CliError {
     Usage(String),
     #[error("{0}")]
     Other(String),
+    /// Something the daemon needs is not available (EX_UNAVAILABLE).
+    #[error("{0}")]
+    Unavailable(String),
+    /// An output file or directory cannot be created (EX_CANTCREAT).
+    #[error("{0}")]
+    CantCreate(String),
 }
 
 impl CliError {
@@ -47,6 +56,8 @@ impl CliError {
             CliError::Data { .. } => EXIT_DATAERR,
             CliError::Usage(_) => EXIT_USAGE,
             CliError::Other(_) => EXIT_SOFTWARE,
+            CliError::Unavailable(_) => EXIT_UNAVAILABLE,
+            CliError::CantCreate(_) => EXIT_CANTCREAT,
         }
     }
 }
