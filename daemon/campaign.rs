@@ -24,6 +24,23 @@ impl Trial {
     pub fn forward(&self) -> bool {
         self.direction != "-x"
     }
+
+    /// A 70 kg walker at 1.9 Hz on the centre lane, on the span from
+    /// `enter_s` to `exit_s` (s after the epoch): for tests.
+    #[cfg(test)]
+    pub fn example(enter_s: f64, exit_s: f64) -> Trial {
+        Trial {
+            trial: "S1-T1".into(),
+            subject: "S1".into(),
+            mass_kg: 70.0,
+            step_hz: 1.9,
+            speed_mps: 1.3,
+            direction: "+x".into(),
+            lane_y_m: 0.0,
+            enter_ns: (enter_s * 1e9) as u64,
+            exit_ns: (exit_s * 1e9) as u64,
+        }
+    }
 }
 
 /// Position and axis of one sensor. Unknown coordinates are NaN.

@@ -155,17 +155,7 @@ mod tests {
     use super::*;
 
     fn trial(enter_s: f64, exit_s: f64) -> Trial {
-        Trial {
-            trial: "S1-T1".into(),
-            subject: "S1".into(),
-            mass_kg: 70.0,
-            step_hz: 1.9,
-            speed_mps: 1.3,
-            direction: "+x".into(),
-            lane_y_m: 0.0,
-            enter_ns: (enter_s * 1e9) as u64,
-            exit_ns: (exit_s * 1e9) as u64,
-        }
+        Trial::example(enter_s, exit_s)
     }
 
     fn feed(
