@@ -27,24 +27,24 @@ pub fn measured_trials(
     let sensors = recording_sensors(file, cfg)?;
     let report = process_recording(file, cfg, PipelineOptions::default(), progress)?;
     let comfort = &cfg.sensors.comfort_channel;
-    let sensor = sensors
+    let col = sensors
         .iter()
-        .find(|s| &s.id == comfort)
+        .position(|s| &s.id == comfort)
         .ok_or_else(|| CliError::Data {
             path: file.to_path_buf(),
             reason: format!(
                 "the comfort channel {comfort} has no position in the recording or configuration"
             ),
         })?;
+    let sensor = &sensors[col];
+    // The decimator delays the signal: shift it back, at mode 1.
+    let f1 = cfg.prediction_modes()[0].frequency_hz;
     let mut out = Vec::new();
     for c in &report.crossings {
         let Some(cap) = &c.capture else { continue };
         if c.figures.interrupted || cap.interrupted {
             continue;
         }
-        let col = sensors.iter().position(|s| &s.id == comfort).unwrap_or(0);
-        // The decimator delays the signal: shift it back, at mode 1.
-        let f1 = cfg.prediction_modes()[0].frequency_hz;
         let fs_in = cap.sample_rate_hz * cfg.processing.decimation as f64;
         let delay = Decimator::new(fs_in, cfg.processing.decimation, 1)
             .map(|d| d.group_delay_s(f1))
