@@ -80,9 +80,10 @@ pub fn run_candump(
             return Ok(st);
         }
     }
-    // No tick at the end: complete blocks are out already, and the log's
-    // end is not a loss (ticking past it would report the trailing partial
-    // block as dropped).
+    // The log's end is not a loss: the samples of the trailing partial
+    // block that every node delivered go out as a shorter block.
+    asm.finish(&mut out);
+    forward(&mut out, sink, &mut st, last_ns);
     Ok(st)
 }
 

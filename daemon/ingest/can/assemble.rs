@@ -232,6 +232,68 @@ impl Assembler {
         self.advance(out);
     }
 
+    /// The input has ended (a log's end, a source stopping): emits the part of
+    /// the pending block that every node has delivered, a shorter block, so
+    /// the last good samples are not lost. Whatever follows a hole in it is
+    /// reported as dropped.
+    pub fn finish(&mut self, out: &mut Vec<Output>) {
+        self.advance(out);
+        if self.t0.is_none() || self.nodes.iter().all(|n| n.rows.is_empty()) {
+            return;
+        }
+        let bs = self.layout.block_samples as i64;
+        let b = self.next_block;
+        let from = b * bs;
+        let mut rows = 0usize;
+        while (rows as i64) < bs
+            && self.nodes.iter().all(|n| {
+                n.rows
+                    .get(&(from + rows as i64))
+                    .is_some_and(|(_, mask)| *mask == n.full_mask)
+            })
+        {
+            rows += 1;
+        }
+        let start = self.block_start_ns(b).max(0) as u64;
+        if rows > 0 {
+            let w = self.channels.len();
+            let mut data = vec![0f32; rows * w];
+            for n in &self.nodes {
+                for (k, (_, (row, _))) in n.rows.range(from..from + rows as i64).enumerate() {
+                    data[k * w + n.col..k * w + n.col + n.n_ch].copy_from_slice(&row[..n.n_ch]);
+                }
+            }
+            let first = *self.first_block.get_or_insert(b);
+            out.push(Output::Block(AccelBlock {
+                first_sample_ns: start,
+                seq: (b - first) as u64,
+                sample_rate_hz: self.layout.sample_rate_hz,
+                channels: self.channels.clone(),
+                data,
+            }));
+        }
+        let rest = from + rows as i64;
+        let missing: Vec<u8> = self
+            .nodes
+            .iter()
+            .filter(|n| n.rows.range(rest..).next().is_some())
+            .map(|n| n.id)
+            .collect();
+        if !missing.is_empty() && self.first_block.is_some() {
+            out.push(Output::Fault(Fault::BlockDropped {
+                first_sample_ns: (self.t0.unwrap_or(0)
+                    + (rest as f64 * self.period_ns()).round() as i128)
+                    .max(0) as u64,
+                missing,
+            }));
+        }
+        for n in &mut self.nodes {
+            n.rows.clear();
+            n.complete.clear();
+        }
+        self.next_block = b + 1;
+    }
+
     fn node_index(&mut self, id: u8, out: &mut Vec<Output>) -> Option<usize> {
         let i = self.nodes.iter().position(|n| n.id == id);
         if i.is_none() && self.unknown.insert(id) {
@@ -703,6 +765,77 @@ mod tests {
             assert_eq!(&*b.channels, &*layout().channels());
         }
         check_rows_exact(&inp, &out);
+    }
+
+    #[test]
+    fn finish_emits_the_delivered_tail_and_reports_what_follows_a_hole() {
+        let inp = blocks(12, 3);
+        let l = layout();
+        let frames = blocks_to_frames(&inp, &l).unwrap();
+        let mut a = Assembler::new(&l);
+        let mut out = Vec::new();
+        for f in &frames {
+            a.push(f.rx_ns, &f.frame, &mut out);
+        }
+        let full: usize = out
+            .iter()
+            .map(|o| match o {
+                Output::Block(b) => b.n_samples(),
+                _ => 0,
+            })
+            .sum();
+        a.finish(&mut out);
+        let blocks: Vec<&AccelBlock> = out
+            .iter()
+            .filter_map(|o| match o {
+                Output::Block(b) => Some(b),
+                _ => None,
+            })
+            .collect();
+        let tail = blocks.last().unwrap();
+        // Everything from the frame that completes the lock on comes out
+        // (the first lock_frames - 1 frames of 5 rows only train the clock).
+        let lead_in = (l.timing.lock_frames as usize - 1) * 5;
+        assert_eq!(full + tail.n_samples(), 12 * 256 - lead_in);
+        assert!(tail.n_samples() < 256);
+        assert_eq!(tail.seq, blocks[blocks.len() - 2].seq + 1);
+        let owned: Vec<AccelBlock> = blocks.iter().map(|b| (*b).clone()).collect();
+        check_rows_exact(&inp, &owned);
+        assert!(out.iter().all(|o| matches!(o, Output::Block(_))));
+        // Idempotent: nothing is left to emit.
+        let mut again = Vec::new();
+        a.finish(&mut again);
+        assert!(again.is_empty(), "{again:?}");
+
+        // A hole in the pending block: its delivered prefix comes out, the
+        // rest is reported dropped, never spliced.
+        let mut a = Assembler::new(&l);
+        let mut out = Vec::new();
+        let cut = frames.len() - 60;
+        for (i, f) in frames.iter().enumerate() {
+            // One node (node 1's data frames) goes silent for 20 frames.
+            let node1 = f.frame.id == 0x081;
+            if !(node1 && (cut..cut + 20).contains(&i)) {
+                a.push(f.rx_ns, &f.frame, &mut out);
+            }
+        }
+        a.finish(&mut out);
+        assert!(
+            out.iter()
+                .any(|o| matches!(o, Output::Fault(Fault::BlockDropped { .. }))),
+            "{:?}",
+            out.iter()
+                .filter(|o| matches!(o, Output::Fault(_)))
+                .collect::<Vec<_>>()
+        );
+        let owned: Vec<AccelBlock> = out
+            .into_iter()
+            .filter_map(|o| match o {
+                Output::Block(b) => Some(b),
+                _ => None,
+            })
+            .collect();
+        check_rows_exact(&inp, &owned);
     }
 
     #[test]
