@@ -387,6 +387,19 @@ pub struct RecordingConfig {
     /// RMS, thinned).
     #[serde(default = "default_rms_hz")]
     pub rms_hz: f64,
+    /// Retention: the oldest recorder files in `dir` are deleted while they
+    /// total more than this (GB, 1e9 bytes); 0 = no size limit. Raw data
+    /// are ~32 GB a day, so the default keeps about three days.
+    #[serde(default = "default_keep_gb")]
+    pub keep_gb: f64,
+    /// Retention: recorder files older than this many days are deleted;
+    /// 0 = no age limit.
+    #[serde(default)]
+    pub keep_days: f64,
+}
+
+fn default_keep_gb() -> f64 {
+    100.0
 }
 
 fn default_flush_s() -> f64 {
@@ -404,6 +417,8 @@ impl Default for RecordingConfig {
             rotate_mb: 512,
             rotate_minutes: 60,
             flush_s: default_flush_s(),
+            keep_gb: default_keep_gb(),
+            keep_days: 0.0,
             rms_hz: default_rms_hz(),
         }
     }
@@ -789,6 +804,14 @@ impl Config {
                 "recording.flush_s",
                 format!("must be in (0, 60] s, got {}", r.flush_s),
             );
+        }
+        for (k, v) in [
+            ("recording.keep_gb", r.keep_gb),
+            ("recording.keep_days", r.keep_days),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(k, format!("must be >= 0 (0 = no limit), got {v}"));
+            }
         }
         if !(r.rms_hz > 0.0 && r.rms_hz <= 100.0) {
             return bad(

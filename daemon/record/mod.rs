@@ -82,6 +82,11 @@ pub enum RecordError {
     BadBlock { seq: u64, reason: &'static str },
     #[error("topic {0} is reserved for its own writer method")]
     ReservedTopic(String),
+    #[error("retention: cannot delete {path}: {source}")]
+    Prune {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
 }
 
 /// The `spanwatch.campaign` map for `info`. `format` is always

@@ -5,6 +5,13 @@
 //!
 //! Files are named `spanwatch-YYYYMMDDTHHMMSSZ-NNNN.mcap` (UTC wall time at
 //! opening, and a counter so that two files opened in one second differ).
+//!
+//! Retention: at start and after every rotation the oldest finished files of
+//! that name in the directory are deleted while they total more than
+//! `keep_bytes` or are older than `keep_age` (by modification time, i.e. the
+//! end of their data). The open file is never deleted, nor any file not
+//! named by the recorder. A failed deletion is reported and retried at the
+//! next rotation; it never stops the recording.
 
 use super::writer::{Writer, WriterOptions};
 use super::RecordError;
@@ -23,6 +30,48 @@ pub struct RotateOptions {
     pub max_age: Duration,
     pub flush_every: Duration,
     pub writer: WriterOptions,
+    /// Retention by total size of the recorder's files; None = keep all.
+    pub keep_bytes: Option<u64>,
+    /// Retention by age; None = keep all.
+    pub keep_age: Option<Duration>,
+}
+
+/// One recorder file as retention sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Kept {
+    pub path: PathBuf,
+    pub bytes: u64,
+    pub age: Duration,
+}
+
+/// Which of `files` (finished recorder files, any order) retention deletes:
+/// oldest first (by name: the UTC stamp), every one older than `keep_age`,
+/// then more while the rest total over `keep_bytes`.
+pub fn to_prune(
+    files: &[Kept],
+    keep_bytes: Option<u64>,
+    keep_age: Option<Duration>,
+) -> Vec<PathBuf> {
+    let mut f: Vec<&Kept> = files.iter().collect();
+    f.sort_by(|a, b| a.path.file_name().cmp(&b.path.file_name()));
+    let mut total: u64 = f.iter().map(|k| k.bytes).sum();
+    let mut out = Vec::new();
+    for k in f {
+        let too_old = keep_age.is_some_and(|a| k.age > a);
+        let too_big = keep_bytes.is_some_and(|b| total > b);
+        if !(too_old || too_big) {
+            break;
+        }
+        total -= k.bytes;
+        out.push(k.path.clone());
+    }
+    out
+}
+
+fn is_recorder_file(p: &Path) -> bool {
+    p.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with("spanwatch-") && n.ends_with(".mcap"))
 }
 
 pub struct Rotating {
@@ -32,6 +81,8 @@ pub struct Rotating {
     cur: Option<Open>,
     files: Vec<PathBuf>,
     counter: u32,
+    pruned: Vec<PathBuf>,
+    prune_errors: Vec<RecordError>,
 }
 
 struct Open {
@@ -73,14 +124,72 @@ impl Rotating {
         sensors: Vec<Sensor>,
     ) -> Result<Rotating, RecordError> {
         std::fs::create_dir_all(&opts.dir)?;
-        Ok(Rotating {
+        let mut r = Rotating {
             opts,
             campaign,
             sensors,
             cur: None,
             files: Vec::new(),
             counter: 0,
-        })
+            pruned: Vec::new(),
+            prune_errors: Vec::new(),
+        };
+        r.prune_reporting();
+        Ok(r)
+    }
+
+    /// Applies retention to the directory now (see the module doc).
+    pub fn prune(&mut self) -> Result<(), RecordError> {
+        if self.opts.keep_bytes.is_none() && self.opts.keep_age.is_none() {
+            return Ok(());
+        }
+        let now = SystemTime::now();
+        let mut kept = Vec::new();
+        for e in std::fs::read_dir(&self.opts.dir)? {
+            let path = e?.path();
+            if !is_recorder_file(&path) || Some(path.as_path()) == self.current() {
+                continue;
+            }
+            let Ok(m) = std::fs::metadata(&path) else {
+                continue; // gone meanwhile
+            };
+            let age = m
+                .modified()
+                .ok()
+                .and_then(|t| now.duration_since(t).ok())
+                .unwrap_or(Duration::ZERO);
+            kept.push(Kept {
+                path,
+                bytes: m.len(),
+                age,
+            });
+        }
+        let mut first_err = None;
+        for p in to_prune(&kept, self.opts.keep_bytes, self.opts.keep_age) {
+            match std::fs::remove_file(&p) {
+                Ok(()) => self.pruned.push(p),
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(source) => {
+                    first_err.get_or_insert(RecordError::Prune { path: p, source });
+                }
+            }
+        }
+        first_err.map_or(Ok(()), Err)
+    }
+
+    /// Retention never stops a recording: its errors wait here.
+    fn prune_reporting(&mut self) {
+        if let Err(e) = self.prune() {
+            self.prune_errors.push(e);
+        }
+    }
+
+    /// Files deleted by retention, and its errors, since the last call.
+    pub fn take_pruned(&mut self) -> (Vec<PathBuf>, Vec<RecordError>) {
+        (
+            std::mem::take(&mut self.pruned),
+            std::mem::take(&mut self.prune_errors),
+        )
     }
 
     /// Every file opened so far, oldest first.
@@ -126,6 +235,7 @@ impl Rotating {
         });
         if due {
             self.close()?;
+            self.prune_reporting();
         }
         Ok(due)
     }
@@ -232,6 +342,8 @@ mod tests {
             max_age: Duration::from_secs(3600),
             flush_every: Duration::ZERO,
             writer: WriterOptions::default(),
+            keep_bytes: None,
+            keep_age: None,
         };
         let mut r = Rotating::new(opts, CampaignInfo::default(), vec![]).unwrap();
         let t0 = Instant::now();
@@ -264,6 +376,8 @@ mod tests {
             max_age: Duration::from_secs(60),
             flush_every: Duration::from_secs(1),
             writer: WriterOptions::default(),
+            keep_bytes: None,
+            keep_age: None,
         };
         let mut r = Rotating::new(opts, CampaignInfo::default(), vec![]).unwrap();
         for k in 0..10 {
@@ -277,6 +391,102 @@ mod tests {
         assert_eq!(read_seqs(&files[1]).0, (6..10).collect::<Vec<_>>());
     }
 
+    fn kept(name: &str, bytes: u64, age_s: u64) -> Kept {
+        Kept {
+            path: PathBuf::from(name),
+            bytes,
+            age: Duration::from_secs(age_s),
+        }
+    }
+
+    #[test]
+    fn retention_deletes_the_oldest_until_size_and_age_hold() {
+        // Given out of order: the name's UTC stamp says which is oldest.
+        let f = [
+            kept("spanwatch-20261203T000000Z-0000.mcap", 30, 10),
+            kept("spanwatch-20261201T000000Z-0000.mcap", 30, 300),
+            kept("spanwatch-20261202T000000Z-0001.mcap", 30, 200),
+            kept("spanwatch-20261202T000000Z-0000.mcap", 30, 200),
+        ];
+        let names = |v: Vec<PathBuf>| -> Vec<String> {
+            v.iter()
+                .map(|p| {
+                    p.display().to_string()[16..18].to_string() + &p.display().to_string()[26..31]
+                })
+                .collect()
+        };
+        assert!(to_prune(&f, None, None).is_empty());
+        assert!(to_prune(&f, Some(120), None).is_empty());
+        assert_eq!(names(to_prune(&f, Some(100), None)), ["01-0000"]);
+        assert_eq!(names(to_prune(&f, Some(60), None)), ["01-0000", "02-0000"]);
+        assert_eq!(
+            names(to_prune(&f, None, Some(Duration::from_secs(250)))),
+            ["01-0000"]
+        );
+        // Both: age removes one, size another.
+        assert_eq!(
+            names(to_prune(&f, Some(70), Some(Duration::from_secs(250)))).len(),
+            2
+        );
+        // A cap at exactly the rest keeps it; one byte less takes one more.
+        assert_eq!(to_prune(&f, Some(59), None).len(), 3);
+        // A cap below any single file: all go.
+        assert_eq!(to_prune(&f, Some(0), None).len(), 4);
+    }
+
+    #[test]
+    fn retention_on_disk_spares_the_open_file_and_foreign_files() {
+        let d = dir("retain");
+        std::fs::create_dir_all(&d).unwrap();
+        let old: Vec<PathBuf> = (0..3)
+            .map(|k| d.join(format!("spanwatch-2020010{}T000000Z-0000.mcap", k + 1)))
+            .collect();
+        for p in &old {
+            std::fs::write(p, vec![0u8; 10_000]).unwrap();
+        }
+        let foreign = d.join("operator-notes.mcap");
+        std::fs::write(&foreign, vec![0u8; 50_000]).unwrap();
+        let opts = RotateOptions {
+            dir: d.clone(),
+            max_bytes: 5_000,
+            max_age: Duration::from_secs(3600),
+            flush_every: Duration::ZERO,
+            writer: WriterOptions::default(),
+            keep_bytes: Some(25_000),
+            keep_age: None,
+        };
+        // At start: 30 kB of old files over a 25 kB cap, the oldest goes.
+        let mut r = Rotating::new(opts, CampaignInfo::default(), vec![]).unwrap();
+        let (gone, errors) = r.take_pruned();
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(gone, vec![old[0].clone()]);
+        let t0 = Instant::now();
+        for k in 0..20 {
+            r.write_block(&block(k), t0).unwrap();
+            // Never the file being written.
+            assert!(r.current().unwrap().exists());
+        }
+        let (gone, _) = r.take_pruned();
+        assert!(gone.contains(&old[1]) && gone.contains(&old[2]), "{gone:?}");
+        let files = r.finish().unwrap();
+        assert!(
+            foreign.exists(),
+            "a file the recorder did not name is never deleted"
+        );
+        // What is left of the recorder's files fits the cap, plus the newest
+        // (open until the end) file, and holds the latest blocks contiguously.
+        let left: Vec<&PathBuf> = files.iter().filter(|p| p.exists()).collect();
+        let total: u64 = left
+            .iter()
+            .map(|p| std::fs::metadata(p).unwrap().len())
+            .sum();
+        let newest = std::fs::metadata(files.last().unwrap()).unwrap().len();
+        assert!(total <= 25_000 + newest, "{total}");
+        let seqs: Vec<u64> = left.iter().flat_map(|p| read_seqs(p).0).collect();
+        assert_eq!(seqs.last(), Some(&19));
+        assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
+    }
+
     #[test]
     fn an_unfinished_file_reads_up_to_its_last_flush() {
         let opts = RotateOptions {
@@ -285,6 +495,8 @@ mod tests {
             max_age: Duration::from_secs(3600),
             flush_every: Duration::from_secs(1),
             writer: WriterOptions::default(),
+            keep_bytes: None,
+            keep_age: None,
         };
         let mut r = Rotating::new(opts, CampaignInfo::default(), vec![]).unwrap();
         let t0 = Instant::now();

@@ -32,7 +32,7 @@ fn num(v: f64) -> String {
 pub fn render(s: &Shared) -> String {
     let c = &s.counters;
     let mut out = String::with_capacity(8192);
-    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 18] = [
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 19] = [
         (
             "spanwatch_blocks_total",
             &c.blocks,
@@ -112,6 +112,11 @@ pub fn render(s: &Shared) -> String {
             "spanwatch_recording_files_total",
             &c.recording_files,
             "Recording files opened.",
+        ),
+        (
+            "spanwatch_recordings_pruned_total",
+            &c.recordings_pruned,
+            "Recording files deleted by retention (recording.keep_gb, keep_days).",
         ),
         (
             "spanwatch_alerts_total",
@@ -226,6 +231,21 @@ pub fn render(s: &Shared) -> String {
             "spanwatch_mode_damping_ratio{{track=\"{}\"}} {}",
             m.track,
             num(m.damping_ratio)
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_mode_reference_frequency_hz",
+        "gauge",
+        "Frequency each tracked mode's modal_shift is measured from (the configured mode, else its first value).",
+    );
+    for m in &l.modes {
+        let _ = writeln!(
+            out,
+            "spanwatch_mode_reference_frequency_hz{{track=\"{}\",reference=\"{}\"}} {}",
+            m.track,
+            m.reference,
+            num(m.reference_frequency_hz)
         );
     }
     head(

@@ -10,4 +10,5 @@ pub mod metrics;
 pub mod notify;
 pub mod run;
 pub mod settings;
+pub mod shift;
 pub mod state;

@@ -20,6 +20,7 @@ use super::detect::{CrossingDetector, DetectorConfig};
 use super::health::{ChannelHealth, HealthChange};
 use super::hooks::AlertBus;
 use super::notify;
+use super::shift::ShiftWatch;
 use super::state::{Alert, Counters, FaultRow, ModeRow, Shared};
 use crate::block::AccelBlock;
 use crate::campaign::{CampaignInfo, Sensor, Trial};
@@ -34,7 +35,6 @@ use crate::pipeline::{Event, Pipeline, PipelineOptions};
 use crate::record::rotate::{RotateOptions, Rotating};
 use crate::record::WriterOptions;
 use serde_json::json;
-use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender, TrySendError};
@@ -480,8 +480,11 @@ fn oma_worker(
 ) {
     let analysis = cfg.oma.analysis();
     let mut tracker = ModeTracker::new(cfg.oma.tracker.clone());
-    let mut first: HashMap<u64, f64> = HashMap::new();
-    let mut shifted: HashMap<u64, bool> = HashMap::new();
+    let mut watch = ShiftWatch::new(
+        cfg.bridge.modes.iter().map(|m| m.frequency_hz).collect(),
+        cfg.live.tracked_mode_rel,
+        cfg.live.modal_shift_rel,
+    );
     while let Ok(job) = rx.recv() {
         let r = crate::oma::run_oma(&job.record, &analysis);
         busy.store(false, Ordering::Release);
@@ -498,34 +501,39 @@ fn oma_worker(
         let mut rows = Vec::new();
         for t in tracker.tracks() {
             let Some(p) = t.latest() else { continue };
-            let f0 = *first.entry(t.id).or_insert(p.frequency_hz);
+            // Only tracks this analysis saw feed the watch; the others keep
+            // their last row.
+            let shift = if p.time_ns == job.t_ns {
+                watch.update(t.id, p.frequency_hz)
+            } else {
+                None
+            };
+            let (reference_hz, reference) = watch.reference(t.id, p.frequency_hz);
             rows.push(ModeRow {
                 track: t.id,
                 frequency_hz: p.frequency_hz,
                 damping_ratio: p.damping_ratio,
-                first_frequency_hz: f0,
+                first_frequency_hz: watch.first(t.id).unwrap_or(p.frequency_hz),
+                reference_frequency_hz: reference_hz,
+                reference,
                 time_ns: p.time_ns,
             });
-            if p.time_ns != job.t_ns {
-                continue;
-            }
-            let rel = (p.frequency_hz - f0) / f0;
-            let was = shifted.entry(t.id).or_insert(false);
-            if !*was && rel.abs() > cfg.live.modal_shift_rel {
-                *was = true;
+            if let Some(s) = shift {
                 alerts.raise(Alert {
                     kind: "modal_shift",
                     subkind: "frequency".into(),
                     t_ns: job.t_ns,
                     channel: None,
                     message: format!(
-                        "mode track {}: {:.3} Hz, {:+.1} % from its first value {:.3} Hz",
-                        t.id, p.frequency_hz, rel * 100.0, f0
+                        "mode track {}: {:.3} Hz, {:+.1} % from its reference {:.3} Hz ({})",
+                        t.id,
+                        s.frequency_hz,
+                        s.relative * 100.0,
+                        s.reference_hz,
+                        if s.reference == "config" { "the configured bridge mode" } else { "its first tracked value" }
                     ),
-                    detail: json!({"track": t.id, "frequency_hz": p.frequency_hz, "first_frequency_hz": f0, "relative_shift": rel}),
+                    detail: json!({"track": t.id, "frequency_hz": s.frequency_hz, "reference_frequency_hz": s.reference_hz, "reference": s.reference, "relative_shift": s.relative}),
                 });
-            } else if *was && rel.abs() < 0.8 * cfg.live.modal_shift_rel {
-                *was = false;
             }
         }
         if let Some(r) = &rec {
@@ -625,6 +633,15 @@ fn recorder_thread(
             if errors <= 10 || errors % 1000 == 0 {
                 eprintln!("spanwatch: recorder: {e} ({errors} error(s) so far)");
             }
+        }
+        let (pruned, prune_errors) = r.take_pruned();
+        for p in &pruned {
+            Counters::inc(&shared.counters.recordings_pruned);
+            eprintln!("spanwatch: retention: deleted {}", p.display());
+        }
+        for e in prune_errors {
+            Counters::inc(&shared.counters.recorder_errors);
+            eprintln!("spanwatch: recorder: {e}");
         }
         if r.current() != current.as_deref() {
             current = r.current().map(|p| p.to_path_buf());
@@ -859,6 +876,10 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
                 max_age: Duration::from_secs(cfg.recording.rotate_minutes.saturating_mul(60)),
                 flush_every: Duration::from_secs_f64(cfg.recording.flush_s),
                 writer: WriterOptions::default(),
+                keep_bytes: (cfg.recording.keep_gb > 0.0)
+                    .then(|| (cfg.recording.keep_gb * 1e9) as u64),
+                keep_age: (cfg.recording.keep_days > 0.0)
+                    .then(|| Duration::from_secs_f64(cfg.recording.keep_days * 86_400.0)),
             },
             campaign,
             sensors,

@@ -209,6 +209,8 @@ shape = { kind = "bending", half_waves = 1 }
             ("[live]\nexceed_margin = -1.0\n", "live.exceed_margin"),
             ("[source]\nkind = \"mcap\"\npath = \"x\"\nat_end = \"loop\"\n", "source.at_end"),
             ("[recording]\nenabled = true\ndir = \"r\"\nrotate_mb = 1\nrotate_minutes = 1\nflush_s = 0.0\n", "recording.flush_s"),
+            ("[recording]\nenabled = true\ndir = \"r\"\nrotate_mb = 1\nrotate_minutes = 1\nkeep_gb = -1.0\n", "recording.keep_gb"),
+            ("[recording]\nenabled = true\ndir = \"r\"\nrotate_mb = 1\nrotate_minutes = 1\nkeep_days = nan\n", "recording.keep_days"),
         ] {
             let e = Config::parse(&format!("{BASE}{extra}"), Path::new("t.toml")).unwrap_err();
             assert_eq!(e.key(), Some(key), "{extra}: {e}");

@@ -31,6 +31,8 @@ pub struct Counters {
     pub recorder_dropped: AtomicU64,
     pub recorder_errors: AtomicU64,
     pub recording_files: AtomicU64,
+    /// Recorder files deleted by retention.
+    pub recordings_pruned: AtomicU64,
     pub alerts: AtomicU64,
     pub http_requests: AtomicU64,
 }
@@ -64,6 +66,10 @@ pub struct ModeRow {
     pub frequency_hz: f64,
     pub damping_ratio: f64,
     pub first_frequency_hz: f64,
+    /// What `modal_shift` compares with (see `service::shift`).
+    pub reference_frequency_hz: f64,
+    /// `config` (a configured bridge mode) or `first` (the track's first value).
+    pub reference: &'static str,
     pub time_ns: u64,
 }
 
