@@ -1,6 +1,5 @@
-//! Daemon benchmark on SYNTHETIC data (18 channels at 5120 Hz: seeded noise
-//! plus sines at the reference bridge's three modal frequencies, and a 6 Hz
-//! burst on A11 so the comfort trackers change class):
+//! Daemon benchmark on SYNTHETIC data (18 channels at 5120 Hz: the truth
+//! simulator's ambient response of the reference bridge, seeded):
 //!
 //! 1. `spanwatch run` on a 60 s recording replayed at real time, recorder and
 //!    OMA on (window 600 s, first analysis after 20 s of data, then every 60 s
@@ -15,84 +14,26 @@
 //! recording (the bare pipeline, as fast as possible: its CPU time and
 //! VmHWM), and the in-process `Pipeline::push` time per block.
 
-use spanwatch::block::AccelBlock;
-use spanwatch::campaign::{reference_layout, CampaignInfo};
 use spanwatch::config::Config;
 use spanwatch::pipeline::{Pipeline, PipelineOptions};
-use spanwatch::record::writer::{Writer, WriterOptions};
+use spanwatch::record::reader::{Item, Reader};
+use spanwatch::synth::{self, Scenario};
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-const FS: f64 = 5120.0;
-const T0: u64 = 1_767_225_600_000_000_000;
-
-struct Rng(u64);
-impl Rng {
-    /// xorshift64*: seeded, enough for test noise.
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-    }
-}
-
-fn blocks(seconds: f64, seed: u64, mut f: impl FnMut(AccelBlock)) {
-    let ch: Arc<[String]> = reference_layout(9.7)
-        .into_iter()
-        .map(|s| s.id)
-        .collect::<Vec<_>>()
-        .into();
-    let mut rng = Rng(seed | 1);
-    let phases: Vec<f64> = (0..54)
-        .map(|_| (rng.next() + 0.5) * std::f64::consts::TAU)
-        .collect();
-    let n = (seconds * FS / 256.0) as u64;
-    for k in 0..n {
-        let mut data = Vec::with_capacity(256 * 18);
-        for i in 0..256 {
-            let t = (k * 256 + i) as f64 / FS;
-            for c in 0..18 {
-                let mut v = 2e-3 * rng.next();
-                for (m, fm) in [7.66, 10.96, 15.01].iter().enumerate() {
-                    v += 5e-3 * (std::f64::consts::TAU * fm * t + phases[c * 3 + m]).sin();
-                }
-                if c == 10 && (10.0..20.0).contains(&(t % 60.0)) {
-                    v += 1.5 * (std::f64::consts::TAU * 6.0 * t).sin();
-                }
-                data.push(v as f32);
-            }
-        }
-        f(AccelBlock {
-            first_sample_ns: T0 + (k as f64 * 256.0 * 1e9 / FS).round() as u64,
-            seq: k,
-            sample_rate_hz: FS,
-            channels: ch.clone(),
-            data,
-        });
-    }
-}
-
+/// The bench's campaign: the truth simulator's ambient response of the
+/// reference bridge (its three modes under random forcing), so that OMA in
+/// the daemon does the work it does on site and tracks modes. (Pure sines
+/// with random phases per channel, used before, have no modal shape and zero
+/// damping: automated selection rightly found no modes in them.)
 fn write_recording(path: &Path, seconds: f64) {
-    let info = CampaignInfo {
-        format: "1".into(),
-        bridge: "bench".into(),
-        description: "synthetic: daemon benchmark".into(),
-        synthetic: true,
-        extra: Default::default(),
-    };
-    let mut w = Writer::create(
-        path,
-        &info,
-        &reference_layout(9.7),
-        &WriterOptions::default(),
-    )
+    let sc = Scenario::from_toml(&format!(
+        "name = \"daemon-bench\"\ndescription = \"synthetic: daemon benchmark, ambient\"\nsensor_noise_rms_mps2 = 2e-4\n[campaign]\nkind = \"ambient\"\nduration_s = {seconds}\nmode_rms_mps2 = [0.008, 0.004, 0.004]\nforce_lowpass_hz = 40.0\n"
+    ))
     .unwrap();
-    blocks(seconds, 7, |b| w.write_block(&b).unwrap());
-    w.finish().unwrap();
+    synth::synthesize(&sc, 7, path).unwrap();
 }
 
 fn config(dir: &Path, rec: &Path, speed: f64, recording: bool, window: (f64, f64, f64)) -> PathBuf {
@@ -232,12 +173,13 @@ fn main() {
     );
     let mut ev = Vec::new();
     let mut push_s = Vec::new();
-    blocks(60.0, 7, |b| {
+    for it in Reader::open(&short).unwrap() {
+        let Item::Accel(b) = it else { continue };
         let t = Instant::now();
         p.push(&b, &mut ev).unwrap();
         push_s.push(t.elapsed().as_secs_f64());
         ev.clear();
-    });
+    }
     push_s.sort_by(f64::total_cmp);
     let q = |v: &[f64], q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
     let (push50, push99) = (q(&push_s, 0.5), q(&push_s, 0.99));

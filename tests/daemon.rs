@@ -15,15 +15,28 @@ use std::time::{Duration, Instant};
 
 /// The reference configuration with the test's source, recording, HTTP and hooks.
 fn config(dir: &Path, recording: &Path, speed: f64, hooks: &str) -> PathBuf {
+    let source = format!(
+        "kind = \"mcap\"\npath = \"{}\"\nspeed = {speed}\n",
+        recording.display()
+    );
+    config_with(dir, &source, hooks, &[])
+}
+
+/// As [`config`] with any `[source]` and textual edits (`from`, `to`) of the
+/// reference configuration's head; each `from` must be there.
+fn config_with(dir: &Path, source: &str, hooks: &str, edits: &[(&str, &str)]) -> PathBuf {
     let base = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/config/frp-footbridge.toml"
     ))
     .unwrap();
-    let head = &base[..base.find("\n[source]").unwrap()];
+    let mut head = base[..base.find("\n[source]").unwrap()].to_string();
+    for (from, to) in edits {
+        assert!(head.contains(from), "the reference config has no {from:?}");
+        head = head.replacen(from, to, 1);
+    }
     let text = format!(
-        "{head}\n[source]\nkind = \"mcap\"\npath = \"{}\"\nspeed = {speed}\n\n[recording]\nenabled = true\ndir = \"{}\"\nrotate_mb = 512\nrotate_minutes = 60\nflush_s = 0.5\n\n[http]\nlisten = \"127.0.0.1:0\"\naddress_file = \"{}\"\n{hooks}",
-        recording.display(),
+        "{head}\n[source]\n{source}\n[recording]\nenabled = true\ndir = \"{}\"\nrotate_mb = 512\nrotate_minutes = 60\nflush_s = 0.5\nkeep_days = 30\n\n[http]\nlisten = \"127.0.0.1:0\"\naddress_file = \"{}\"\n{hooks}",
         dir.join("rec").display(),
         dir.join("addr").display()
     );
@@ -216,6 +229,17 @@ fn accelerated_replay_metrics_webhook_sigterm_and_the_recording() {
         "[[alerts.hooks]]\nname = \"test\"\nevents = [\"comfort\", \"fault\"]\nwebhook = \"{url}\"\ntimeout_s = 2.0\nretries = 1\nmax_per_minute = 1000\n"
     );
     let cfg = config(&dir, &rec, 8.0, &hooks);
+    // A recording from 2020 in the recording directory: retention
+    // (keep_days = 30) deletes it at start.
+    std::fs::create_dir_all(dir.join("rec")).unwrap();
+    let stale = dir.join("rec/spanwatch-20200101T000000Z-0000.mcap");
+    std::fs::write(&stale, b"old").unwrap();
+    std::fs::File::options()
+        .write(true)
+        .open(&stale)
+        .unwrap()
+        .set_modified(std::time::UNIX_EPOCH + Duration::from_secs(1_577_836_800))
+        .unwrap();
     let mut d = start(&cfg);
     assert_eq!(get(d.addr, "/health"), (200, "ok\n".into()));
     wait_for("the replay to end", 20.0, || {
@@ -237,6 +261,8 @@ fn accelerated_replay_metrics_webhook_sigterm_and_the_recording() {
         "{m}"
     );
     assert_eq!(metric(&m, "spanwatch_source_done"), Some(1.0));
+    assert_eq!(metric(&m, "spanwatch_recordings_pruned_total"), Some(1.0));
+    assert!(!stale.exists());
     // At the end A11 is quiet again: its running RMS is the 0.01 sine's.
     let a11 = metric(&m, "spanwatch_rms_mps2{channel=\"A11\"}").unwrap();
     assert!(a11 < 0.01, "{a11}");
@@ -399,4 +425,302 @@ fn exit_codes_for_missing_input_bad_config_and_no_can() {
     if !Path::new("/proc/net/can").exists() {
         assert!(err.contains("the kernel has no CAN support"), "{err}");
     }
+}
+
+/// A SYNTHETIC campaign from a scenario (TOML) through `spanwatch synth`,
+/// optionally also as a candump log.
+fn synth(dir: &Path, name: &str, scenario: &str, seed: u64, candump: bool) -> (PathBuf, PathBuf) {
+    let sc = dir.join(format!("{name}.scenario.toml"));
+    std::fs::write(&sc, scenario).unwrap();
+    let out = dir.join(format!("{name}.mcap"));
+    let log = dir.join(format!("{name}.log"));
+    let seed = seed.to_string();
+    let mut args = vec![
+        "synth",
+        sc.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--seed",
+        &seed,
+    ];
+    if candump {
+        args.extend(["--candump", log.to_str().unwrap()]);
+    }
+    let o = spanwatch(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (out, log)
+}
+
+fn alerts_of(alerts: &Mutex<Vec<serde_json::Value>>, kind: &str) -> Vec<serde_json::Value> {
+    let a = alerts.lock().unwrap();
+    a.iter().filter(|v| v["kind"] == kind).cloned().collect()
+}
+
+fn hook(url: &str, events: &str) -> String {
+    format!(
+        "[[alerts.hooks]]\nname = \"test\"\nevents = [{events}]\nwebhook = \"{url}\"\ntimeout_s = 2.0\nretries = 1\nmax_per_minute = 1000\n"
+    )
+}
+
+fn stop(mut d: Daemon) {
+    signal(&d.child, libc::SIGTERM);
+    assert!(wait_exit(&mut d.child, 10.0).success());
+}
+
+/// Ambient vibration of the reference bridge with its first mode 7 % lower
+/// than configured (a stiffness loss): the daemon's OMA window must track
+/// all three modes, the first at the shifted frequency, and raise one
+/// `modal_shift` alert for it alone, against the configured baseline.
+#[test]
+fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
+    let dir = fresh_dir("run-oma");
+    let shift = -0.07;
+    let (rec, _) = synth(
+        &dir,
+        "ambient",
+        &format!(
+            "name = \"daemon-oma-test\"\ndescription = \"synthetic: 150 s ambient, mode 1 shifted\"\nsensor_noise_rms_mps2 = 2e-4\n[campaign]\nkind = \"ambient\"\nduration_s = 150.0\nmode_rms_mps2 = [0.008, 0.004, 0.004]\nforce_lowpass_hz = 40.0\n[frequency_shift]\nvalue = {shift}\nmodes = \"first\"\n"
+        ),
+        41,
+        false,
+    );
+    let (url, alerts) = webhook_server();
+    let cfg = config_with(
+        &dir,
+        &format!(
+            "kind = \"mcap\"\npath = \"{}\"\nspeed = 40.0\n",
+            rec.display()
+        ),
+        &hook(&url, "\"modal_shift\""),
+        &[
+            ("length_s = 600.0", "length_s = 150.0"),
+            ("update_interval_s = 60.0", "update_interval_s = 30.0"),
+        ],
+    );
+    let d = start(&cfg);
+    wait_for("the replay to end and an analysis", 60.0, || {
+        let st = status(d.addr);
+        st["source_done"] == true && !st["modes"].as_array().unwrap().is_empty()
+    });
+    let st = status(d.addr);
+    let modes = st["modes"].as_array().unwrap().clone();
+    let f = |m: &serde_json::Value| m["frequency_hz"].as_f64().unwrap();
+    let near = |target: f64| {
+        modes
+            .iter()
+            .find(|m| (f(m) / target - 1.0).abs() < 0.01)
+            .unwrap_or_else(|| panic!("no mode within 1 % of {target} Hz in {modes:?}"))
+    };
+    let m1 = near(7.66 * (1.0 + shift));
+    assert_eq!(m1["reference"], "config");
+    assert_eq!(m1["reference_frequency_hz"].as_f64(), Some(7.66));
+    let zeta = m1["damping_ratio"].as_f64().unwrap();
+    assert!((zeta - 0.014).abs() < 0.004, "mode 1 damping {zeta}");
+    near(10.96);
+    near(15.01);
+    wait_for("the modal_shift alert", 10.0, || {
+        !alerts_of(&alerts, "modal_shift").is_empty()
+    });
+    let (_, m) = get(d.addr, "/metrics");
+    assert!(
+        metric(&m, "spanwatch_oma_runs_total").unwrap() >= 1.0,
+        "{m}"
+    );
+    let series = format!(
+        "spanwatch_mode_reference_frequency_hz{{track=\"{}\",reference=\"config\"}}",
+        m1["track"]
+    );
+    assert_eq!(metric(&m, &series), Some(7.66), "{m}");
+    promtool(&m);
+    stop(d);
+    let shifts = alerts_of(&alerts, "modal_shift");
+    assert_eq!(shifts.len(), 1, "only mode 1 moved: {shifts:?}");
+    let rel = shifts[0]["detail"]["relative_shift"].as_f64().unwrap();
+    assert!((rel - shift).abs() < 0.01, "{rel}");
+    assert_eq!(shifts[0]["detail"]["track"], m1["track"]);
+}
+
+/// Walking crossings (trial messages present) through the daemon's live
+/// comparison. Walkers as MSDA bodies: the embedded HSI model predicts
+/// them and nothing is raised. The same crossings as moving forces (the
+/// bridge without HSI, responding ~2.6x more): every crossing exceeds the
+/// prediction and raises `prediction_exceeded`.
+#[test]
+fn prediction_exceeded_only_when_the_bridge_outgrows_the_model() {
+    let dir = fresh_dir("run-predict");
+    let scenario = |hsi: bool| {
+        format!(
+            "name = \"daemon-predict-test\"\ndescription = \"synthetic: 2 crossings at 1.9 Hz, hsi = {hsi}\"\n[campaign]\nkind = \"walking\"\nquiet_s = 6.0\nspeed_sd_mps = 0.0\nsubjects = [ {{ id = \"S1\", mass_kg = 71.8 }} ]\nseries = [ {{ subjects = [\"S1\"], step_hz = 1.9, speed_mps = 1.3, crossings = 2 }} ]\n[hsi]\nenabled = {hsi}\n"
+        )
+    };
+    let mut ratios = Vec::new();
+    for hsi in [true, false] {
+        let (rec, _) = synth(&dir, &format!("walk-{hsi}"), &scenario(hsi), 7, false);
+        let (url, alerts) = webhook_server();
+        let cfg = config_with(
+            &dir,
+            &format!(
+                "kind = \"mcap\"\npath = \"{}\"\nspeed = 20.0\n",
+                rec.display()
+            ),
+            &hook(&url, "\"prediction_exceeded\""),
+            &[],
+        );
+        let d = start(&cfg);
+        wait_for("the replay to end and two comparisons", 60.0, || {
+            let st = status(d.addr);
+            st["source_done"] == true && st["crossings"].as_array().unwrap().len() == 2
+        });
+        let st = status(d.addr);
+        let r: Vec<f64> = st["crossings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["ratio"].as_f64().unwrap())
+            .collect();
+        if !hsi {
+            wait_for("two prediction_exceeded alerts", 10.0, || {
+                alerts_of(&alerts, "prediction_exceeded").len() == 2
+            });
+        }
+        stop(d);
+        let raised = alerts_of(&alerts, "prediction_exceeded");
+        assert_eq!(raised.len(), if hsi { 0 } else { 2 }, "hsi {hsi}: {r:?}");
+        ratios.push(r);
+    }
+    for r in &ratios[0] {
+        assert!((0.85..1.15).contains(r), "HSI walkers: ratio {r}");
+    }
+    for r in &ratios[1] {
+        // Without the bodies' damping the 4th-harmonic resonance is ~1.4x
+        // higher (the identified VDLFs, not ISO's: that is the MF model's 2.6x).
+        assert!((1.3..1.8).contains(r), "moving forces: ratio {r}");
+    }
+}
+
+/// The candump source under `run`: the same synthetic campaign as a
+/// recording and as a `candump -l` log with frames cut out of it. The log's
+/// samples are the recording's within the 1e-6 m/s^2 quantisation, the cut
+/// becomes a gap (never spliced), and everything after it is processed.
+#[test]
+fn a_candump_log_with_lost_frames_runs_through_the_same_pipeline() {
+    let dir = fresh_dir("run-candump");
+    let (rec, log) = synth(
+        &dir,
+        "amb",
+        "name = \"daemon-candump-test\"\ndescription = \"synthetic: 12 s ambient\"\n[campaign]\nkind = \"ambient\"\nduration_s = 12.0\nmode_rms_mps2 = [0.02, 0.01, 0.01]\nforce_lowpass_hz = 40.0\n",
+        5,
+        true,
+    );
+    // Cut 0.5 s of frames of every node out of the middle of the log.
+    let text = std::fs::read_to_string(&log).unwrap();
+    let t0: f64 = text.lines().next().unwrap()[1..18].parse().unwrap();
+    let mut kept = String::new();
+    let mut cut = 0;
+    for l in text.lines() {
+        let t: f64 = l[1..18].parse().unwrap();
+        if (4.0..4.5).contains(&(t - t0)) {
+            cut += 1;
+        } else {
+            kept.push_str(l);
+            kept.push('\n');
+        }
+    }
+    assert!(cut > 0);
+    let cut_log = dir.join("cut.log");
+    std::fs::write(&cut_log, kept).unwrap();
+
+    let cfg = config_with(
+        &dir,
+        &format!(
+            "kind = \"candump\"\npath = \"{}\"\nspeed = 0.0\n",
+            cut_log.display()
+        ),
+        "",
+        &[],
+    );
+    let d = start(&cfg);
+    wait_for("the replay to end", 30.0, || {
+        status(d.addr)["source_done"] == true
+    });
+    let (_, m) = get(d.addr, "/metrics");
+    stop(d);
+    assert!(
+        metric(&m, "spanwatch_faults_total{kind=\"gap\"}").unwrap() >= 1.0,
+        "{m}"
+    );
+
+    // What the daemon recorded from the log, against the synth's recording.
+    let blocks = |p: &Path| -> Vec<spanwatch::block::AccelBlock> {
+        Reader::open(p)
+            .unwrap()
+            .filter_map(|it| match it {
+                Item::Accel(b) => Some(b),
+                _ => None,
+            })
+            .collect()
+    };
+    let original = blocks(&rec);
+    assert_eq!(original.len(), 240);
+    let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1);
+    let got = blocks(&files[0]);
+    // The host grid starts at the first frame after clock lock, so its
+    // blocks need not start where the recording's do: compare sample by
+    // sample. Times are late by the synthetic nodes' 150 us transport
+    // latency (the reference layout's `latency_us` is 0).
+    let period_ns = 1e9 / FS;
+    let n_ch = 18;
+    let row = |n: usize| {
+        let b = &original[n / 256];
+        &b.data[(n % 256) * n_ch..(n % 256 + 1) * n_ch]
+    };
+    let mut covered = vec![false; 240 * 256];
+    for b in &got {
+        assert_eq!(*b.channels, *original[0].channels);
+        let pos = (b.first_sample_ns - T0_NS) as f64 - 150e3;
+        let n0 = (pos / period_ns).round();
+        assert!(
+            (pos - n0 * period_ns).abs() < 5e3,
+            "block at {pos} ns is off the grid"
+        );
+        for k in 0..b.data.len() / n_ch {
+            let n = n0 as usize + k;
+            let worst = b.data[k * n_ch..(k + 1) * n_ch]
+                .iter()
+                .zip(row(n))
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst <= 0.6e-6, "sample {n} differs by {worst}");
+            assert!(!covered[n], "sample {n} twice");
+            covered[n] = true;
+        }
+    }
+    // Lost: the clock-lock lead-in, and the blocks the cut touches (a block
+    // is given up whole when a node has not delivered all of it). Nothing else.
+    let lost_s: Vec<f64> = (0..covered.len())
+        .filter(|&n| !covered[n])
+        .map(|n| n as f64 / FS)
+        .collect();
+    let lead_in = lost_s.iter().take_while(|&&t| t < 1.0).count();
+    // The frames that train the clock alignment (lock_frames = 128 frames
+    // of 5 rows) carry no samples out.
+    assert_eq!(lead_in, 127 * 5, "samples before lock");
+    let rest = &lost_s[lead_in..];
+    assert!(
+        rest.iter().all(|&t| (3.9..4.6).contains(&t)),
+        "lost outside the cut: {:?}",
+        rest.iter()
+            .filter(|&&t| !(3.9..4.6).contains(&t))
+            .take(5)
+            .collect::<Vec<_>>()
+    );
+    let n_rest = rest.len() as f64;
+    assert!(
+        (0.5 * FS..=0.6 * FS).contains(&n_rest),
+        "{n_rest} samples lost for a 0.5 s cut"
+    );
 }
