@@ -57,6 +57,17 @@ struct Daemon {
     addr: std::net::SocketAddr,
 }
 
+/// A failed assertion must not leave the daemon running: it would hold the
+/// test harness's output pipes open and hang the run.
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
 fn start(cfg: &Path) -> Daemon {
     let mut child = Command::new(env!("CARGO_BIN_EXE_spanwatch"))
         .args(["run", "--config"])
@@ -545,17 +556,25 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
 /// them and nothing is raised. The same crossings as moving forces (the
 /// bridge without HSI, responding ~2.6x more): every crossing exceeds the
 /// prediction and raises `prediction_exceeded`.
+/// One walker, two crossings at 1.9 Hz and 1.3 m/s; `hsi` false: moving forces.
+fn walking_scenario(hsi: bool) -> String {
+    format!(
+        "name = \"daemon-walking-test\"\ndescription = \"synthetic: 2 crossings at 1.9 Hz, hsi = {hsi}\"\n[campaign]\nkind = \"walking\"\nquiet_s = 6.0\nspeed_sd_mps = 0.0\nsubjects = [ {{ id = \"S1\", mass_kg = 71.8 }} ]\nseries = [ {{ subjects = [\"S1\"], step_hz = 1.9, speed_mps = 1.3, crossings = 2 }} ]\n[hsi]\nenabled = {hsi}\n"
+    )
+}
+
 #[test]
 fn prediction_exceeded_only_when_the_bridge_outgrows_the_model() {
     let dir = fresh_dir("run-predict");
-    let scenario = |hsi: bool| {
-        format!(
-            "name = \"daemon-predict-test\"\ndescription = \"synthetic: 2 crossings at 1.9 Hz, hsi = {hsi}\"\n[campaign]\nkind = \"walking\"\nquiet_s = 6.0\nspeed_sd_mps = 0.0\nsubjects = [ {{ id = \"S1\", mass_kg = 71.8 }} ]\nseries = [ {{ subjects = [\"S1\"], step_hz = 1.9, speed_mps = 1.3, crossings = 2 }} ]\n[hsi]\nenabled = {hsi}\n"
-        )
-    };
     let mut ratios = Vec::new();
     for hsi in [true, false] {
-        let (rec, _) = synth(&dir, &format!("walk-{hsi}"), &scenario(hsi), 7, false);
+        let (rec, _) = synth(
+            &dir,
+            &format!("walk-{hsi}"),
+            &walking_scenario(hsi),
+            7,
+            false,
+        );
         let (url, alerts) = webhook_server();
         let cfg = config_with(
             &dir,
@@ -723,4 +742,40 @@ fn a_candump_log_with_lost_frames_runs_through_the_same_pipeline() {
         (0.5 * FS..=0.6 * FS).contains(&n_rest),
         "{n_rest} samples lost for a 0.5 s cut"
     );
+}
+
+/// The same walking campaign as a candump log carries no trial messages:
+/// the daemon must find both crossings in the response itself, estimate the
+/// step frequency from its 4th harmonic and still match the HSI prediction.
+#[test]
+fn crossings_are_found_in_the_response_when_no_trial_messages_come() {
+    let dir = fresh_dir("run-detect");
+    let (_, log) = synth(&dir, "walk", &walking_scenario(true), 7, true);
+    let cfg = config_with(
+        &dir,
+        &format!(
+            "kind = \"candump\"\npath = \"{}\"\nspeed = 20.0\n",
+            log.display()
+        ),
+        "",
+        &[],
+    );
+    let d = start(&cfg);
+    wait_for("the replay to end", 60.0, || {
+        status(d.addr)["source_done"] == true
+    });
+    wait_for("the comparisons", 10.0, || {
+        status(d.addr)["crossings"].as_array().unwrap().len() >= 2
+    });
+    let st = status(d.addr);
+    stop(d);
+    let c = st["crossings"].as_array().unwrap();
+    assert_eq!(c.len(), 2, "{c:?}");
+    for x in c {
+        assert_eq!(x["source"], "response");
+        let step = x["step_hz"].as_f64().unwrap();
+        assert!((step - 1.9).abs() < 0.03, "step frequency {step}");
+        let r = x["ratio"].as_f64().unwrap();
+        assert!((0.8..1.2).contains(&r), "ratio {r}: {x}");
+    }
 }

@@ -204,6 +204,20 @@ impl CrossingDetector {
         }
     }
 
+    /// The stream has ended: a crossing whose response has already fallen
+    /// below the off threshold is closed there (the hold can no longer run
+    /// out); one still above it is incomplete and dropped.
+    pub fn finish(&mut self) -> Option<DetectedCrossing> {
+        let since = self.active.as_ref()?.below_since;
+        match since {
+            Some(t) => self.close(t),
+            None => {
+                self.active = None;
+                None
+            }
+        }
+    }
+
     fn close(&mut self, end_ns: u64) -> Option<DetectedCrossing> {
         let a = self.active.take()?;
         if ((end_ns - a.start_ns) as f64 * 1e-9) < self.cfg.min_s || self.fs <= 0.0 {
@@ -409,6 +423,11 @@ channels = [{ id = "A11", x_m = 4.85, y_m = 0.0 }]
     }
 
     fn detect(blocks: &[AccelBlock]) -> Vec<DetectedCrossing> {
+        detect_then(blocks, false)
+    }
+
+    /// As [`detect`]; `end` = then the stream ends ([`CrossingDetector::finish`]).
+    fn detect_then(blocks: &[AccelBlock], end: bool) -> Vec<DetectedCrossing> {
         let cfg = Config::parse(ONE_CHANNEL, std::path::Path::new("t.toml")).unwrap();
         let mut p = Pipeline::new(
             &cfg,
@@ -435,6 +454,9 @@ channels = [{ id = "A11", x_m = 4.85, y_m = 0.0 }]
                     _ => {}
                 }
             }
+        }
+        if end {
+            found.extend(d.finish());
         }
         found
     }
@@ -475,5 +497,27 @@ channels = [{ id = "A11", x_m = 4.85, y_m = 0.0 }]
             }
         }
         assert!(detect(&blocks).is_empty(), "of {n} blocks");
+    }
+
+    #[test]
+    fn a_stream_ending_after_the_decay_closes_the_crossing_one_ending_during_it_does_not() {
+        let (blocks, exit_s) = synthetic_crossing(1.9, 5);
+        let full = detect(&blocks);
+        assert_eq!(full.len(), 1);
+        let t_of = |c: &DetectedCrossing| (c.end_ns - blocks[0].first_sample_ns) as f64 * 1e-9;
+        let end = t_of(&full[0]);
+        // Cut 1 s after the response fell below the off threshold: the 2 s
+        // hold cannot run out, so only finish() reports it, ending where
+        // the full stream's crossing ends.
+        let cut = ((end + 1.0) * 5120.0 / 256.0) as usize;
+        assert!(detect(&blocks[..cut]).is_empty());
+        let closed = detect_then(&blocks[..cut], true);
+        assert_eq!(closed.len(), 1);
+        assert_eq!(closed[0].end_ns, full[0].end_ns);
+        assert_eq!(closed[0].mtvv_mps2, full[0].mtvv_mps2);
+        assert_eq!(closed[0].step_hz, full[0].step_hz);
+        // Cut while the walker is still on the deck: incomplete, dropped.
+        let mid = ((8.0 + 0.8 * exit_s) * 5120.0 / 256.0) as usize;
+        assert!(detect_then(&blocks[..mid], true).is_empty());
     }
 }

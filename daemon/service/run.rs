@@ -16,7 +16,7 @@
 //! the recorder writes the summary, exit 0.
 
 use super::compare::{compare, CrossingInput};
-use super::detect::{CrossingDetector, DetectorConfig};
+use super::detect::{CrossingDetector, DetectedCrossing, DetectorConfig};
 use super::health::{ChannelHealth, HealthChange};
 use super::hooks::AlertBus;
 use super::notify;
@@ -310,21 +310,7 @@ impl Stages {
                 }
                 if let (false, Some(c)) = (self.trials_seen, self.comfort_col) {
                     if let Some(d) = self.detector.rms(t_ns, rms[c]) {
-                        Counters::inc(&self.shared.counters.crossings);
-                        let step = d.step_hz.unwrap_or(self.cfg.live.nominal_step_hz);
-                        let input = CrossingInput {
-                            source: "response",
-                            id: format!("detected-{}", d.start_ns),
-                            t_ns: d.start_ns,
-                            mass_kg: self.cfg.live.default_mass_kg,
-                            step_hz: step,
-                            speed_mps: step * self.cfg.live.step_length_m,
-                            lane_y_m: 0.0,
-                            forward: true,
-                            measured_peak_mps2: d.peak_mps2,
-                            measured_mtvv_mps2: d.mtvv_mps2,
-                        };
-                        self.predict(input);
+                        self.detected(d);
                     }
                 }
             }
@@ -455,6 +441,24 @@ impl Stages {
         }
     }
 
+    fn detected(&mut self, d: DetectedCrossing) {
+        Counters::inc(&self.shared.counters.crossings);
+        let step = d.step_hz.unwrap_or(self.cfg.live.nominal_step_hz);
+        let input = CrossingInput {
+            source: "response",
+            id: format!("detected-{}", d.start_ns),
+            t_ns: d.start_ns,
+            mass_kg: self.cfg.live.default_mass_kg,
+            step_hz: step,
+            speed_mps: step * self.cfg.live.step_length_m,
+            lane_y_m: 0.0,
+            forward: true,
+            measured_peak_mps2: d.peak_mps2,
+            measured_mtvv_mps2: d.mtvv_mps2,
+        };
+        self.predict(input);
+    }
+
     fn predict(&self, input: CrossingInput) {
         if self.predict_tx.try_send(input).is_err() {
             Counters::inc(&self.shared.counters.predictions_dropped);
@@ -466,6 +470,11 @@ impl Stages {
         self.pipeline.finish(&mut events);
         for e in events {
             self.event(e);
+        }
+        if !self.trials_seen {
+            if let Some(d) = self.detector.finish() {
+                self.detected(d);
+            }
         }
     }
 }
