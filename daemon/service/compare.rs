@@ -2,10 +2,17 @@
 //! response) predicted with the embedded HSI model, measured against
 //! predicted peak and MTVV, and the verdict `prediction_exceeded`.
 //!
-//! The structure is the configuration's prediction model; when OMA tracks a
-//! mode within `live.tracked_mode_rel` of its first mode, that mode's latest
-//! frequency and damping replace the configured ones (the bridge as it is
-//! now). The walker is `[walker]`'s MSDA model at the trial's mass (or
+//! The structure is the configuration's prediction model (calibrated on
+//! walking tests, so it need not equal the OMA values: 7.63 Hz / 1.55 % for
+//! 7.66 Hz / 1.4 % on the reference bridge). When OMA tracks a mode within
+//! `live.tracked_mode_rel` of the configured bridge mode nearest to
+//! prediction mode 1, the prediction's frequency is scaled by the tracked /
+//! configured ratio: the bridge as it is now, in the calibrated model's terms.
+//! Damping is scaled likewise only with `live.tracked_damping`: OMA damping
+//! scatters by tens of percent between windows, and a window dominated by
+//! walking holds the 4th step harmonic, a sinusoid SSI sees as an almost
+//! undamped mode next to mode 1 (0.2 % from a 15 s window in a test), which
+//! would make every later prediction several times too high. The walker is `[walker]`'s MSDA model at the trial's mass (or
 //! `live.default_mass_kg`), step frequency and speed; figures are computed
 //! at the comfort channel's position, band-passed as measured data are.
 
@@ -76,22 +83,31 @@ pub fn compare(
     }
     let mut structure = cfg.prediction_model();
     let m1 = &mut structure.modes[0];
+    // OMA's baseline for mode 1: the configured bridge mode nearest to it.
+    let base = cfg
+        .bridge
+        .modes
+        .iter()
+        .min_by(|a, b| {
+            (a.frequency_hz - m1.frequency_hz)
+                .abs()
+                .total_cmp(&(b.frequency_hz - m1.frequency_hz).abs())
+        })
+        .map_or((m1.frequency_hz, m1.damping_ratio), |m| {
+            (m.frequency_hz, m.damping_ratio)
+        });
     let rel = cfg.live.tracked_mode_rel;
     let pick = tracked
         .iter()
         .filter(|(f, z)| {
-            f.is_finite()
-                && (0.0..1.0).contains(z)
-                && ((f - m1.frequency_hz) / m1.frequency_hz).abs() <= rel
+            f.is_finite() && (0.0..1.0).contains(z) && ((f - base.0) / base.0).abs() <= rel
         })
-        .min_by(|a, b| {
-            (a.0 - m1.frequency_hz)
-                .abs()
-                .total_cmp(&(b.0 - m1.frequency_hz).abs())
-        });
+        .min_by(|a, b| (a.0 - base.0).abs().total_cmp(&(b.0 - base.0).abs()));
     if let Some(&(f, z)) = pick {
-        m1.frequency_hz = f;
-        m1.damping_ratio = z;
+        m1.frequency_hz *= f / base.0;
+        if cfg.live.tracked_damping && base.1 > 0.0 {
+            m1.damping_ratio *= z / base.1;
+        }
     }
     let (model_frequency_hz, model_damping_ratio) = (m1.frequency_hz, m1.damping_ratio);
     let layout = cfg
@@ -221,7 +237,15 @@ mod tests {
         let cfg = Config::load(&path).unwrap();
         let c = compare(&cfg, input(1.0), &[(10.96, 0.013), (7.40, 0.02)]).unwrap();
         assert!(c.model_from_oma);
-        assert_eq!((c.model_frequency_hz, c.model_damping_ratio), (7.40, 0.02));
+        // The calibrated 7.63 Hz moves as OMA's mode moved from 7.66 Hz;
+        // damping stays the calibrated one unless asked for.
+        assert!((c.model_frequency_hz - 7.63 * 7.40 / 7.66).abs() < 1e-12);
+        assert_eq!(c.model_damping_ratio, 0.0155);
+        let mut with_z = cfg.clone();
+        with_z.live.tracked_damping = true;
+        let cz = compare(&with_z, input(1.0), &[(7.40, 0.02)]).unwrap();
+        assert!((cz.model_damping_ratio - 0.0155 * 0.02 / 0.014).abs() < 1e-12);
+        assert!(cz.predicted_mtvv_mps2 < c.predicted_mtvv_mps2);
         let far = compare(&cfg, input(1.0), &[(10.96, 0.013)]).unwrap();
         assert!(!far.model_from_oma);
         // Detuning 1.9 Hz x 4 = 7.6 Hz from 7.63 to 7.40 Hz lowers the response.

@@ -84,9 +84,13 @@ pub struct LiveConfig {
     /// `modal_shift` when a tracked mode's frequency moves more than this
     /// fraction from its first tracked value.
     pub modal_shift_rel: f64,
-    /// A tracked OMA mode replaces prediction mode 1's frequency and damping
-    /// when its frequency is within this fraction of it.
+    /// A tracked OMA mode within this fraction of the configured bridge mode
+    /// nearest to prediction mode 1 moves the prediction's frequency by the
+    /// same ratio (see `service::compare`).
     pub tracked_mode_rel: f64,
+    /// Also scale the prediction's damping by OMA's (off: OMA damping is
+    /// scattered, and biased low in windows dominated by walking).
+    pub tracked_damping: bool,
 }
 
 impl Default for LiveConfig {
@@ -104,6 +108,7 @@ impl Default for LiveConfig {
             exceed_margin: 0.25,
             modal_shift_rel: 0.05,
             tracked_mode_rel: 0.15,
+            tracked_damping: false,
         }
     }
 }
