@@ -127,6 +127,13 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "pipeline_lag_s": l.lag_s,
         "recording": l.recording,
         "recorded_blocks": Counters::get(&c.recorded_blocks),
+        "comfort_limits": l.comfort_limits,
+        "comfort_history": {
+            "channel": l.comfort_limits.as_ref().map(|c| c.channel.as_str()),
+            "bucket_s": l.comfort_history.bucket_s(),
+            "t_ns": l.comfort_history.t_ns().collect::<Vec<_>>(),
+            "rms_mps2": l.comfort_history.rms().collect::<Vec<_>>(),
+        },
     })
 }
 
@@ -213,6 +220,7 @@ pub async fn get(addr: std::net::SocketAddr, path: &str) -> std::io::Result<(u16
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::service::state::ComfortLimitsInfo;
 
     #[tokio::test]
     async fn serves_the_routes_over_a_socket() {
@@ -244,6 +252,41 @@ mod tests {
             route("POST", "/status", &shared).status,
             "405 Method Not Allowed"
         );
+    }
+
+    #[test]
+    fn status_carries_the_comfort_limits_and_history() {
+        let shared = Shared::new();
+        let v = status_json(&shared);
+        assert!(v["comfort_limits"].is_null());
+        assert_eq!(v["comfort_history"]["t_ns"], json!([]));
+        {
+            let mut l = shared.live();
+            l.comfort_limits = Some(ComfortLimitsInfo {
+                channel: "A11".into(),
+                class_limits_mps2: vec![0.5, 1.0, 2.5],
+                en1990_limit_mps2: 0.7,
+                crossing_metric: "mtvv".into(),
+                rms_window_s: 1.0,
+            });
+            // Two values in the first 0.5 s bucket, one in the next.
+            l.comfort_history.push(1_000_000_000, 0.25);
+            l.comfort_history.push(1_100_000_000, 0.75);
+            l.comfort_history.push(1_600_000_000, 0.5);
+        }
+        let v: serde_json::Value =
+            serde_json::from_str(&route("GET", "/status", &shared).body).unwrap();
+        assert_eq!(
+            v["comfort_limits"]["class_limits_mps2"],
+            json!([0.5, 1.0, 2.5])
+        );
+        assert_eq!(v["comfort_limits"]["en1990_limit_mps2"], json!(0.7));
+        assert_eq!(v["comfort_limits"]["channel"], "A11");
+        let h = &v["comfort_history"];
+        assert_eq!(h["channel"], "A11");
+        assert_eq!(h["bucket_s"], json!(0.5));
+        assert_eq!(h["t_ns"], json!([1_100_000_000u64, 1_600_000_000u64]));
+        assert_eq!(h["rms_mps2"], json!([0.75, 0.5]));
     }
 
     #[test]

@@ -301,6 +301,9 @@ impl Stages {
                         l.rms.copy_from_slice(&rms);
                     }
                     l.rms_t_ns = t_ns;
+                    if let Some(&v) = self.comfort_col.and_then(|c| rms.get(c)) {
+                        l.comfort_history.push(t_ns, v);
+                    }
                 }
                 if let Some(r) = &self.recorder {
                     if t_ns >= self.next_rms_record_ns {
@@ -832,6 +835,13 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             .map(|p| format!(" {}", p.display()))
             .unwrap_or_default()
     );
+    shared.live().comfort_limits = Some(super::state::ComfortLimitsInfo {
+        channel: cfg.sensors.comfort_channel.clone(),
+        class_limits_mps2: cfg.comfort.class_limits_mps2.clone(),
+        en1990_limit_mps2: cfg.comfort.en1990_limit_mps2,
+        crossing_metric: cfg.comfort.crossing_metric.clone(),
+        rms_window_s: cfg.processing.rms_window_s,
+    });
 
     let listener = tokio::net::TcpListener::bind(&cfg.http.listen)
         .await

@@ -144,6 +144,112 @@ pub struct Live {
     /// Wall-clock lag of the latest processed block behind its arrival.
     pub lag_s: f64,
     pub recording: Option<String>,
+    /// The comfort channel and its limits, for the live page (set at start).
+    pub comfort_limits: Option<ComfortLimitsInfo>,
+    /// The comfort channel's recent running RMS, for the live page's chart.
+    pub comfort_history: RmsHistory,
+}
+
+/// What the live page draws its limit lines from (the `[comfort]` section).
+#[derive(Debug, Clone, Serialize)]
+pub struct ComfortLimitsInfo {
+    pub channel: String,
+    /// Upper bounds of CL1, CL2, ... (m/s^2); above the last is the top class.
+    pub class_limits_mps2: Vec<f64>,
+    pub en1990_limit_mps2: f64,
+    /// Which figure a crossing's verdict and ratio use: `mtvv` or `peak`.
+    pub crossing_metric: String,
+    pub rms_window_s: f64,
+}
+
+/// A bounded, time-ordered history of one running RMS.
+///
+/// One point per `bucket_ns` of data time, holding the bucket's largest
+/// value at the time it occurred: peak-hold, so that a limit crossed
+/// between two points still shows on the chart, and the chart's maximum is
+/// the MTVV of the stretch. With the defaults (0.5 s, 600 points) it spans
+/// 5 minutes of data, several crossings with their quiet in between, at
+/// half the running RMS's integration time (1 s), so the curve's shape is
+/// kept; a point per 10 Hz event would span only 1 minute.
+#[derive(Debug, Clone)]
+pub struct RmsHistory {
+    t_ns: VecDeque<u64>,
+    rms: VecDeque<f64>,
+    cap: usize,
+    bucket_ns: u64,
+    /// Index (t_ns / bucket_ns) of the newest point's bucket.
+    bucket: Option<u64>,
+}
+
+impl Default for RmsHistory {
+    fn default() -> Self {
+        RmsHistory::new(RmsHistory::CAP, RmsHistory::BUCKET_NS)
+    }
+}
+
+impl RmsHistory {
+    pub const CAP: usize = 600;
+    pub const BUCKET_NS: u64 = 500_000_000;
+
+    pub fn new(cap: usize, bucket_ns: u64) -> RmsHistory {
+        RmsHistory {
+            t_ns: VecDeque::with_capacity(cap.max(1)),
+            rms: VecDeque::with_capacity(cap.max(1)),
+            cap: cap.max(1),
+            bucket_ns: bucket_ns.max(1),
+            bucket: None,
+        }
+    }
+
+    /// Adds one running-RMS value. Non-finite values are left out (the chart
+    /// shows the hole as a gap); data time going backwards (a new recording,
+    /// a clock step) starts the history afresh, so that it stays ordered.
+    pub fn push(&mut self, t_ns: u64, v: f64) {
+        if !v.is_finite() {
+            return;
+        }
+        if self.t_ns.back().is_some_and(|&last| t_ns < last) {
+            self.t_ns.clear();
+            self.rms.clear();
+            self.bucket = None;
+        }
+        let b = t_ns / self.bucket_ns;
+        if self.bucket == Some(b) {
+            if let (Some(t), Some(r)) = (self.t_ns.back_mut(), self.rms.back_mut()) {
+                if v > *r {
+                    (*t, *r) = (t_ns, v);
+                }
+            }
+            return;
+        }
+        if self.t_ns.len() == self.cap {
+            self.t_ns.pop_front();
+            self.rms.pop_front();
+        }
+        self.t_ns.push_back(t_ns);
+        self.rms.push_back(v);
+        self.bucket = Some(b);
+    }
+
+    pub fn len(&self) -> usize {
+        self.t_ns.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.t_ns.is_empty()
+    }
+
+    pub fn bucket_s(&self) -> f64 {
+        self.bucket_ns as f64 * 1e-9
+    }
+
+    pub fn t_ns(&self) -> impl Iterator<Item = u64> + '_ {
+        self.t_ns.iter().copied()
+    }
+
+    pub fn rms(&self) -> impl Iterator<Item = f64> + '_ {
+        self.rms.iter().copied()
+    }
 }
 
 const KEEP: usize = 50;
@@ -241,5 +347,71 @@ mod tests {
         assert_eq!(l.count(), Latency::CAP);
         assert_eq!(l.quantile(0.99), Some(1.0));
         assert_eq!(l.max_s, 100.0);
+    }
+
+    /// The slow oracle: bucket every value by hand, keep each bucket's
+    /// largest (first of equals), then the last `cap` buckets.
+    fn oracle(vals: &[(u64, f64)], cap: usize, bucket_ns: u64) -> Vec<(u64, f64)> {
+        let mut out: Vec<(u64, f64)> = Vec::new();
+        for &(t, v) in vals {
+            match out.last_mut() {
+                Some(last) if last.0 / bucket_ns == t / bucket_ns => {
+                    if v > last.1 {
+                        *last = (t, v);
+                    }
+                }
+                _ => out.push((t, v)),
+            }
+        }
+        let skip = out.len().saturating_sub(cap);
+        out.split_off(skip)
+    }
+
+    fn points(h: &RmsHistory) -> Vec<(u64, f64)> {
+        h.t_ns().zip(h.rms()).collect()
+    }
+
+    #[test]
+    fn rms_history_is_bounded_ordered_and_keeps_each_buckets_peak() {
+        // 10 Hz events for 100 s of a value that rises and falls within
+        // each 0.5 s bucket, so a plain decimation would miss the peaks.
+        let vals: Vec<(u64, f64)> = (0..1000u64)
+            .map(|k| {
+                let t = 1_767_225_600_000_000_000 + k * 100_000_000;
+                (t, ((k * 7919) % 13) as f64 * 0.1 + (k / 100) as f64)
+            })
+            .collect();
+        let mut h = RmsHistory::new(50, 500_000_000);
+        for &(t, v) in &vals {
+            h.push(t, v);
+            assert!(h.len() <= 50);
+        }
+        assert_eq!(h.len(), 50);
+        let got = points(&h);
+        assert_eq!(got, oracle(&vals, 50, 500_000_000));
+        assert!(got.windows(2).all(|w| w[0].0 < w[1].0), "ordered");
+        // The newest point belongs to the last bucket and holds its peak.
+        let last_bucket: Vec<f64> = vals[995..].iter().map(|x| x.1).collect();
+        assert_eq!(
+            got.last().unwrap().1,
+            last_bucket.iter().copied().fold(f64::MIN, f64::max)
+        );
+        assert_eq!(h.bucket_s(), 0.5);
+    }
+
+    #[test]
+    fn rms_history_skips_non_finite_and_restarts_when_time_goes_back() {
+        let mut h = RmsHistory::new(10, 1000);
+        h.push(5000, 0.2);
+        h.push(6000, f64::NAN);
+        h.push(7000, f64::INFINITY);
+        assert_eq!(points(&h), vec![(5000, 0.2)]);
+        h.push(8000, 0.3);
+        h.push(3000, 0.1);
+        assert_eq!(points(&h), vec![(3000, 0.1)]);
+        // The same instant twice stays one bucket.
+        h.push(3000, 0.4);
+        assert_eq!(points(&h), vec![(3000, 0.4)]);
+        assert!(!h.is_empty());
     }
 }
