@@ -416,6 +416,12 @@ fn the_live_page_draws_the_rms_history_and_the_tables_in_chromium() {
                 r[0].parse::<u64>().ok() == m["track"].as_u64()
                     && r[1] == format!("{:.3}", m["frequency_hz"].as_f64().unwrap())
                     && r[2] == format!("{:.2}", 100.0 * m["damping_ratio"].as_f64().unwrap())
+                    && r[3]
+                        == format!(
+                            "{:.3} ({})",
+                            m["reference_frequency_hz"].as_f64().unwrap(),
+                            m["reference"].as_str().unwrap()
+                        )
             })
     };
     assert!(
@@ -544,7 +550,8 @@ fn markup_in_the_status_stays_text() {
             "en1990_limit_mps2": 0.7, "crossing_metric": x("i", 4), "rms_window_s": 1.0},
         "comfort_history": {"channel": x("b", 2), "bucket_s": 0.5, "t_ns": ts, "rms_mps2": rms},
         "modes": [{"track": x("u", 5), "frequency_hz": 7.6, "damping_ratio": 0.014,
-            "first_frequency_hz": 7.66, "time_ns": t0}],
+            "first_frequency_hz": 7.66, "reference_frequency_hz": 7.66,
+            "reference": x("b", 17), "time_ns": t0}],
         "crossings": [{"id": x("script", 6), "source": x("em", 7), "t_ns": t0, "mass_kg": 70.0,
             "step_hz": 1.9, "measured_peak_mps2": 1.2, "predicted_peak_mps2": 1.0,
             "measured_mtvv_mps2": 0.7, "predicted_mtvv_mps2": 0.6, "model_frequency_hz": 7.63,
@@ -568,7 +575,7 @@ fn markup_in_the_status_stays_text() {
     std::fs::write(dir.join("dom.html"), &dom).unwrap();
     let tags = [
         "img", "b", "script", "i", "u", "script", "em", "img", "iframe", "b", "img", "img", "b",
-        "img", "svg", "img",
+        "img", "svg", "img", "b",
     ];
     // Lower case: the page upper-cases the crossing metric's name.
     let lower = dom.to_lowercase();
