@@ -4,10 +4,6 @@
 //! files, sockets or tokio; the shell (`record`, `ingest`, `service`) is thin.
 //! See ARCHITECTURE.md for the map.
 
-// `n % k == 0` stays: modules are also built alone in helpers' scratch crates
-// pinned to Rust 1.85, where `is_multiple_of` does not exist yet.
-#![allow(clippy::manual_is_multiple_of)]
-
 pub mod block;
 pub mod campaign;
 pub mod cli;

@@ -98,7 +98,7 @@ fn split_factor(factor: usize, max: usize) -> Vec<usize> {
     let mut n = factor;
     let mut p = 2;
     while p * p <= n {
-        while n % p == 0 {
+        while n.is_multiple_of(p) {
             primes.push(p);
             n /= p;
         }

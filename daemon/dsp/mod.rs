@@ -61,7 +61,7 @@ pub(crate) fn check_shape(len: usize, n_channels: usize) -> Result<usize, DspErr
     if n_channels == 0 {
         return Err(DspError::NoChannels);
     }
-    if len % n_channels != 0 {
+    if !len.is_multiple_of(n_channels) {
         return Err(DspError::Shape { len, n_channels });
     }
     Ok(len / n_channels)

@@ -130,7 +130,7 @@ impl Welch {
 
     fn one_sided_factor(&self, i: usize) -> f64 {
         let n = self.cfg.segment_len;
-        if i == 0 || (n % 2 == 0 && i == n / 2) {
+        if i == 0 || (n.is_multiple_of(2) && i == n / 2) {
             1.0
         } else {
             2.0

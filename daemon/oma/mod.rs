@@ -132,7 +132,7 @@ impl Record {
     /// Appends a gap-free segment given row-major interleaved.
     pub fn push_segment_interleaved(&mut self, data: &[f64]) -> Result<(), OmaError> {
         let l = self.channels.len();
-        if data.len() % l != 0 {
+        if !data.len().is_multiple_of(l) {
             return Err(OmaError::RaggedData {
                 len: data.len(),
                 channels: l,
@@ -151,7 +151,7 @@ impl Record {
     /// Appends a gap-free segment given column-major (channel after channel).
     pub fn push_segment_columns(&mut self, data: Vec<f64>) -> Result<(), OmaError> {
         let l = self.channels.len();
-        if data.len() % l != 0 {
+        if !data.len().is_multiple_of(l) {
             return Err(OmaError::RaggedData {
                 len: data.len(),
                 channels: l,

@@ -107,7 +107,7 @@ impl OmaWindow {
     /// acquired at `first_sample_ns`.
     pub fn push(&mut self, first_sample_ns: u64, data: &[f64]) -> Result<PushOutcome, OmaError> {
         let l = self.channels.len();
-        if data.len() % l != 0 {
+        if !data.len().is_multiple_of(l) {
             return Err(OmaError::RaggedData {
                 len: data.len(),
                 channels: l,

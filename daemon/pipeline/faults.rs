@@ -120,7 +120,7 @@ impl FaultChecker {
         let t = b.first_sample_ns;
         let nch = b.n_channels();
         if nch == 0
-            || b.data.len() % nch != 0
+            || !b.data.len().is_multiple_of(nch)
             || !(b.sample_rate_hz > 0.0 && b.sample_rate_hz.is_finite())
         {
             faults.push(Fault::BadBlock {
@@ -128,7 +128,7 @@ impl FaultChecker {
                 seq: b.seq,
                 reason: if nch == 0 {
                     "no channels".into()
-                } else if b.data.len() % nch != 0 {
+                } else if !b.data.len().is_multiple_of(nch) {
                     format!(
                         "{} samples is not a multiple of {} channels",
                         b.data.len(),

@@ -197,7 +197,7 @@ pub fn decode(
     if trailing > 7 {
         return Err(CdrError::Trailing(trailing));
     }
-    if n % n_ch != 0 {
+    if !n.is_multiple_of(n_ch) {
         return Err(CdrError::Ragged {
             len: n,
             channels: n_ch,

@@ -120,7 +120,7 @@ impl<W: Write + Seek> Writer<W> {
                 reason: "no channels",
             });
         }
-        if b.data.len() % b.channels.len() != 0 {
+        if !b.data.len().is_multiple_of(b.channels.len()) {
             return Err(RecordError::BadBlock {
                 seq: b.seq,
                 reason: "data length is not a multiple of the channel count",
@@ -283,7 +283,11 @@ pub(crate) mod tests {
             mass_kg: 75.5,
             step_hz: 2.0,
             speed_mps: 1.4,
-            direction: if i % 2 == 0 { "+x".into() } else { "-x".into() },
+            direction: if i.is_multiple_of(2) {
+                "+x".into()
+            } else {
+                "-x".into()
+            },
             lane_y_m: 0.0,
             enter_ns: 1_700_000_000_000_000_000 + i * 1_000_000_000,
             exit_ns: 1_700_000_000_000_000_000 + i * 1_000_000_000 + 7_000_000_000,

@@ -642,7 +642,7 @@ fn recorder_thread(
         if let Err(e) = res.and_then(|_| r.flush_if_due(now)) {
             Counters::inc(&shared.counters.recorder_errors);
             errors += 1;
-            if errors <= 10 || errors % 1000 == 0 {
+            if errors <= 10 || errors.is_multiple_of(1000) {
                 eprintln!("spanwatch: recorder: {e} ({errors} error(s) so far)");
             }
         }

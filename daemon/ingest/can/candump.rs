@@ -49,7 +49,7 @@ pub enum CandumpError {
 }
 
 fn hex_bytes(s: &str) -> Result<Vec<u8>, LineError> {
-    if s.len() % 2 != 0 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+    if !s.len().is_multiple_of(2) || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
         return Err(LineError::BadData);
     }
     (0..s.len())
