@@ -292,6 +292,11 @@ pub struct HookConfig {
     /// `fault`, `modal_shift`); empty = all.
     #[serde(default)]
     pub events: Vec<String>,
+    /// Channels whose alerts this hook receives (e.g. `["A11"]`: the comfort
+    /// channel only, not a comfort alert from each of 18 sensors); empty =
+    /// all. Alerts about no channel (modal shifts, stream gaps) always pass.
+    #[serde(default)]
+    pub channels: Vec<String>,
     /// argv of a command to run (never through a shell); the event arrives
     /// as JSON on stdin.
     #[serde(default)]

@@ -30,11 +30,23 @@ pub type RecordAlert = Box<dyn Fn(&Alert) + Send + Sync>;
 struct HookHandle {
     name: String,
     events: Vec<String>,
+    channels: Vec<String>,
     tx: mpsc::Sender<Arc<Alert>>,
 }
 
+impl HookHandle {
+    fn wants(&self, a: &Alert) -> bool {
+        let kind = self.events.is_empty() || self.events.iter().any(|e| e == a.kind);
+        let channel = self.channels.is_empty()
+            || a.channel
+                .as_ref()
+                .is_none_or(|c| self.channels.iter().any(|x| x == c));
+        kind && channel
+    }
+}
+
 /// Where alerts go: the status snapshot, the recorder (through `record`),
-/// and every hook whose `events` list admits the kind.
+/// and every hook whose `events` and `channels` lists admit the alert.
 pub struct AlertBus {
     hooks: Vec<HookHandle>,
     shared: Arc<Shared>,
@@ -66,6 +78,7 @@ impl AlertBus {
             handles.push(HookHandle {
                 name: h.name.clone(),
                 events: h.events.clone(),
+                channels: h.channels.clone(),
                 tx,
             });
         }
@@ -83,7 +96,7 @@ impl AlertBus {
         }
         let a = Arc::new(a);
         for h in &self.hooks {
-            if !h.events.is_empty() && !h.events.iter().any(|e| e == a.kind) {
+            if !h.wants(&a) {
                 continue;
             }
             if h.tx.try_send(a.clone()).is_err() {
@@ -284,6 +297,7 @@ mod tests {
         HookConfig {
             name: "h".into(),
             events: vec![],
+            channels: vec![],
             command: vec!["true".into()],
             webhook: None,
             timeout_s: 1.0,
@@ -433,6 +447,28 @@ mod tests {
         assert_eq!(shared.hook("only-modal", |c| c.dropped), 0);
         assert_eq!(Counters::get(&shared.counters.alerts), QUEUE as u64 + 5);
         drop(bus);
+    }
+
+    #[test]
+    fn a_channel_filter_passes_its_channels_and_alerts_about_none() {
+        let h = |events: &[&str], channels: &[&str]| HookHandle {
+            name: "h".into(),
+            events: events.iter().map(|s| s.to_string()).collect(),
+            channels: channels.iter().map(|s| s.to_string()).collect(),
+            tx: mpsc::channel(1).0,
+        };
+        let on = |kind: &'static str, ch: Option<&str>| Alert {
+            channel: ch.map(str::to_string),
+            ..alert(kind)
+        };
+        let a11 = h(&[], &["A11"]);
+        assert!(a11.wants(&on("comfort", Some("A11"))));
+        assert!(!a11.wants(&on("comfort", Some("A12"))));
+        assert!(a11.wants(&on("modal_shift", None)));
+        let both = h(&["comfort"], &["A11"]);
+        assert!(!both.wants(&on("fault", Some("A11"))));
+        assert!(!both.wants(&on("comfort", Some("A01"))));
+        assert!(h(&[], &[]).wants(&on("fault", Some("A01"))));
     }
 
     #[tokio::test]
