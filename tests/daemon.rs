@@ -779,3 +779,68 @@ fn crossings_are_found_in_the_response_when_no_trial_messages_come() {
         assert!((0.8..1.2).contains(&r), "ratio {r}: {x}");
     }
 }
+
+/// A walker's 4th step harmonic (7.6 Hz, beside mode 1) is a sinusoid that
+/// SSI-data reports as an almost undamped mode. With the OMA window fed the
+/// walking response (`oma_ambient_only = false`) the daemon tracks it; by
+/// default the forced response is kept out of the window and it does not.
+#[test]
+fn forced_response_is_kept_out_of_the_oma_window() {
+    let dir = fresh_dir("run-oma-gate");
+    let (rec, _) = synth(&dir, "walk", &walking_scenario(true), 11, false);
+    let mut tracked = Vec::new();
+    for ambient_only in [false, true] {
+        let cfg = config_with(
+            &dir,
+            &format!(
+                "kind = \"mcap\"\npath = \"{}\"\nspeed = 10.0\n",
+                rec.display()
+            ),
+            "",
+            &[
+                ("length_s = 600.0", "length_s = 15.0"),
+                ("min_length_s = 120.0", "min_length_s = 8.0"),
+                ("update_interval_s = 60.0", "update_interval_s = 4.0"),
+                (
+                    "[oma.window]",
+                    &format!("[live]\noma_ambient_only = {ambient_only}\n\n[oma.window]"),
+                ),
+            ],
+        );
+        let d = start(&cfg);
+        wait_for("the replay to end", 60.0, || {
+            status(d.addr)["source_done"] == true
+        });
+        // Let a last analysis finish.
+        std::thread::sleep(Duration::from_millis(1500));
+        let st = status(d.addr);
+        let (_, m) = get(d.addr, "/metrics");
+        stop(d);
+        let excluded = metric(&m, "spanwatch_oma_excluded_blocks_total").unwrap();
+        assert_eq!(excluded > 0.0, ambient_only, "{excluded} blocks excluded");
+        let near_mode_1: Vec<(f64, f64)> = st["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| {
+                (
+                    m["frequency_hz"].as_f64().unwrap(),
+                    m["damping_ratio"].as_f64().unwrap(),
+                )
+            })
+            .filter(|(f, _)| (f / 7.6 - 1.0).abs() < 0.03)
+            .collect();
+        eprintln!("oma_ambient_only = {ambient_only}: near 7.6 Hz {near_mode_1:?}, {excluded} blocks excluded");
+        tracked.push(near_mode_1);
+    }
+    assert!(
+        tracked[0].iter().any(|&(_, z)| z < 0.005),
+        "walking data in the window: the harmonic as a mode below 0.5 % damping, got {:?}",
+        tracked[0]
+    );
+    assert!(
+        tracked[1].iter().all(|&(_, z)| z >= 0.005),
+        "forced response kept out: no such mode, got {:?}",
+        tracked[1]
+    );
+}

@@ -292,7 +292,8 @@ fn the_live_page_draws_the_rms_history_and_the_tables_in_chromium() {
         String::from_utf8_lossy(&out.stderr)
     );
 
-    // The reference configuration; OMA on a 15 s window every 5 s of data
+    // The reference configuration; OMA on a 15 s window every 5 s of data,
+    // fed the walking response too (this campaign has no ambient stretch),
     // so that the 36 s replay has tracked modes to show.
     let base = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -301,8 +302,13 @@ fn the_live_page_draws_the_rms_history_and_the_tables_in_chromium() {
     .unwrap();
     let head = base[..base.find("\n[source]").unwrap()]
         .replace("min_length_s = 120.0", "min_length_s = 15.0")
-        .replace("update_interval_s = 60.0", "update_interval_s = 5.0");
+        .replace("update_interval_s = 60.0", "update_interval_s = 5.0")
+        .replace(
+            "[oma.window]",
+            "[live]\noma_ambient_only = false\n\n[oma.window]",
+        );
     assert!(head.contains("min_length_s = 15.0") && head.contains("update_interval_s = 5.0"));
+    assert!(head.contains("oma_ambient_only = false"));
     let cfg = dir.join("spanwatch.toml");
     std::fs::write(
         &cfg,

@@ -186,6 +186,25 @@ impl OmaWindow {
         }
     }
 
+    /// Forgets every row acquired at or after `t_ns` (e.g. the start of a
+    /// forced response found only once it had built up); segments left
+    /// empty go. The next push after it opens a new segment.
+    pub fn truncate_from(&mut self, t_ns: u64) {
+        let dt = self.ns_per_sample();
+        let l = self.channels.len();
+        while let Some(last) = self.segments.back_mut() {
+            let start = last.start_ns(dt);
+            let keep = ((t_ns as f64 - start) / dt - 1e-9).ceil().max(0.0) as usize;
+            if keep == 0 {
+                self.segments.pop_back();
+                continue;
+            }
+            last.data
+                .truncate(keep.saturating_mul(l).min(last.data.len()));
+            break;
+        }
+    }
+
     /// Seconds of data held, all segments together.
     pub fn covered_s(&self) -> f64 {
         self.segments.iter().map(|s| self.rows(s)).sum::<usize>() as f64 / self.sample_rate_hz
@@ -328,5 +347,31 @@ mod tests {
             w.push_block(&b),
             Err(OmaError::ChannelMismatch { .. })
         ));
+    }
+
+    #[test]
+    fn truncate_from_drops_the_rows_from_then_on_and_never_splices() {
+        let mut w = window(100.0);
+        w.push(0, &rows(0, 10)).unwrap();
+        w.push(3_000_000_000, &rows(30, 20)).unwrap();
+        // Rows at 3.0..4.9 s; from 4.0 s on they go (rows 40..49).
+        w.truncate_from(4_000_000_000);
+        let r = w.record().unwrap();
+        assert_eq!(r.n_segments(), 2);
+        let s = r.segment(1).unwrap();
+        assert_eq!(s.len(), 2 * 10);
+        assert_eq!((s[0], s[9]), (30.0, 39.0));
+        // The next block, though it starts where the dropped rows ended,
+        // is a new segment: nothing is spliced across the hole.
+        assert_eq!(
+            w.push(5_000_000_000, &rows(50, 10)).unwrap(),
+            PushOutcome::NewSegment
+        );
+        // Back past a whole segment: it goes, the earlier one stays.
+        w.truncate_from(2_000_000_000);
+        assert_eq!(w.n_segments(), 1);
+        assert!((w.covered_s() - 1.0).abs() < 1e-12);
+        w.truncate_from(0);
+        assert_eq!(w.n_segments(), 0);
     }
 }

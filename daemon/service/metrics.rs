@@ -32,7 +32,7 @@ fn num(v: f64) -> String {
 pub fn render(s: &Shared) -> String {
     let c = &s.counters;
     let mut out = String::with_capacity(8192);
-    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 19] = [
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 20] = [
         (
             "spanwatch_blocks_total",
             &c.blocks,
@@ -117,6 +117,11 @@ pub fn render(s: &Shared) -> String {
             "spanwatch_recordings_pruned_total",
             &c.recordings_pruned,
             "Recording files deleted by retention (recording.keep_gb, keep_days).",
+        ),
+        (
+            "spanwatch_oma_excluded_blocks_total",
+            &c.oma_excluded_blocks,
+            "Decimated blocks kept out of the OMA window as forced response (live.oma_ambient_only).",
         ),
         (
             "spanwatch_alerts_total",

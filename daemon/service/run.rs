@@ -141,6 +141,11 @@ struct OmaJob {
     t_ns: u64,
 }
 
+/// How far back from the moment a forced response is recognised the OMA
+/// window is cut: the 1 s RMS window plus the build-up of a walker's
+/// resonant response to the on threshold (a few seconds at 1.9 Hz).
+const OMA_FORCED_LEAD_NS: u64 = 5_000_000_000;
+
 /// Everything on the pipeline thread.
 struct Stages {
     cfg: Arc<Config>,
@@ -149,6 +154,9 @@ struct Stages {
     detector: CrossingDetector,
     trials_seen: bool,
     window: Option<OmaWindow>,
+    /// Whether the comfort channel shows a forced (walking) response now:
+    /// with `live.oma_ambient_only` such data are kept out of the OMA window.
+    oma_gate: CrossingDetector,
     comfort_col: Option<usize>,
     channels: Option<Arc<[String]>>,
     events: Vec<Event>,
@@ -316,6 +324,18 @@ impl Stages {
                         self.detected(d);
                     }
                 }
+                if let (true, Some(c)) = (self.cfg.live.oma_ambient_only, self.comfort_col) {
+                    let was = self.oma_gate.active();
+                    self.oma_gate.rms(t_ns, rms[c]);
+                    if !was && self.oma_gate.active() {
+                        // The running RMS crosses the on threshold only once
+                        // the response has built up: the walker's first
+                        // seconds already in the window go too.
+                        if let Some(w) = self.window.as_mut() {
+                            w.truncate_from(t_ns.saturating_sub(OMA_FORCED_LEAD_NS));
+                        }
+                    }
+                }
             }
             Event::Comfort {
                 channel,
@@ -414,6 +434,10 @@ impl Stages {
         let Some(w) = self.window.as_mut() else {
             return;
         };
+        if self.cfg.live.oma_ambient_only && self.oma_gate.active() {
+            Counters::inc(&self.shared.counters.oma_excluded_blocks);
+            return;
+        }
         if w.push(first_t_ns, rows).is_err() {
             // Non-finite rows: the pipeline reported the fault; start afresh.
             w.reset();
@@ -1030,6 +1054,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             ),
             health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
             detector: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
+            oma_gate: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             trials_seen: false,
             window: None,
             comfort_col: None,

@@ -91,6 +91,13 @@ pub struct LiveConfig {
     /// Also scale the prediction's damping by OMA's (off: OMA damping is
     /// scattered, and biased low in windows dominated by walking).
     pub tracked_damping: bool,
+    /// Keep forced (walking) response out of the OMA window: from 5 s
+    /// before the comfort channel's running RMS rises above
+    /// `detect_on_mps2` until it has stayed below `detect_off_mps2` for
+    /// `detect_hold_s`. SSI-data assumes broadband excitation; a walker's
+    /// step harmonics are sinusoids it would report as lightly damped modes
+    /// (the 4th at 7.6 Hz beside mode 1), giving false `modal_shift` alerts.
+    pub oma_ambient_only: bool,
 }
 
 impl Default for LiveConfig {
@@ -109,6 +116,7 @@ impl Default for LiveConfig {
             modal_shift_rel: 0.05,
             tracked_mode_rel: 0.15,
             tracked_damping: false,
+            oma_ambient_only: true,
         }
     }
 }

@@ -27,6 +27,8 @@ pub struct Counters {
     pub oma_failures: AtomicU64,
     /// Analyses skipped because the previous one was still running.
     pub oma_skipped: AtomicU64,
+    /// Decimated blocks kept out of the OMA window (forced response).
+    pub oma_excluded_blocks: AtomicU64,
     pub recorded_blocks: AtomicU64,
     pub recorder_dropped: AtomicU64,
     pub recorder_errors: AtomicU64,
