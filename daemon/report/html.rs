@@ -14,9 +14,8 @@ p.lead{font-size:1.05em;color:#333}
 table{border-collapse:collapse;margin:1em 0;font-size:.92em}
 caption{text-align:left;font-weight:600;padding:.3em 0}
 th,td{border:1px solid #ccc;padding:.25em .6em}
-td{white-space:nowrap}
 th{background:#f0f0f0}
-td.num{text-align:right;font-variant-numeric:tabular-nums}
+td.num{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
 tr:nth-child(even) td{background:#fafafa}
 figure{margin:1.5em 0}
 figure svg{max-width:100%;height:auto;border:1px solid #eee}

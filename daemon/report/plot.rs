@@ -17,6 +17,7 @@ use crate::identify::{ParameterInfluence, ParametricReport};
 use crate::oma::{Mode, StabilizationDiagram, Track};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
 
 pub const WIDTH: u32 = 960;
@@ -110,11 +111,58 @@ fn tick_fmt(range: &Range<f64>) -> impl Fn(&f64) -> String {
     } else {
         (-step.log10()).ceil().clamp(0.0, 6.0) as usize
     };
-    move |v: &f64| format!("{:.*}", decimals, v)
+    // A tick at -1e-17 is zero, not "-0.0".
+    move |v: &f64| {
+        let v = if v.abs() < step * 1e-6 { 0.0 } else { *v };
+        format!("{:.*}", decimals, v)
+    }
 }
 
 fn text_style(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().color(&BLACK)
+}
+
+/// The legend box, the same on every chart.
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    pos: SeriesLabelPosition,
+    font_size: u32,
+) -> Result<(), ReportError> {
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(text_style(font_size))
+        .draw()
+        .map_err(pe)
+}
+
+/// Width and height (px) of the legend box of `labels`, as plotters lays
+/// it out (a row per entry, the sample before the text); text width is
+/// estimated from the character count, like plotters' own naive font.
+fn legend_size(labels: &[&str], font_size: u32) -> (f64, f64) {
+    let chars = labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
+    let f = font_size as f64;
+    (
+        chars as f64 * 0.6 * f + 60.0,
+        labels.len() as f64 * (f + 6.0) + 24.0,
+    )
+}
+
+/// Raises the top of `y` until the data under the legend box stay below
+/// it. `covered_max` is the largest value within the box's horizontal
+/// extent; `box_h` and `plot_h` are the box's and the plotting area's
+/// heights (px).
+fn room_for_legend(y: &mut Range<f64>, covered_max: f64, box_h: f64, plot_h: f64) {
+    let free = 1.0 - (box_h + 8.0) / plot_h;
+    if !(covered_max.is_finite() && free > 0.2) {
+        return;
+    }
+    let top = y.start + (covered_max - y.start) / free;
+    if top > y.end {
+        y.end = top;
+    }
 }
 
 /// Horizontal limit lines and the comfort-class zones below them.
@@ -172,7 +220,13 @@ struct TimeChart<'a> {
     /// (label, values, colour, width)
     lines: Vec<(String, &'a [f64], RGBColor, u32)>,
     comfort: Option<&'a ComfortLimits>,
+    /// The y axis reaches at least this (figures meant to be compared).
+    y_max: Option<f64>,
 }
+
+/// Plotting area of a [`WIDTH`] x [`HEIGHT`] chart with a caption (px).
+const PLOT_W: f64 = WIDTH as f64 - 24.0 - 72.0;
+const PLOT_H: f64 = HEIGHT as f64 - 24.0 - 30.0 - 48.0;
 
 fn min_max(curves: &[Vec<f64>]) -> (Vec<f64>, Vec<f64>) {
     let n = curves.iter().map(|c| c.len()).max().unwrap_or(0);
@@ -274,6 +328,27 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
             y_range.end = first * 1.15;
         }
     }
+    if let Some(top) = c.y_max {
+        y_range.end = y_range.end.max(top);
+    }
+    // The legend sits top left: keep the curves under it clear.
+    let mut labels: Vec<&str> = c.lines.iter().map(|l| l.0.as_str()).collect();
+    if let Some(b) = &band {
+        labels.push(b.2.as_str());
+    }
+    let (box_w, box_h) = legend_size(&labels, 13);
+    let covered_t = (box_w + 20.0) / PLOT_W * (x_range.end - x_range.start);
+    let covered = (0..n)
+        .take_while(|k| *k as f64 * c.dt_s <= covered_t)
+        .flat_map(|k| {
+            c.lines
+                .iter()
+                .filter_map(move |l| l.1.get(k).copied())
+                .chain(band.iter().filter_map(move |b| b.1.get(k).copied()))
+        })
+        .filter(|v| v.is_finite())
+        .fold(f64::NEG_INFINITY, f64::max);
+    room_for_legend(&mut y_range, covered, box_h, PLOT_H);
     let limits = c
         .comfort
         .map(|l| comfort_limits(l, y_range.end))
@@ -312,10 +387,7 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
                 .draw_series(std::iter::once(Text::new(
                     name.clone(),
                     (x_range.end - 0.005 * (x_range.end - x_range.start), *hi),
-                    text_style(12).pos(plotters::style::text_anchor::Pos::new(
-                        plotters::style::text_anchor::HPos::Right,
-                        plotters::style::text_anchor::VPos::Top,
-                    )),
+                    text_style(12).pos(Pos::new(HPos::Right, VPos::Top)),
                 )))
                 .map_err(pe)?;
         }
@@ -334,10 +406,7 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
                     (x_range.end - 0.005 * (x_range.end - x_range.start), *y),
                     text_style(12)
                         .color(col)
-                        .pos(plotters::style::text_anchor::Pos::new(
-                            plotters::style::text_anchor::HPos::Right,
-                            plotters::style::text_anchor::VPos::Bottom,
-                        )),
+                        .pos(Pos::new(HPos::Right, VPos::Bottom)),
                 )))
                 .map_err(pe)?;
         }
@@ -371,14 +440,7 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
                 }
             }
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(text_style(13))
-            .draw()
-            .map_err(pe)?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;
         Ok(())
     })
 }
@@ -403,6 +465,7 @@ pub fn rms_comfort(
         band: Some((curves, format!("range of {} trials", curves.len()))),
         lines: vec![("mean of the trials".into(), &mean, BLACK, 2)],
         comfort: Some(limits),
+        y_max: None,
     })
 }
 
@@ -433,6 +496,7 @@ pub fn measured_vs_predicted(
         }),
         lines,
         comfort: limits,
+        y_max: None,
     })
 }
 
@@ -465,6 +529,7 @@ pub fn curves_comparison(
         band: None,
         lines,
         comfort: limits,
+        y_max: None,
     })
 }
 
@@ -475,6 +540,16 @@ pub fn parametric_band(
     base_curve: &[f64],
     step_s: f64,
     limits: Option<&ComfortLimits>,
+) -> Result<String, ReportError> {
+    parametric_band_to(p, base_curve, step_s, limits, None)
+}
+
+fn parametric_band_to(
+    p: &ParameterInfluence,
+    base_curve: &[f64],
+    step_s: f64,
+    limits: Option<&ComfortLimits>,
+    y_max: Option<f64>,
 ) -> Result<String, ReportError> {
     let band = vec![p.band_min.clone(), p.band_max.clone()];
     let title = format!(
@@ -495,20 +570,31 @@ pub fn parametric_band(
             ("identified walker".into(), base_curve, PALETTE[0], 2),
         ],
         comfort: limits,
+        y_max,
     })
 }
 
-/// All parameters' bands of a report, one figure each, in report order.
+/// All parameters' bands of a report, one figure each, in report order, on
+/// one y scale: band widths are what a reader compares between them.
 pub fn parametric_bands(
     r: &ParametricReport,
     limits: Option<&ComfortLimits>,
 ) -> Result<Vec<(String, String)>, ReportError> {
+    let top = r
+        .parameters
+        .iter()
+        .flat_map(|p| p.band_max.iter().chain(&p.band_mean))
+        .chain(&r.base_curve)
+        .copied()
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let y_max = (top > 0.0).then_some(top * 1.05);
     r.parameters
         .iter()
         .map(|p| {
             Ok((
                 p.name.clone(),
-                parametric_band(p, &r.base_curve, r.step_s, limits)?,
+                parametric_band_to(p, &r.base_curve, r.step_s, limits, y_max)?,
             ))
         })
         .collect()
@@ -541,7 +627,29 @@ pub fn stabilization(
     };
     let x_range = 0.0..f_max;
     let max_order = d.orders.iter().copied().max().unwrap_or(1) as f64;
-    let y_range = 0.0..max_order * 1.05 + 1.0;
+    let data_top = max_order * 1.02 + 1.0;
+    let mut y_range = 0.0..data_top;
+    // Poles fill the whole height: the legend and the mode labels get a
+    // strip of their own above the highest order.
+    let psd_label = match psd {
+        Some(p) if p.n_segments > 0 => format!("PSD ({} segments)", p.n_segments),
+        _ => "PSD".to_string(),
+    };
+    let (_, box_h) = legend_size(
+        &[
+            psd_label.as_str(),
+            "pole, not stable",
+            "stable in frequency only",
+            "stable pole (frequency, damping, shape)",
+        ],
+        13,
+    );
+    room_for_legend(
+        &mut y_range,
+        data_top,
+        box_h + 18.0,
+        540.0 - 24.0 - 30.0 - 48.0,
+    );
     // PSD in view and positive (log axis).
     let psd_pts: Vec<(f64, f64)> = psd
         .map(|p| {
@@ -559,7 +667,9 @@ pub fn stabilization(
     if psd_pts.is_empty() {
         (plo, phi) = (1e-6, 1.0);
     }
-    let p_range = (plo * 0.5)..(phi * 2.0).max(plo * 10.0);
+    // The PSD's decades stretched like the orders, to stay under the legend.
+    let (l0, l1) = ((plo * 0.5).ln(), (phi * 2.0).max(plo * 10.0).ln());
+    let p_range = l0.exp()..(l0 + (l1 - l0) * y_range.end / data_top).exp();
     let n_orders = d.orders.len();
     svg(WIDTH, 540, |root| {
         let mut chart = ChartBuilder::on(root)
@@ -585,7 +695,14 @@ pub fn stabilization(
             .x_desc("frequency (Hz)")
             .y_desc("model order")
             .x_label_formatter(&xf)
-            .y_label_formatter(&|v| format!("{v:.0}"))
+            // No order ticks in the legend's strip: there are no poles there.
+            .y_label_formatter(&|v| {
+                if *v <= max_order + 1e-9 {
+                    format!("{v:.0}")
+                } else {
+                    String::new()
+                }
+            })
             .axis_desc_style(text_style(15))
             .label_style(text_style(13))
             .light_line_style(RGBColor(240, 240, 240))
@@ -594,7 +711,13 @@ pub fn stabilization(
         chart
             .configure_secondary_axes()
             .y_desc("PSD ((m/s²)²/Hz)")
-            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .y_label_formatter(&|v| {
+                if v.ln() <= l1 + 1e-9 {
+                    format!("{v:.0e}")
+                } else {
+                    String::new()
+                }
+            })
             .axis_desc_style(text_style(15))
             .label_style(text_style(13))
             .draw()
@@ -606,11 +729,7 @@ pub fn stabilization(
                     RGBColor(31, 119, 180).stroke_width(2),
                 ))
                 .map_err(pe)?
-                .label(if psd.is_some_and(|p| p.n_segments > 0) {
-                    format!("PSD ({} segments)", psd.map_or(0, |p| p.n_segments))
-                } else {
-                    "PSD".into()
-                })
+                .label(psd_label.as_str())
                 .legend(|(x, y)| {
                     PathElement::new(
                         vec![(x, y), (x + 20, y)],
@@ -622,7 +741,7 @@ pub fn stabilization(
             let col = PALETTE[0].mix(0.7);
             chart
                 .draw_series(DashedLineSeries::new(
-                    [(m.frequency_hz, 0.0), (m.frequency_hz, y_range.end)],
+                    [(m.frequency_hz, 0.0), (m.frequency_hz, data_top)],
                     6,
                     4,
                     col.stroke_width(1),
@@ -631,8 +750,10 @@ pub fn stabilization(
             chart
                 .draw_series(std::iter::once(Text::new(
                     format!("{}: {:.2} Hz", k + 1, m.frequency_hz),
-                    (m.frequency_hz, y_range.end),
-                    text_style(12).color(&PALETTE[0]),
+                    (m.frequency_hz, data_top),
+                    text_style(12)
+                        .color(&PALETTE[0])
+                        .pos(Pos::new(HPos::Center, VPos::Bottom)),
                 )))
                 .map_err(pe)?;
         }
@@ -664,14 +785,7 @@ pub fn stabilization(
             .map_err(pe)?
             .label("stable pole (frequency, damping, shape)")
             .legend(|(x, y)| Circle::new((x + 10, y), 3, BLACK.filled()));
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(text_style(13))
-            .draw()
-            .map_err(pe)?;
+        legend(&mut *chart, SeriesLabelPosition::UpperLeft, 13)?;
         Ok(())
     })
 }
@@ -709,7 +823,7 @@ pub fn mode_shape(mode: &Mode, sensors: &[Sensor], title: &str) -> Result<String
     let x_range = span(pts.iter().map(|p| p.0.x_m), true);
     // Room on the right for the legends, away from the data.
     let width = (x_range.end - x_range.start).max(1.0);
-    let x_range = x_range.start..x_range.start + width * 1.35;
+    let x_range = x_range.start..x_range.start + width * 1.5;
     let vmax = pts.iter().fold(0.0f64, |m, p| m.max(p.1.abs())).max(1e-12);
     let rows = levels(pts.iter().map(|p| p.0.y_m), 0.05);
     let full_title = format!(
@@ -770,13 +884,7 @@ pub fn mode_shape(mode: &Mode, sensors: &[Sensor], title: &str) -> Result<String
             side.draw_series(line.iter().map(|p| Circle::new(*p, 4, col.filled())))
                 .map_err(pe)?;
         }
-        side.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(text_style(13))
-            .draw()
-            .map_err(pe)?;
+        legend(&mut side, SeriesLabelPosition::UpperRight, 13)?;
 
         let yr = span(pts.iter().map(|p| p.0.y_m), false);
         let y_plan = (yr.start - 0.5)..(yr.end + 0.4);
@@ -808,28 +916,25 @@ pub fn mode_shape(mode: &Mode, sensors: &[Sensor], title: &str) -> Result<String
                 + Text::new(
                     format!("{} {:+.2}", s.id, v),
                     (0, r + 2),
-                    text_style(11).pos(plotters::style::text_anchor::Pos::new(
-                        plotters::style::text_anchor::HPos::Center,
-                        plotters::style::text_anchor::VPos::Top,
-                    )),
+                    text_style(11).pos(Pos::new(HPos::Center, VPos::Top)),
                 )
         }))
         .map_err(pe)?
         .label("disc area = |value|; red up, blue down")
         .legend(move |(x, y)| Circle::new((x + 10, y), 5, up.filled()));
-        plan.configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(text_style(12))
-            .draw()
-            .map_err(pe)?;
+        legend(&mut plan, SeriesLabelPosition::UpperRight, 12)?;
         Ok(())
     })
 }
 
-/// Tracked modes over time: frequency above, damping below, one colour per
-/// track; time in hours from the first analysis.
+/// A track as drawn: (legend label, frequency change points, damping points).
+type TrackSeries = (String, Vec<(f64, f64)>, Vec<(f64, f64)>);
+
+/// Tracked modes over time, one colour per track, time in hours from the
+/// first analysis. Above, each mode's frequency as its change (%) from the
+/// track's first analysis: modes 7 and 15 Hz apart share one axis, and a
+/// drift of a few tenths of a percent (temperature, or damage) stays
+/// visible; the legend gives the frequency now. Below, the damping ratio.
 pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
     let t0 = tracks
         .iter()
@@ -837,24 +942,65 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
         .min()
         .unwrap_or(0);
     let hours = |ns: u64| (ns.saturating_sub(t0)) as f64 / 3.6e12;
+    let series: Vec<TrackSeries> = tracks
+        .iter()
+        .map(|t| {
+            let f0 = t
+                .history
+                .iter()
+                .map(|p| p.frequency_hz)
+                .find(|f| f.is_finite() && *f > 0.0);
+            let df = t
+                .history
+                .iter()
+                .filter_map(|p| {
+                    f0.map(|f0| (hours(p.time_ns), 100.0 * (p.frequency_hz / f0 - 1.0)))
+                })
+                .filter(|p| p.1.is_finite())
+                .collect();
+            let z = t
+                .history
+                .iter()
+                .map(|p| (hours(p.time_ns), p.damping_ratio * 100.0))
+                .filter(|p| p.1.is_finite())
+                .collect();
+            let label = match (f0, t.latest()) {
+                (Some(f0), Some(p)) => {
+                    format!(
+                        "mode {}: {:.2} Hz at first, now {:.3} Hz",
+                        t.id, f0, p.frequency_hz
+                    )
+                }
+                _ => format!("mode {}", t.id),
+            };
+            (label, df, z)
+        })
+        .collect();
     let x_range = span(
-        tracks
+        series
             .iter()
-            .flat_map(|t| t.history.iter().map(|p| hours(p.time_ns))),
+            .flat_map(|s| s.1.iter().chain(&s.2).map(|p| p.0)),
         true,
     );
-    let f_range = span(
-        tracks
+    let labels: Vec<&str> = series.iter().map(|s| s.0.as_str()).collect();
+    let (box_w, box_h) = legend_size(&labels, 12);
+    let from = x_range.end - (box_w + 20.0) / PLOT_W * (x_range.end - x_range.start);
+    // Keep the lines under the legend (top right) clear of it.
+    let ranged = |pick: fn(&TrackSeries) -> &Vec<(f64, f64)>, from_zero: bool, plot_h: f64| {
+        let mut r = span(
+            series.iter().flat_map(|s| pick(s).iter().map(|p| p.1)),
+            from_zero,
+        );
+        let covered = series
             .iter()
-            .flat_map(|t| t.history.iter().map(|p| p.frequency_hz)),
-        false,
-    );
-    let z_range = span(
-        tracks
-            .iter()
-            .flat_map(|t| t.history.iter().map(|p| p.damping_ratio * 100.0)),
-        true,
-    );
+            .flat_map(|s| pick(s).iter())
+            .filter(|p| p.0 >= from)
+            .fold(f64::NEG_INFINITY, |m, p| m.max(p.1));
+        room_for_legend(&mut r, covered, box_h, plot_h);
+        r
+    };
+    let f_range = ranged(|s| &s.1, false, 300.0 - 30.0 - 20.0 - 44.0);
+    let z_range = ranged(|s| &s.2, true, 340.0 - 20.0 - 44.0);
     svg(WIDTH, 640, |root| {
         let (top, bottom) = root
             .titled(
@@ -865,7 +1011,7 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
             .split_vertically(300);
         let xf = tick_fmt(&x_range);
         for (area, range, desc, damping) in [
-            (&top, &f_range, "frequency (Hz)", false),
+            (&top, &f_range, "frequency change (%)", false),
             (&bottom, &z_range, "damping ratio (%)", true),
         ] {
             let mut chart = ChartBuilder::on(area)
@@ -886,29 +1032,13 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
                 .light_line_style(RGBColor(240, 240, 240))
                 .draw()
                 .map_err(pe)?;
-            for (k, t) in tracks.iter().enumerate() {
+            for (k, (label, df, z)) in series.iter().enumerate() {
                 let col = PALETTE[k % PALETTE.len()];
-                let pts: Vec<(f64, f64)> = t
-                    .history
-                    .iter()
-                    .map(|p| {
-                        let v = if damping {
-                            p.damping_ratio * 100.0
-                        } else {
-                            p.frequency_hz
-                        };
-                        (hours(p.time_ns), v)
-                    })
-                    .filter(|p| p.1.is_finite())
-                    .collect();
-                let label = t
-                    .latest()
-                    .map(|p| format!("mode {} (now {:.2} Hz)", t.id, p.frequency_hz))
-                    .unwrap_or_else(|| format!("mode {}", t.id));
+                let pts = if damping { z } else { df };
                 chart
                     .draw_series(LineSeries::new(pts.iter().copied(), col.stroke_width(2)))
                     .map_err(pe)?
-                    .label(label)
+                    .label(label.as_str())
                     .legend(move |(x, y)| {
                         PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
                     });
@@ -916,14 +1046,7 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
                     .draw_series(pts.iter().map(|p| Circle::new(*p, 3, col.filled())))
                     .map_err(pe)?;
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.9))
-                .border_style(BLACK)
-                .label_font(text_style(12))
-                .draw()
-                .map_err(pe)?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight, 12)?;
         }
         Ok(())
     })
@@ -951,7 +1074,25 @@ pub fn time_history(
         .fold(0.0f64, |m, v| m.max(v.abs()))
         .max(1e-9)
         * 1.1;
-    let y_range = -a..a;
+    let mut y_range = -a..a;
+    let (box_w, box_h) = legend_size(&["walker on the span", "acceleration"], 13);
+    let plot_w = PLOT_W;
+    let from = x_range.end - (box_w + 20.0) / plot_w * (x_range.end - x_range.start);
+    let covered = values
+        .iter()
+        .enumerate()
+        .filter(|(k, v)| *k as f64 * dt >= from && v.is_finite())
+        .fold(f64::NEG_INFINITY, |m, (_, v)| m.max(*v));
+    room_for_legend(&mut y_range, covered, box_h, 360.0 - 24.0 - 30.0 - 48.0);
+    y_range.start = -y_range.end;
+    // Far more samples than pixels: draw each run's envelope.
+    let runs: Vec<Vec<(f64, f64)>> = {
+        let r = runs(values, dt);
+        let total: usize = r.iter().map(|x| x.len()).sum();
+        r.iter()
+            .map(|x| min_max_thin(x, (1600 * x.len()).div_ceil(total.max(1))))
+            .collect()
+    };
     svg(WIDTH, 360, |root| {
         let mut chart = ChartBuilder::on(root)
             .caption(title, text_style(20))
@@ -977,14 +1118,14 @@ pub fn time_history(
             chart
                 .draw_series(std::iter::once(Rectangle::new(
                     [(a0, y_range.start), (a1, y_range.end)],
-                    ZONES[0].filled(),
+                    ZONES[0].mix(0.6).filled(),
                 )))
                 .map_err(pe)?
                 .label("walker on the span")
                 .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], ZONES[0].filled()));
         }
         let mut first = true;
-        for run in runs(values, dt) {
+        for run in runs {
             let s = chart
                 .draw_series(LineSeries::new(run, PALETTE[1].stroke_width(1)))
                 .map_err(pe)?;
@@ -995,15 +1136,534 @@ pub fn time_history(
                 first = false;
             }
         }
+        legend(&mut chart, SeriesLabelPosition::UpperRight, 13)?;
+        Ok(())
+    })
+}
+
+/// At most about 2 x `bins` points: the smallest and the largest of each
+/// run of consecutive points, in time order, so that a signal sampled far
+/// finer than the pixels is drawn as its envelope instead of as steps of
+/// rounded pixel coordinates.
+fn min_max_thin(pts: &[(f64, f64)], bins: usize) -> Vec<(f64, f64)> {
+    let bins = bins.max(1);
+    if pts.len() <= 2 * bins {
+        return pts.to_vec();
+    }
+    let per = pts.len().div_ceil(bins);
+    let mut out = Vec::with_capacity(2 * bins + 2);
+    for c in pts.chunks(per) {
+        let lo = c.iter().copied().min_by(|a, b| a.1.total_cmp(&b.1));
+        let hi = c.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1));
+        if let (Some(lo), Some(hi)) = (lo, hi) {
+            if lo.0 <= hi.0 {
+                out.extend([lo, hi]);
+            } else {
+                out.extend([hi, lo]);
+            }
+        }
+    }
+    out
+}
+
+/// Tick label for a logarithmic axis: enough decimals for the value itself.
+fn log_tick(v: &f64) -> String {
+    if !(v.is_finite() && *v > 0.0) {
+        return String::new();
+    }
+    if *v >= 1.0 {
+        format!("{v:.0}")
+    } else {
+        let d = (-v.log10() - 1e-9).ceil().clamp(0.0, 9.0) as usize;
+        format!("{v:.d$}")
+    }
+}
+
+/// At most `bins` points: the largest value of each run of consecutive
+/// points, at its own time (peaks are what a reader looks for).
+fn envelope(pts: &[(f64, f64)], bins: usize) -> Vec<(f64, f64)> {
+    if pts.len() <= 2 * bins.max(1) {
+        return pts.to_vec();
+    }
+    let per = pts.len().div_ceil(bins.max(1));
+    pts.chunks(per)
+        .filter_map(|c| c.iter().copied().max_by(|a, b| a.1.total_cmp(&b.1)))
+        .collect()
+}
+
+/// The comfort channel's running RMS over a whole recording (`values[k]` at
+/// `t_s[k]` from the start), on a logarithmic axis: ambient vibration sits
+/// orders of magnitude below the comfort limits and a crossing reaches
+/// them, and both have to be readable. Class zones and limits as in
+/// [`rms_comfort`]; `shaded` intervals (s, the walking trials) in blue.
+/// Long records are drawn as the largest value of each run of points (the
+/// title says so). No legend: on a log axis the limits crowd the top, and
+/// a legend box would hide either them or the quiet periods.
+pub fn recording_rms(
+    t_s: &[f64],
+    values: &[f64],
+    limits: &ComfortLimits,
+    shaded: &[(f64, f64)],
+    title: &str,
+) -> Result<String, ReportError> {
+    if t_s.len() != values.len() {
+        return Err(ReportError::BadInput(format!(
+            "{} times for {} values",
+            t_s.len(),
+            values.len()
+        )));
+    }
+    let raw: Vec<(f64, f64)> = t_s
+        .iter()
+        .zip(values)
+        .filter(|(t, v)| t.is_finite() && v.is_finite() && **v > 0.0)
+        .map(|(t, v)| (*t, *v))
+        .collect();
+    let t_end = raw
+        .iter()
+        .map(|p| p.0)
+        .chain(shaded.iter().map(|s| s.1))
+        .filter(|t| t.is_finite())
+        .fold(0.0f64, f64::max);
+    // Minutes once seconds stop being a readable unit.
+    let (scale, unit) = if t_end > 300.0 {
+        (1.0 / 60.0, "min")
+    } else {
+        (1.0, "s")
+    };
+    let pts: Vec<(f64, f64)> = envelope(&raw, 2000)
+        .into_iter()
+        .map(|(t, v)| (t * scale, v))
+        .collect();
+    let x_range = 0.0..(t_end * scale).max(1e-3);
+    let mut sorted: Vec<f64> = raw.iter().map(|p| p.1).collect();
+    sorted.sort_by(f64::total_cmp);
+    // The 1st percentile, not the minimum: the RMS window filling from zero
+    // at the start would otherwise stretch the axis over decades of nothing.
+    let floor = sorted.get(sorted.len() / 100).copied().unwrap_or(1e-3);
+    let top = sorted.last().copied().unwrap_or(1e-3);
+    let first_limit = limits
+        .class_limits
+        .first()
+        .copied()
+        .unwrap_or(limits.en1990_limit)
+        .max(limits.en1990_limit);
+    let mut y_hi = top.max(first_limit) * 1.3;
+    // A limit just under the top would have its label cut by the frame.
+    for l in limits.class_limits.iter().chain([&limits.en1990_limit]) {
+        if *l < y_hi && *l * 1.15 > y_hi {
+            y_hi = *l * 1.15;
+        }
+    }
+    let y_lo = 10f64.powf((floor / 2.0).clamp(1e-6, y_hi / 20.0).log10().floor());
+    // Labels at 1, 2 and 5 x 10^k (at 10^k alone over more than three
+    // decades), lines at every integer multiple: a decade-only log axis
+    // leaves the ambient level unreadable.
+    let labelled: &[i32] = if y_hi / y_lo > 1.5e3 {
+        &[1]
+    } else {
+        &[1, 2, 5]
+    };
+    let (mut bold, mut light) = (Vec::new(), Vec::new());
+    let mut decade = y_lo;
+    while decade < y_hi {
+        for m in 1..10 {
+            let v = decade * m as f64;
+            if v >= y_lo && v <= y_hi {
+                if labelled.contains(&m) {
+                    bold.push(v);
+                } else {
+                    light.push(v);
+                }
+            }
+        }
+        decade *= 10.0;
+    }
+    let lim = comfort_limits(limits, y_hi);
+    let mut notes = Vec::new();
+    if !shaded.is_empty() {
+        notes.push("blue: walker on the span");
+    }
+    if pts.len() < raw.len() {
+        notes.push("largest value per interval drawn");
+    }
+    let title = if notes.is_empty() {
+        title.to_string()
+    } else {
+        format!("{title} ({})", notes.join("; "))
+    };
+    svg(WIDTH, HEIGHT, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(&title, text_style(20))
+            .margin(12)
+            .x_label_area_size(48)
+            .y_label_area_size(72)
+            .build_cartesian_2d(
+                x_range.clone(),
+                (y_lo..y_hi)
+                    .log_scale()
+                    .with_key_points(bold.clone())
+                    .with_light_points(light.clone()),
+            )
+            .map_err(pe)?;
+        let xf = tick_fmt(&x_range);
         chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.9))
-            .border_style(BLACK)
-            .label_font(text_style(13))
+            .configure_mesh()
+            .x_desc(format!("time from the start of the recording ({unit})"))
+            .y_desc("1 s running RMS acceleration (m/s², log scale)")
+            .x_label_formatter(&xf)
+            .y_label_formatter(&log_tick)
+            .axis_desc_style(text_style(15))
+            .label_style(text_style(13))
+            .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(pe)?;
+        let right = x_range.end - 0.005 * (x_range.end - x_range.start);
+        // Zone colours only: the limit lines carry the class names.
+        for (lo, hi, col, _) in &lim.zones {
+            let lo = lo.max(y_lo);
+            if *hi <= lo {
+                continue;
+            }
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x_range.start, lo), (x_range.end, *hi)],
+                    col.mix(0.8).filled(),
+                )))
+                .map_err(pe)?;
+        }
+        chart
+            .draw_series(shaded.iter().map(|(a, b)| {
+                Rectangle::new(
+                    [(a * scale, y_lo), (b * scale, y_hi)],
+                    PALETTE[1].mix(0.15).filled(),
+                )
+            }))
+            .map_err(pe)?;
+        let left = x_range.start + 0.005 * (x_range.end - x_range.start);
+        for (y, label, col) in &lim.lines {
+            // EN 1990 on the left, the class limits on the right: on a log
+            // axis 0.5, 0.7 and 1 m/s² are about a label's height apart.
+            let (at, h) = if label.starts_with("EN 1990") {
+                (left, HPos::Left)
+            } else {
+                (right, HPos::Right)
+            };
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(x_range.start, *y), (x_range.end, *y)],
+                    8,
+                    5,
+                    col.stroke_width(2),
+                ))
+                .map_err(pe)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    label.clone(),
+                    (at, *y),
+                    text_style(12).color(col).pos(Pos::new(h, VPos::Bottom)),
+                )))
+                .map_err(pe)?;
+        }
+        chart
+            .draw_series(LineSeries::new(pts.iter().copied(), BLACK.stroke_width(1)))
+            .map_err(pe)?;
         Ok(())
+    })
+}
+
+/// A power spectral density on a logarithmic axis up to `f_max_hz` (all of
+/// it when `None`), with `marks` (frequency, label) as dashed vertical
+/// lines: the model's natural frequencies, say. One curve, so no legend:
+/// the title says what it is.
+pub fn spectrum(
+    p: &WelchPsd,
+    marks: &[(f64, String)],
+    f_max_hz: Option<f64>,
+    title: &str,
+) -> Result<String, ReportError> {
+    let f_top = p
+        .freqs
+        .iter()
+        .copied()
+        .filter(|f| f.is_finite())
+        .fold(0.0f64, f64::max);
+    let f_max = f_max_hz.unwrap_or(f_top).min(f_top.max(1e-3));
+    if !(f_max.is_finite() && f_max > 0.0) {
+        return Err(ReportError::BadInput(
+            "the spectrum has no positive frequency".into(),
+        ));
+    }
+    let pts: Vec<(f64, f64)> = p
+        .freqs
+        .iter()
+        .zip(&p.values)
+        .filter(|(f, v)| **f <= f_max && v.is_finite() && **v > 0.0)
+        .map(|(f, v)| (*f, *v))
+        .collect();
+    let (lo, hi) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), q| {
+        (a.min(q.1), b.max(q.1))
+    });
+    let (lo, hi) = if pts.is_empty() {
+        (1e-6, 1.0)
+    } else {
+        (lo, hi)
+    };
+    let y_range = (lo * 0.5)..(hi * 3.0).max(lo * 10.0);
+    let x_range = 0.0..f_max;
+    svg(WIDTH, HEIGHT, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, text_style(20))
+            .margin(12)
+            .x_label_area_size(48)
+            .y_label_area_size(84)
+            .build_cartesian_2d(x_range.clone(), y_range.clone().log_scale())
+            .map_err(pe)?;
+        let xf = tick_fmt(&x_range);
+        chart
+            .configure_mesh()
+            .x_desc("frequency (Hz)")
+            .y_desc("PSD ((m/s²)²/Hz, log scale)")
+            .x_label_formatter(&xf)
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .axis_desc_style(text_style(15))
+            .label_style(text_style(13))
+            .light_line_style(RGBColor(240, 240, 240))
+            .draw()
+            .map_err(pe)?;
+        for (f, text) in marks.iter().filter(|m| m.0 > 0.0 && m.0 <= f_max) {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(*f, y_range.start), (*f, y_range.end)],
+                    6,
+                    4,
+                    PALETTE[0].mix(0.7).stroke_width(1),
+                ))
+                .map_err(pe)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!(" {text}"),
+                    (*f, y_range.end),
+                    text_style(12)
+                        .color(&PALETTE[0])
+                        .pos(Pos::new(HPos::Left, VPos::Top)),
+                )))
+                .map_err(pe)?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                pts.iter().copied(),
+                PALETTE[1].stroke_width(2),
+            ))
+            .map_err(pe)?;
+        Ok(())
+    })
+}
+
+/// Everything a bar chart shows.
+struct BarChart<'a> {
+    title: &'a str,
+    x_label: &'a str,
+    y_label: &'a str,
+    categories: &'a [String],
+    /// (label, one value per category (NaN: no bar), colour)
+    series: Vec<(String, &'a [f64], RGBColor)>,
+    /// The series share one slot per category (each category has a value
+    /// in one of them) instead of standing side by side.
+    overlay: bool,
+    /// Horizontal reference lines (value, legend label, colour).
+    hlines: Vec<(f64, String, RGBColor)>,
+}
+
+fn bar_chart(c: &BarChart) -> Result<String, ReportError> {
+    let n = c.categories.len();
+    let x_range = -0.5..(n.max(1) as f64 - 0.5);
+    let y_top = c
+        .series
+        .iter()
+        .flat_map(|s| s.1.iter().copied())
+        .chain(c.hlines.iter().map(|h| h.0))
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let mut y_range = 0.0..if y_top > 0.0 { y_top * 1.08 } else { 1.0 };
+    // The legend (series and reference lines) sits top left, over the
+    // first categories: keep their bars under it.
+    let labels: Vec<&str> = c
+        .series
+        .iter()
+        .map(|s| s.0.as_str())
+        .chain(c.hlines.iter().map(|h| h.1.as_str()))
+        .collect();
+    let (box_w, box_h) = legend_size(&labels, 13);
+    let covered_x = x_range.start + (box_w + 20.0) / PLOT_W * (x_range.end - x_range.start);
+    let covered = c
+        .series
+        .iter()
+        .flat_map(|s| s.1.iter().enumerate())
+        .filter(|(i, v)| (*i as f64 - 0.4) <= covered_x && v.is_finite())
+        .fold(f64::NEG_INFINITY, |m, (_, v)| m.max(*v));
+    room_for_legend(&mut y_range, covered, box_h, PLOT_H);
+    let slots = if c.overlay { 1 } else { c.series.len().max(1) };
+    let width = 0.8 / slots as f64;
+    let cats = c.categories;
+    let xf = move |v: &f64| {
+        let k = v.round();
+        if (v - k).abs() < 1e-6 && k >= 0.0 && (k as usize) < cats.len() {
+            cats[k as usize].clone()
+        } else {
+            String::new()
+        }
+    };
+    svg(WIDTH, HEIGHT, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(c.title, text_style(20))
+            .margin(12)
+            .x_label_area_size(48)
+            .y_label_area_size(72)
+            .build_cartesian_2d(x_range.clone(), y_range.clone())
+            .map_err(pe)?;
+        let yf = tick_fmt(&y_range);
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n.clamp(1, 25))
+            .x_desc(c.x_label)
+            .y_desc(c.y_label)
+            .x_label_formatter(&xf)
+            .y_label_formatter(&yf)
+            .axis_desc_style(text_style(15))
+            .label_style(text_style(13))
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(pe)?;
+        for (j, (label, values, col)) in c.series.iter().enumerate() {
+            let slot = if c.overlay { 0 } else { j };
+            let col = *col;
+            chart
+                .draw_series(
+                    values
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, v)| v.is_finite())
+                        .map(|(i, v)| {
+                            let x0 = i as f64 - 0.4 + slot as f64 * width;
+                            Rectangle::new([(x0, 0.0), (x0 + width, *v)], col.filled())
+                        }),
+                )
+                .map_err(pe)?
+                .label(label.as_str())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], col.filled()));
+        }
+        for (y, label, col) in &c.hlines {
+            let style = col.stroke_width(2);
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(x_range.start, *y), (x_range.end, *y)],
+                    8,
+                    5,
+                    style,
+                ))
+                .map_err(pe)?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperLeft, 13)?;
+        Ok(())
+    })
+}
+
+/// J2 of every identification run (fig. 11): the runs within the validity
+/// limit (averaged into the result) in blue, the dropped ones grey, the
+/// limit and the J2 of the averaged parameters as dashed lines.
+pub fn run_j2(
+    run_j2_pct: &[f64],
+    valid_j2_pct: f64,
+    mean_params_j2_pct: f64,
+) -> Result<String, ReportError> {
+    let categories: Vec<String> = (1..=run_j2_pct.len()).map(|k| k.to_string()).collect();
+    let (valid, dropped): (Vec<f64>, Vec<f64>) = run_j2_pct
+        .iter()
+        .map(|&j| {
+            if j <= valid_j2_pct {
+                (j, f64::NAN)
+            } else {
+                (f64::NAN, j)
+            }
+        })
+        .unzip();
+    let n_valid = valid.iter().filter(|v| v.is_finite()).count();
+    let title = format!(
+        "J2 of every run: {n_valid} of {} within {valid_j2_pct} %",
+        run_j2_pct.len()
+    );
+    let mut hlines = vec![(
+        valid_j2_pct,
+        format!("validity limit {valid_j2_pct} %"),
+        RGBColor(200, 0, 0),
+    )];
+    if mean_params_j2_pct.is_finite() {
+        hlines.push((
+            mean_params_j2_pct,
+            format!("J2 of the averaged parameters {mean_params_j2_pct:.2} %"),
+            BLACK,
+        ));
+    }
+    bar_chart(&BarChart {
+        title: &title,
+        x_label: "run",
+        y_label: "J2 (% of the measured MTVV)",
+        categories: &categories,
+        series: vec![
+            (format!("valid run ({n_valid})"), &valid, PALETTE[1]),
+            (
+                format!("dropped run ({})", run_j2_pct.len() - n_valid),
+                &dropped,
+                BAND,
+            ),
+        ],
+        overlay: true,
+        hlines,
+    })
+}
+
+/// Side-by-side bars per category, one colour per curve (its values one
+/// per category), with an optional dashed reference line.
+pub fn grouped_bars(
+    categories: &[String],
+    series: &[Curve],
+    x_label: &str,
+    y_label: &str,
+    reference: Option<(f64, &str)>,
+    title: &str,
+) -> Result<String, ReportError> {
+    if let Some(s) = series.iter().find(|s| s.values.len() != categories.len()) {
+        return Err(ReportError::BadInput(format!(
+            "{}: {} values for {} categories",
+            s.label,
+            s.values.len(),
+            categories.len()
+        )));
+    }
+    bar_chart(&BarChart {
+        title,
+        x_label,
+        y_label,
+        categories,
+        series: series
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                (
+                    s.label.clone(),
+                    s.values.as_slice(),
+                    PALETTE[k % PALETTE.len()],
+                )
+            })
+            .collect(),
+        overlay: false,
+        hlines: reference
+            .map(|(v, l)| vec![(v, l.to_string(), RGBColor(90, 90, 90))])
+            .unwrap_or_default(),
     })
 }
 
@@ -1040,8 +1700,16 @@ pub(crate) mod tests {
         let doc = roxmltree::Document::parse(svg).unwrap();
         doc.descendants()
             .filter(|n| n.tag_name().name() == "text")
-            .map(|n| n.text().unwrap_or("").to_string())
+            .map(|n| n.text().unwrap_or("").trim().to_string())
             .collect()
+    }
+
+    /// Filled rectangles of one colour (`#RRGGBB`, as plotters writes it).
+    pub(crate) fn filled_rects(svg: &str, fill: &str) -> usize {
+        let doc = roxmltree::Document::parse(svg).unwrap();
+        doc.descendants()
+            .filter(|n| n.tag_name().name() == "rect" && n.attribute("fill") == Some(fill))
+            .count()
     }
 
     fn has_text(svg: &str, s: &str) -> bool {
@@ -1288,9 +1956,9 @@ pub(crate) mod tests {
         // Per panel and track: 5 markers.
         assert_eq!(count(&s, "circle"), 2 * 2 * 5);
         assert_eq!(data_lines(&s), 2 * 2);
-        assert!(has_text(&s, "frequency (Hz)"));
+        assert!(has_text(&s, "frequency change (%)"));
         assert!(has_text(&s, "damping ratio (%)"));
-        assert!(has_text(&s, "mode 2 (now 15.04 Hz)"));
+        assert!(has_text(&s, "mode 2: 15.00 Hz at first, now 15.040 Hz"));
         assert!(has_text(&s, "time since the first analysis (h)"));
         assert!(tracks(&[]).is_ok());
     }
@@ -1332,6 +2000,125 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn recording_rms_is_logarithmic_with_limits_and_trials() {
+        let t: Vec<f64> = (0..6000).map(|k| k as f64 * 0.1).collect();
+        // Ambient 0.005 m/s² with one crossing reaching 0.8.
+        let v: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                if (100.0..110.0).contains(&t) {
+                    0.8
+                } else {
+                    0.005
+                }
+            })
+            .collect();
+        let s = recording_rms(&t, &v, &ComfortLimits::default(), &[(100.0, 110.0)], "R").unwrap();
+        assert_eq!(data_lines(&s), 1);
+        // 600 s: minutes; 6000 points: drawn as at most ~2000.
+        assert!(has_text(&s, "time from the start of the recording (min)"));
+        assert!(has_text(
+            &s,
+            "R (blue: walker on the span; largest value per interval drawn)"
+        ));
+        assert!(has_text(&s, "CL1/CL2 0.5 m/s²"));
+        assert!(has_text(&s, "EN 1990 0.7 m/s²"));
+        assert!(has_text(&s, "CL2/CL3 1 m/s²"), "{:?}", texts(&s));
+        // Decades on the axis: 0.01 and 0.1 are both labelled.
+        assert!(
+            has_text(&s, "0.01") && has_text(&s, "0.1"),
+            "{:?}",
+            texts(&s)
+        );
+        let doc = roxmltree::Document::parse(&s).unwrap();
+        let line = doc
+            .descendants()
+            .find(|n| {
+                n.tag_name().name() == "polyline"
+                    && n.attribute("points")
+                        .unwrap_or("")
+                        .split_whitespace()
+                        .count()
+                        > 2
+            })
+            .unwrap();
+        let n = line.attribute("points").unwrap().split_whitespace().count();
+        assert!((1000..=2100).contains(&n), "{n} points");
+        // The crossing's peak survives the thinning.
+        let e = envelope(
+            &t.iter().copied().zip(v.iter().copied()).collect::<Vec<_>>(),
+            50,
+        );
+        assert!(e.len() <= 50);
+        assert!(e.iter().any(|p| p.1 == 0.8));
+        assert!(matches!(
+            recording_rms(&t, &v[1..], &ComfortLimits::default(), &[], "R"),
+            Err(ReportError::BadInput(_))
+        ));
+        // Nothing positive: still a figure.
+        assert!(recording_rms(&[0.0], &[0.0], &ComfortLimits::default(), &[], "R").is_ok());
+    }
+
+    #[test]
+    fn log_ticks_show_the_value() {
+        assert_eq!(log_tick(&0.001), "0.001");
+        assert_eq!(log_tick(&0.05), "0.05");
+        assert_eq!(log_tick(&0.3), "0.3");
+        assert_eq!(log_tick(&2.0), "2");
+        assert_eq!(log_tick(&0.0), "");
+    }
+
+    #[test]
+    fn spectrum_has_the_psd_and_the_marks() {
+        let marks = vec![
+            (7.66, "mode 1 7.66 Hz".to_string()),
+            (30.0, "beyond".to_string()),
+        ];
+        let s = spectrum(&psd(), &marks, Some(15.0), "mean PSD").unwrap();
+        assert_eq!(data_lines(&s), 1);
+        assert!(has_text(&s, "mode 1 7.66 Hz"));
+        assert!(!has_text(&s, "beyond"), "outside the axis");
+        assert!(has_text(&s, "PSD ((m/s²)²/Hz, log scale)"));
+        assert!(has_text(&s, "mean PSD"));
+        let empty = WelchPsd {
+            freqs: vec![],
+            values: vec![],
+            n_segments: 0,
+        };
+        assert!(spectrum(&empty, &[], None, "").is_err());
+    }
+
+    #[test]
+    fn bars_have_one_rectangle_per_value() {
+        let runs = [3.0, 4.5, 12.0, 2.0, f64::NAN];
+        let s = run_j2(&runs, 5.0, 3.4).unwrap();
+        // Valid runs blue, dropped grey, each with its legend sample; the
+        // NaN run has no bar.
+        assert_eq!(filled_rects(&s, "#1F77B4"), 3 + 1);
+        assert_eq!(filled_rects(&s, "#969696"), 2);
+        assert!(has_text(&s, "J2 of every run: 3 of 5 within 5 %"));
+        assert!(has_text(&s, "validity limit 5 %"));
+        assert!(has_text(&s, "J2 of the averaged parameters 3.40 %"));
+        let cats: Vec<String> = ["T1", "T2"].iter().map(|s| s.to_string()).collect();
+        let g = grouped_bars(
+            &cats,
+            &[
+                Curve::new("before", vec![60.0, 70.0]),
+                Curve::new("after", vec![3.0, 4.0]),
+            ],
+            "crossing",
+            "J2 (%)",
+            Some((5.0, "fits below 5 %")),
+            "G",
+        )
+        .unwrap();
+        assert_eq!(filled_rects(&g, "#D62728"), 2 + 1);
+        assert_eq!(filled_rects(&g, "#1F77B4"), 2 + 1);
+        assert!(has_text(&g, "T1") && has_text(&g, "T2") && has_text(&g, "fits below 5 %"));
+        assert!(grouped_bars(&cats, &[Curve::new("x", vec![1.0])], "", "", None, "").is_err());
+    }
+
+    #[test]
     #[ignore = "writes SVGs to /tmp/spanwatch-plots for looking at"]
     fn write_pictures() {
         let dir = std::path::Path::new("/tmp/spanwatch-plots");
@@ -1357,6 +2144,78 @@ pub(crate) mod tests {
         w(
             "cmp.svg",
             curves_comparison(&cs, 0.1, "RMS (m/s²)", None, "before/after").unwrap(),
+        );
+        // Tracks over a day: a slow drift of mode 1, a steady mode 3.
+        let mk = |id: u64, f: f64, drift: f64| Track {
+            id,
+            shape: Shape::default(),
+            history: (0..24)
+                .map(|k| TrackPoint {
+                    time_ns: k * 3_600_000_000_000,
+                    frequency_hz: f + drift * (k as f64 / 4.0).sin(),
+                    damping_ratio: 0.014 + 0.001 * (k as f64 / 3.0).cos(),
+                    frequency_std_hz: 0.01,
+                    damping_std: 0.001,
+                    mac_to_previous: None,
+                })
+                .collect(),
+        };
+        w(
+            "tracks.svg",
+            tracks(&[mk(1, 7.66, 0.05), mk(3, 15.01, 0.02)]).unwrap(),
+        );
+        w(
+            "history.svg",
+            time_history(
+                &(0..1000)
+                    .map(|k| (k as f64 * 0.3).sin() * curve(1000, 1.2)[k])
+                    .collect::<Vec<_>>(),
+                100.0,
+                Some((0.0, 7.5)),
+                "vertical acceleration (m/s²)",
+                "Simulated acceleration",
+            )
+            .unwrap(),
+        );
+        w(
+            "bars.svg",
+            run_j2(
+                &(0..100)
+                    .map(|k| {
+                        2.0 + (k as f64 * 0.37).sin().abs() * if k % 4 == 0 { 12.0 } else { 3.0 }
+                    })
+                    .collect::<Vec<_>>(),
+                5.0,
+                3.4,
+            )
+            .unwrap(),
+        );
+        let t: Vec<f64> = (0..6000).map(|k| k as f64 * 0.1).collect();
+        let v: Vec<f64> = t
+            .iter()
+            .map(|&t| {
+                0.004
+                    + if (100.0..110.0).contains(&t) {
+                        0.8
+                    } else {
+                        0.0
+                    }
+            })
+            .collect();
+        w(
+            "recording.svg",
+            recording_rms(
+                &t,
+                &v,
+                &ComfortLimits::default(),
+                &[(100.0, 110.0)],
+                "Recording",
+            )
+            .unwrap(),
+        );
+        w(
+            "psd.svg",
+            spectrum(&psd(), &[(7.66, "mode 1 7.66 Hz".into())], None, "Spectrum").unwrap(),
         );
     }
 }
