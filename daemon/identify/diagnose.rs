@@ -472,6 +472,37 @@ pub struct DiagnoseReport {
     pub misfit_after_held_out: Misfit,
     pub trials: Vec<TrialMisfit>,
     pub config: DiagnoseConfig,
+    /// The curves behind the misfits, for the report's figures; not in the
+    /// JSON (they are the measurement and two simulations again).
+    #[serde(skip)]
+    pub curves: DiagnoseCurves,
+}
+
+/// Comfort-channel 1 s running RMS curves of every trial, sampled every
+/// `step_s` from the walker's entry through the free decay (exit +
+/// [`DiagnoseConfig::decay_window_s`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DiagnoseCurves {
+    pub step_s: f64,
+    pub trials: Vec<TrialCurves>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrialCurves {
+    pub trial: String,
+    pub subject: String,
+    pub step_hz: f64,
+    /// Walker on the span (s after entry).
+    pub exit_s: f64,
+    /// Points of the J2 window (entry to exit + 1 s); J2 and the MTVV are
+    /// taken over these.
+    pub n_j2: usize,
+    pub measured: Vec<f64>,
+    /// The embedded model.
+    pub before: Vec<f64>,
+    /// The extended model fitted without this trial's subject (the
+    /// embedded model again when nothing was adopted).
+    pub after_held_out: Vec<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1632,6 +1663,25 @@ pub fn diagnose(
         misfit_after_held_out: after,
         trials,
         config: cfg.clone(),
+        curves: DiagnoseCurves {
+            step_s: e.window.step_s,
+            trials: (0..n)
+                .map(|i| {
+                    let t = &input.trials[i].trial;
+                    let p = &e.preps[i];
+                    TrialCurves {
+                        trial: t.trial.clone(),
+                        subject: t.subject.clone(),
+                        step_hz: t.step_hz,
+                        exit_s: p.exit_s,
+                        n_j2: p.n_std,
+                        measured: p.curve.clone(),
+                        before: base_preds[i].curve.clone(),
+                        after_held_out: final_preds[i].curve.clone(),
+                    }
+                })
+                .collect(),
+        },
     })
 }
 
