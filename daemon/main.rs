@@ -147,6 +147,9 @@ enum Command {
         config: PathBuf,
         #[arg(long)]
         json: bool,
+        /// Write an HTML report to DIR/index.html.
+        #[arg(long)]
+        report: Option<PathBuf>,
     },
 }
 
@@ -248,7 +251,8 @@ fn main() -> ExitCode {
             model,
             config,
             json,
-        } => cli::diagnose(&file, &config, model, json),
+            report,
+        } => cli::diagnose(&file, &config, model, json, report.as_deref()),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

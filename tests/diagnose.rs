@@ -8,11 +8,14 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use spanwatch::block::AccelBlock;
 use spanwatch::campaign::Trial;
+use spanwatch::cli::diagnose::DiagnoseOutput;
+use spanwatch::cli::predict::ModelKind;
 use spanwatch::config::Config;
 use spanwatch::dsp::Decimator;
 use spanwatch::identify::diagnose::{
-    diagnose, DiagnoseConfig, DiagnoseInput, DiagnoseReport, ModelSpec, WalkerSpec,
+    diagnose, DiagnoseConfig, DiagnoseInput, DiagnoseReport, ModelSpec, TrialCurves, WalkerSpec,
 };
+use spanwatch::identify::{j2_pct, mean_curve};
 use spanwatch::pipeline::{Event, Pipeline, PipelineOptions};
 use spanwatch::synth::{self, ModeChange, ModeSet, Scenario, SensorGain, Sink, SynthError};
 use std::collections::BTreeMap;
@@ -185,6 +188,94 @@ fn paper_case_small_mf_model_names_hsi() {
         "{:?}",
         r.misfit_after_held_out
     );
+    check_report_page(r);
+}
+
+/// J2 (%) of the mean `pick` curve against the mean measured one, each
+/// trial over its J2 window: the report's misfit, from its curves.
+fn j2_of_curves(r: &DiagnoseReport, pick: fn(&TrialCurves) -> &Vec<f64>) -> f64 {
+    let m: Vec<&[f64]> = r
+        .curves
+        .trials
+        .iter()
+        .map(|t| &t.measured[..t.n_j2])
+        .collect();
+    let p: Vec<&[f64]> = r.curves.trials.iter().map(|t| &pick(t)[..t.n_j2]).collect();
+    j2_pct(&mean_curve(&p), &mean_curve(&m)).unwrap()
+}
+
+/// The diagnosis carries the curves its misfits were computed from, and
+/// its HTML page is written, self-contained, with a before-and-after
+/// figure that parses and holds both series.
+fn check_report_page(r: DiagnoseReport) {
+    assert_eq!(r.curves.trials.len(), r.n_trials);
+    for t in &r.curves.trials {
+        assert!(t.n_j2 <= t.measured.len());
+        assert_eq!(t.before.len(), t.measured.len());
+        assert_eq!(t.after_held_out.len(), t.measured.len());
+    }
+    let jb = j2_of_curves(&r, |t| &t.before);
+    let ja = j2_of_curves(&r, |t| &t.after_held_out);
+    assert!((jb - r.misfit_before.rmse_pct).abs() < 1e-9, "{jb}");
+    assert!((ja - r.misfit_after_held_out.rmse_pct).abs() < 1e-9, "{ja}");
+
+    let cfg = config();
+    let out = DiagnoseOutput {
+        file: "small campaign".into(),
+        model: ModelKind::Mf,
+        skipped: vec![],
+        report: r,
+    };
+    let dir = std::env::temp_dir().join(format!("spanwatch-diagnose-{}", std::process::id()));
+    let html = spanwatch::report::diagnose_page(&out, &cfg).unwrap();
+    let path = spanwatch::report::write_report(&dir, &html).unwrap();
+    let page = std::fs::read_to_string(&path).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(page.starts_with("<!DOCTYPE html>") && page.trim_end().ends_with("</html>"));
+    for fetch in ["http://", "https://", "<script", "<link", "<img", "url("] {
+        assert!(
+            !page.contains(fetch),
+            "{fetch}: the page must need nothing else"
+        );
+    }
+    let svgs: Vec<&str> = page
+        .match_indices("<svg")
+        .map(|(k, _)| &page[k..k + page[k..].find("</svg>").unwrap() + 6])
+        .collect();
+    assert!(!svgs.is_empty());
+    let before = format!(
+        "before: embedded ISO 10137 moving-force model, J2 {:.1} %",
+        jb
+    );
+    let after = format!("after: extended model (hsi), held out, J2 {ja:.1} %");
+    let doc = roxmltree::Document::parse(svgs[0]).unwrap();
+    let texts: Vec<&str> = doc
+        .descendants()
+        .filter(|n| n.tag_name().name() == "text")
+        .filter_map(|n| n.text().map(str::trim))
+        .collect();
+    assert!(
+        texts.contains(&before.as_str()),
+        "{before} not in {texts:?}"
+    );
+    assert!(texts.contains(&after.as_str()), "{after} not in {texts:?}");
+    // Data lines (more than two points): the measured mean, before, after.
+    let lines = doc
+        .descendants()
+        .filter(|n| n.tag_name().name() == "polyline")
+        .filter(|n| {
+            n.attribute("points")
+                .unwrap_or("")
+                .split_whitespace()
+                .count()
+                > 2
+        })
+        .count();
+    assert_eq!(lines, 3);
+    // Every other figure parses too.
+    for s in &svgs[1..] {
+        roxmltree::Document::parse(s).unwrap();
+    }
 }
 
 #[test]

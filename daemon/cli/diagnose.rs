@@ -97,8 +97,22 @@ pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput
     })
 }
 
-pub fn diagnose(file: &Path, config: &Path, kind: ModelKind, json: bool) -> Result<(), CliError> {
+/// `diagnose`, and with `report = Some(dir)` also the HTML page in `dir/index.html`.
+pub fn diagnose(
+    file: &Path,
+    config: &Path,
+    kind: ModelKind,
+    json: bool,
+    report: Option<&Path>,
+) -> Result<(), CliError> {
     let out = run(file, config, kind)?;
+    if let Some(dir) = report {
+        let cfg = Config::load(config)?;
+        let err = |e: String| CliError::Other(format!("report {}: {e}", dir.display()));
+        let html = crate::report::diagnose_page(&out, &cfg).map_err(|e| err(e.to_string()))?;
+        let path = crate::report::write_report(dir, &html).map_err(|e| err(e.to_string()))?;
+        eprintln!("report: {}", path.display());
+    }
     if json {
         let s = serde_json::to_string_pretty(&out).map_err(|e| CliError::Other(e.to_string()))?;
         println!("{s}");

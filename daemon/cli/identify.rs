@@ -168,17 +168,76 @@ fn write_page(
     Ok(())
 }
 
-/// Measured and predicted running-RMS curves of the identified walker, for
-/// the report (figs. 9 and 12).
+/// The ISO 10137 moving force's running-RMS curve of each trial (fig. 9),
+/// simulated as identification simulates the walker (same rate, substeps
+/// and window).
+fn moving_force_curves(
+    trials: &[MeasuredTrial],
+    model: &crate::model::ModalModel,
+    window: &crate::identify::CurveWindow,
+    substeps: u32,
+) -> Result<Vec<Vec<f64>>, CliError> {
+    use crate::model::{Direction, Path as Walk, Prediction, SimConfig, Simulator, StepFrequency};
+    let err = |e: String| CliError::Other(format!("moving-force prediction: {e}"));
+    let mut sim = Simulator::new();
+    let mut out = Prediction::default();
+    let mut curves = Vec::with_capacity(trials.len());
+    for t in trials {
+        let tr = &t.trial;
+        let walker = crate::identify::diagnose::WalkerSpec::IsoMovingForce { glf_scale: 1.0 }
+            .walker(tr)
+            .map_err(|e| err(e.to_string()))?;
+        let n = window.n_points(t.duration_s());
+        let t_end = (n - 1) as f64 * window.step_s;
+        let sc = SimConfig {
+            output_rate_hz: t.sample_rate_hz,
+            substeps,
+            samples_per_step: 1,
+            tail_s: (t_end - model.span_m / tr.speed_mps).max(0.0) + 2.0 / t.sample_rate_hz,
+        };
+        sim.run(
+            model,
+            &walker,
+            &StepFrequency::Constant { hz: tr.step_hz },
+            &Walk::Crossing {
+                speed_mps: tr.speed_mps,
+                lane_y_m: tr.lane_y_m,
+                direction: if tr.forward() {
+                    Direction::Forward
+                } else {
+                    Direction::Backward
+                },
+            },
+            &[t.sensor],
+            &sc,
+            &mut out,
+        )
+        .map_err(|e| err(e.to_string()))?;
+        let mut proc = crate::identify::CurveProcessor::new(t.sample_rate_hz)
+            .map_err(|e| err(e.to_string()))?;
+        let mut c = Vec::new();
+        proc.curve_into(&out.accel[0], 0.0, window.step_s, n, &mut c, &tr.trial)
+            .map_err(|e| err(e.to_string()))?;
+        curves.push(c);
+    }
+    Ok(curves)
+}
+
+/// Measured running-RMS curves and the mean predictions of the ISO moving
+/// force and the identified walker, J2 of each in its label, for the
+/// report (figs. 9 and 12).
 fn identify_curves(
     trials: &[MeasuredTrial],
     cfg: &Config,
     report: &IdentifyReport,
 ) -> Result<crate::report::pages::IdentifyCurves, CliError> {
+    use crate::identify::{j2_pct, mean_curve};
+    use crate::report::plot::{mean_of, trim_to_majority, Curve};
     let icfg = IdentifyConfig::default();
+    let model = cfg.prediction_model();
     let mut ev = crate::identify::msda::TrialEvaluator::new(
         trials,
-        &cfg.prediction_model(),
+        &model,
         crate::identify::Objective::PerTrial,
         &icfg.window,
         icfg.substeps,
@@ -187,17 +246,30 @@ fn identify_curves(
     let measured: Vec<Vec<f64>> = (0..trials.len())
         .filter_map(|i| ev.measured(i).map(|m| m.to_vec()))
         .collect();
-    let predicted = ev
+    let msda = ev
         .predicted_curves(&report.params.to_vec())
         .map_err(|e| CliError::Other(e.to_string()))?;
-    let mean = crate::report::plot::mean_of(&crate::report::plot::trim_to_majority(&predicted));
+    let mf = moving_force_curves(trials, &model, &icfg.window, icfg.substeps)?;
+    // J2 as identification defines it: the mean predicted curve against
+    // the mean measured one, each trial over its own window.
+    fn slices(v: &[Vec<f64>]) -> Vec<&[f64]> {
+        v.iter().map(|c| c.as_slice()).collect()
+    }
+    let measured_mean = mean_curve(&slices(&measured));
+    let j2 = |p: &[Vec<f64>]| j2_pct(&mean_curve(&slices(p)), &measured_mean).unwrap_or(f64::NAN);
     Ok(crate::report::pages::IdentifyCurves {
         dt_s: icfg.window.step_s,
+        predicted: vec![
+            Curve::new(
+                format!("ISO 10137 moving force, J2 {:.1} %", j2(&mf)),
+                mean_of(&trim_to_majority(&mf)),
+            ),
+            Curve::new(
+                format!("identified MSDA walker, J2 {:.1} %", j2(&msda)),
+                mean_of(&trim_to_majority(&msda)),
+            ),
+        ],
         measured,
-        predicted: vec![crate::report::plot::Curve::new(
-            "identified MSDA walker (mean of trials)",
-            mean,
-        )],
     })
 }
 
@@ -329,7 +401,8 @@ pub fn parametric_cmd(
 ) -> Result<(), CliError> {
     let r = run_parametric(config, samples, seed)?;
     if let Some(dir) = report_dir {
-        write_page(dir, crate::report::pages::parametric_page(&r))?;
+        let cfg = Config::load(config)?;
+        write_page(dir, crate::report::pages::parametric_page(&r, &cfg))?;
     }
     if json {
         println!(

@@ -4,6 +4,7 @@
 use super::CliError;
 use crate::campaign::CampaignInfo;
 use crate::config::Config;
+use crate::dsp::{WelchConfig, WelchPsd};
 use crate::pipeline::faults::Fault;
 use crate::pipeline::{ChannelStats, CrossingResult, Event, Pipeline, PipelineOptions};
 use crate::record::reader::{Item, Reader};
@@ -26,6 +27,82 @@ pub struct ReplayReport {
     pub damage: Option<DamageRow>,
     #[serde(skip)]
     pub crossings: Vec<CrossingResult>,
+    /// First sample of the recording (ns), the origin of every time above.
+    #[serde(skip)]
+    pub start_ns: Option<u64>,
+    /// For the HTML report only: the comfort channel's running RMS over the
+    /// whole recording, (s from `start_ns`, m/s^2).
+    #[serde(skip)]
+    pub comfort_rms: Vec<(f64, f64)>,
+    /// For the HTML report only: PSD of the decimated signals, averaged over
+    /// the channels.
+    #[serde(skip)]
+    pub psd: Option<WelchPsd>,
+}
+
+/// Welch PSD averaged over channels, fed block by block: each channel's
+/// samples since the last gap are cut into Hann segments with 50 % overlap
+/// as they arrive, so memory stays one segment per channel however long
+/// the recording (the same estimate as `dsp::welch` on each gap-free run).
+struct StreamingPsd {
+    welch: crate::dsp::Welch,
+    segment: usize,
+    buffers: Vec<Vec<f64>>,
+    sum: Vec<f64>,
+    freqs: Vec<f64>,
+    count: usize,
+}
+
+impl StreamingPsd {
+    fn new(segment: usize, sample_rate_hz: f64) -> Option<StreamingPsd> {
+        let welch = crate::dsp::Welch::new(&WelchConfig::new(segment), sample_rate_hz).ok()?;
+        Some(StreamingPsd {
+            welch,
+            segment,
+            buffers: Vec::new(),
+            sum: Vec::new(),
+            freqs: Vec::new(),
+            count: 0,
+        })
+    }
+
+    /// Interleaved rows of `n` channels; `fresh` = not contiguous with the
+    /// previous rows.
+    fn push(&mut self, rows: &[f64], n: usize, fresh: bool) {
+        if n == 0 {
+            return;
+        }
+        if fresh || self.buffers.len() != n {
+            self.buffers = vec![Vec::with_capacity(self.segment); n];
+        }
+        for row in rows.chunks_exact(n) {
+            for (b, &x) in self.buffers.iter_mut().zip(row) {
+                b.push(x);
+                if b.len() == self.segment {
+                    if let Ok(p) = self.welch.psd(b) {
+                        if self.sum.is_empty() {
+                            self.sum = vec![0.0; p.values.len()];
+                            self.freqs = p.freqs;
+                        }
+                        self.sum
+                            .iter_mut()
+                            .zip(&p.values)
+                            .for_each(|(a, v)| *a += v);
+                        self.count += 1;
+                    }
+                    b.drain(..self.segment / 2);
+                }
+            }
+        }
+    }
+
+    fn finish(self) -> Option<WelchPsd> {
+        (self.count > 0).then(|| WelchPsd {
+            values: self.sum.iter().map(|v| v / self.count as f64).collect(),
+            freqs: self.freqs,
+            n_segments: self.count,
+        })
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -108,6 +185,9 @@ pub fn process_recording_with(
         faults: Vec::new(),
         damage: None,
         crossings: Vec::new(),
+        start_ns: None,
+        comfort_rms: Vec::new(),
+        psd: None,
     };
     let mut pipeline = Pipeline::new(cfg, opts);
     let mut events = Vec::new();
@@ -161,6 +241,7 @@ pub fn process_recording_with(
     if let Some(bar) = bar {
         bar.finish_and_clear();
     }
+    report.start_ns = first_ns;
     report.duration_s = first_ns.map_or(0.0, |f| (last_end_ns.saturating_sub(f)) as f64 * 1e-9);
     report.faults.sort_by(|a, b| {
         a.t_s
@@ -237,9 +318,50 @@ pub fn replay_with_report(
     let progress = !quiet && std::io::stderr().is_terminal();
     let opts = PipelineOptions {
         capture_trials: false,
+        // The report's spectrum needs the decimated signals.
+        emit_decimated: report_dir.is_some(),
         ..PipelineOptions::default()
     };
-    let report = process_recording(&file, &cfg, opts, progress)?;
+    let mut rms: Vec<(u64, f64)> = Vec::new();
+    let mut psd: Option<StreamingPsd> = None;
+    let mut comfort_col: Option<usize> = None;
+    let comfort_id = cfg.sensors.comfort_channel.clone();
+    let mut tap = |e: &Event| match e {
+        Event::Decimated {
+            sample_rate_hz,
+            channels,
+            rows,
+            fresh,
+            ..
+        } => {
+            comfort_col = channels.iter().position(|c| *c == comfort_id);
+            // 1024 samples: 12.8 s at the default 80 Hz, 0.08 Hz bins.
+            if psd.is_none() {
+                psd = StreamingPsd::new(1024, *sample_rate_hz);
+            }
+            if let Some(p) = psd.as_mut() {
+                p.push(rows, channels.len(), *fresh);
+            }
+        }
+        Event::Rms { t_ns, rms: values } => {
+            if let Some(v) = comfort_col.and_then(|c| values.get(c)) {
+                rms.push((*t_ns, *v));
+            }
+        }
+        _ => {}
+    };
+    let mut report = if report_dir.is_some() {
+        process_recording_with(&file, &cfg, opts, progress, &mut tap)?
+    } else {
+        process_recording(&file, &cfg, opts, progress)?
+    };
+    if let Some(t0) = report.start_ns {
+        report.comfort_rms = rms
+            .iter()
+            .map(|(t, v)| ((*t as f64 - t0 as f64) * 1e-9, *v))
+            .collect();
+    }
+    report.psd = psd.and_then(StreamingPsd::finish);
     if json {
         println!(
             "{}",
@@ -374,4 +496,48 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn streaming_psd_is_welch_of_each_gap_free_run_averaged_over_channels() {
+        let fs = 80.0;
+        let sig = |f: f64, a: f64, n: usize| -> Vec<f64> {
+            (0..n)
+                .map(|k| a * (2.0 * std::f64::consts::PI * f * k as f64 / fs).sin())
+                .collect()
+        };
+        // Two channels, 3000 contiguous samples fed in uneven blocks.
+        let (x, y) = (sig(7.6, 1.0, 3000), sig(3.8, 0.5, 3000));
+        let rows: Vec<f64> = x.iter().zip(&y).flat_map(|(a, b)| [*a, *b]).collect();
+        let mut s = StreamingPsd::new(256, fs).unwrap();
+        let mut k = 0;
+        for (i, len) in [37usize, 500, 1, 1200, 262].iter().cycle().enumerate() {
+            if k >= 3000 {
+                break;
+            }
+            let end = (k + len).min(3000);
+            s.push(&rows[2 * k..2 * end], 2, i == 0);
+            k = end;
+        }
+        let got = s.finish().unwrap();
+        let cfg = WelchConfig::new(256);
+        let (px, py) = (
+            crate::dsp::welch(&x, fs, &cfg).unwrap(),
+            crate::dsp::welch(&y, fs, &cfg).unwrap(),
+        );
+        assert_eq!(got.n_segments, px.n_segments + py.n_segments);
+        for i in 0..got.values.len() {
+            let want = 0.5 * (px.values[i] + py.values[i]);
+            assert!((got.values[i] - want).abs() <= 1e-12 * want.abs().max(1e-9));
+        }
+        // A gap restarts the segments: nothing spans it.
+        let mut g = StreamingPsd::new(256, fs).unwrap();
+        g.push(&x[..200], 1, true);
+        g.push(&x[200..400], 1, true);
+        assert!(g.finish().is_none(), "no 256 contiguous samples");
+    }
 }

@@ -13,8 +13,8 @@ pub mod plot;
 
 pub use html::{Page, Table};
 pub use pages::{
-    comparison_page, identify_page, oma_page, parametric_page, predict_page, replay_page,
-    ComparisonPage, IdentifyCurves,
+    comparison_page, diagnose_page, identify_page, oma_page, parametric_page, predict_page,
+    replay_page, ComparisonPage, IdentifyCurves,
 };
 pub use plot::Curve;
 

@@ -6,12 +6,14 @@ use super::html::{Page, Table};
 use super::plot::{self, Curve};
 use super::ReportError;
 use crate::campaign::Sensor;
-use crate::cli::predict::PredictReport;
+use crate::cli::diagnose::DiagnoseOutput;
+use crate::cli::predict::{ModelKind, PredictReport};
 use crate::cli::replay::ReplayReport;
 use crate::comfort::ComfortLimits;
 use crate::config::Config;
 use crate::dsp::WelchPsd;
-use crate::identify::{IdentifyReport, ParametricReport};
+use crate::identify::diagnose::{CandidateResult, TrialCurves, WalkerSpec};
+use crate::identify::{j2_pct, mean_curve, IdentifyReport, ParametricReport};
 use crate::oma::{OmaResult, Track};
 
 fn f(v: f64, d: usize) -> String {
@@ -160,6 +162,84 @@ pub fn replay_page(r: &ReplayReport, cfg: &Config) -> Result<String, ReportError
             "Peak is the largest band-passed acceleration during the crossing; MTVV (maximum transient vibration value) is the largest 1 s running RMS, the figure the comfort class is taken from.",
         );
         p.table(t);
+    }
+
+    if !r.comfort_rms.is_empty() || r.psd.is_some() {
+        p.heading("Over the whole recording");
+    }
+    if !r.comfort_rms.is_empty() {
+        let (t, v): (Vec<f64>, Vec<f64>) = r.comfort_rms.iter().copied().unzip();
+        let start = r.start_ns.unwrap_or(0);
+        let rel = |ns: u64| (ns as f64 - start as f64) * 1e-9;
+        let shaded: Vec<(f64, f64)> = r
+            .crossings
+            .iter()
+            .map(|c| (rel(c.figures.trial.enter_ns), rel(c.figures.trial.exit_ns)))
+            .collect();
+        let peak = v.iter().copied().fold(0.0f64, f64::max);
+        p.paragraph(format!(
+            "The {} s running RMS of the comfort channel {} from the first sample to the last, on a logarithmic \
+             scale so that quiet periods and crossings can both be read{}. The dashed lines are the comfort class \
+             limits and the EN 1990 limit. The largest value is {:.3} m/s² ({}).",
+            cfg.processing.rms_window_s,
+            cfg.sensors.comfort_channel,
+            if shaded.is_empty() {
+                ""
+            } else {
+                "; the time a walker is on the span is shaded blue"
+            },
+            peak,
+            limits.classify(peak)
+        ));
+        p.figure(
+            plot::recording_rms(
+                &t,
+                &v,
+                &limits,
+                &shaded,
+                &format!(
+                    "Running RMS at {} over the recording",
+                    cfg.sensors.comfort_channel
+                ),
+            )?,
+            "Running RMS of the comfort channel against the comfort classes and the EN 1990 limit.",
+        );
+    }
+    if let Some(psd) = &r.psd {
+        p.paragraph(format!(
+            "Power spectral density of the decimated accelerations, averaged over every channel \
+             (Welch, {} Hann segments of {:.1} s over all channels, 50 % overlap, {:.3} Hz resolution), up to the {} Hz the \
+             modal analysis looks at. Peaks are the bridge's vibration modes (and, while someone walks, the \
+             harmonics of the step frequency); the dashed lines are the natural frequencies in the configuration.",
+            psd.n_segments,
+            1.0 / psd.df().max(f64::MIN_POSITIVE),
+            psd.df(),
+            cfg.oma.ssi.freq_max_hz
+        ));
+        let marks: Vec<(f64, String)> = cfg
+            .bridge
+            .modes
+            .iter()
+            .enumerate()
+            .map(|(k, m)| {
+                (
+                    m.frequency_hz,
+                    format!("mode {} {:.2} Hz", k + 1, m.frequency_hz),
+                )
+            })
+            .collect();
+        p.figure(
+            plot::spectrum(
+                psd,
+                &marks,
+                Some(cfg.oma.ssi.freq_max_hz),
+                &format!(
+                    "Spectrum of the recording: mean PSD of {} channels",
+                    r.channels.len()
+                ),
+            )?,
+            "Mean power spectral density with the configured natural frequencies.",
+        );
     }
 
     p.heading("Channels");
@@ -361,7 +441,7 @@ pub fn oma_page(
     }
     if !tracks.is_empty() {
         p.heading("Modes over time");
-        p.paragraph("Frequency and damping of each mode at every analysis. A slow drift follows temperature; a lasting step in frequency can mean a change in the structure.");
+        p.paragraph("Frequency and damping of each mode at every analysis. Frequencies are drawn as their change in % from the mode's first analysis, so that modes far apart share one scale; the legend gives the first and the latest frequency. A slow drift follows temperature; a lasting step in frequency can mean a change in the structure.");
         p.figure(plot::tracks(tracks)?, "Tracked modes.");
     }
     Ok(p.render())
@@ -434,9 +514,19 @@ pub fn identify_page(r: &IdentifyReport, curves: &IdentifyCurves) -> Result<Stri
         ]);
     }
     p.table(runs);
+    if !r.run_j2_pct.is_empty() {
+        p.figure(
+            plot::run_j2(&r.run_j2_pct, r.valid_j2_pct, r.mean_params_j2_pct)?,
+            format!(
+                "J2 reached by each of the {} runs (fig. 11 of the paper): the runs above the dashed {} % line were dropped, the others averaged.",
+                r.run_j2_pct.len(),
+                r.valid_j2_pct
+            ),
+        );
+    }
     if !curves.measured.is_empty() || !curves.predicted.is_empty() {
         p.heading("Measured against predicted");
-        p.paragraph("The grey band spans the measured trials, the black line is their mean; the coloured lines are the models' predictions of the same crossings (mean over the trials).");
+        p.paragraph("The grey band spans the measured trials, the black line is their mean; the coloured lines are the models' predictions of the same crossings (mean over the trials), with the J2 of each against the measured mean in the legend. The ISO 10137 moving force ignores the walker's body (fig. 9 of the paper); the identified walker includes it (fig. 12).");
         p.figure(
             plot::measured_vs_predicted(
                 &curves.measured,
@@ -453,7 +543,8 @@ pub fn identify_page(r: &IdentifyReport, curves: &IdentifyCurves) -> Result<Stri
 
 /// `spanwatch parametric`: how much each walker parameter moves the
 /// response (figs. 15-16).
-pub fn parametric_page(r: &ParametricReport) -> Result<String, ReportError> {
+pub fn parametric_page(r: &ParametricReport, cfg: &Config) -> Result<String, ReportError> {
+    let limits = ComfortLimits::from_config(&cfg.comfort);
     let mut p = Page::new("Parametric analysis of the walker model");
     p.paragraph(format!(
         "Starting from the identified walker (MTVV {:.3} m/s² at the comfort sensor), one parameter at a time \
@@ -492,9 +583,365 @@ pub fn parametric_page(r: &ParametricReport) -> Result<String, ReportError> {
         r.ranking_std.join(", ")
     ));
     p.heading("Bands");
-    p.paragraph("Each figure: the grey band spans the running RMS curves of all draws of one parameter, the black line is their mean, the red line the identified walker.");
-    for (name, svg) in plot::parametric_bands(r, None)? {
+    p.paragraph("Each figure: the grey band spans the running RMS curves of all draws of one parameter, the black line is their mean, the red line the identified walker; the coloured background marks the comfort classes. All figures share one vertical scale, so that band widths can be compared.");
+    p.note(limits_sentence(&limits));
+    for (name, svg) in plot::parametric_bands(r, Some(&limits))? {
         p.figure(svg, format!("Effect of {name}."));
+    }
+    Ok(p.render())
+}
+
+/// What a cause id means, in words, for the verdict.
+fn cause_sentence(id: &str, base: &WalkerSpec) -> String {
+    if let Some(ch) = id.strip_prefix("sensor_gain:") {
+        return format!(
+            "Sensor {ch} reads differently from what the mode shape seen by the other sensors implies: \
+             a calibration, cabling or mounting fault of that channel, not a change of the bridge."
+        );
+    }
+    match id {
+        "hsi" => match base {
+            WalkerSpec::Msda { .. } => "The walkers interact with the deck less than the model's walker body does: \
+                 the response is better predicted by the force of the walker alone (moving force with the walker's own load factors).".into(),
+            _ => "Human-structure interaction: the moving-force model ignores the walker's body, which takes energy out \
+                 of the deck's vibration at resonance; a walker modelled as a mass-spring-damper-actuator predicts the response.".into(),
+        },
+        "structural_frequency" => "The deck's first natural frequency differs from the model's (seen in the free vibration \
+             after the walker steps off): its stiffness or mass is not what the model assumes.".into(),
+        "structural_damping" => "The deck's damping differs from the model's (seen in how fast the free vibration \
+             after the walker steps off dies away).".into(),
+        "load_factor" => "The walkers' dynamic force is larger or smaller than the model's load factors by more than the \
+             scatter between walkers.".into(),
+        "none" => "The embedded model fits these crossings: nothing needs changing.".into(),
+        "unexplained" => "The model does not fit these crossings, and none of the candidate extensions explains the \
+             difference on subjects it was not fitted to.".into(),
+        other => other.to_string(),
+    }
+}
+
+fn model_name(kind: ModelKind) -> &'static str {
+    match kind {
+        ModelKind::Mf => "ISO 10137 moving-force",
+        ModelKind::Msda => "MSDA (interacting walker)",
+        ModelKind::Msd => "MSD + external force",
+    }
+}
+
+/// Mean measured, before and after curves of some trials (mean of each up
+/// to where half of them reach, as the figures draw them), and the J2 of
+/// the mean before and after curves over the trials' J2 windows.
+fn before_after_means(trials: &[&TrialCurves]) -> (Vec<Vec<f64>>, Vec<f64>, Vec<f64>, f64, f64) {
+    let measured: Vec<Vec<f64>> = trials.iter().map(|t| t.measured.clone()).collect();
+    let mean = |pick: fn(&TrialCurves) -> &Vec<f64>| {
+        plot::mean_of(&plot::trim_to_majority(
+            &trials.iter().map(|t| pick(t).clone()).collect::<Vec<_>>(),
+        ))
+    };
+    let j2 = |pick: fn(&TrialCurves) -> &Vec<f64>| {
+        let m: Vec<&[f64]> = trials
+            .iter()
+            .map(|t| &t.measured[..t.n_j2.min(t.measured.len())])
+            .collect();
+        let p: Vec<&[f64]> = trials
+            .iter()
+            .map(|t| {
+                let c = pick(t);
+                &c[..t.n_j2.min(c.len())]
+            })
+            .collect();
+        j2_pct(&mean_curve(&p), &mean_curve(&m)).unwrap_or(f64::NAN)
+    };
+    (
+        measured,
+        mean(|t| &t.before),
+        mean(|t| &t.after_held_out),
+        j2(|t| &t.before),
+        j2(|t| &t.after_held_out),
+    )
+}
+
+/// `spanwatch diagnose`: the verdict, the before-and-after figure (measured
+/// running RMS against the embedded and the extended model, held out), the
+/// evidence, the candidates and the per-trial misfits.
+pub fn diagnose_page(o: &DiagnoseOutput, cfg: &Config) -> Result<String, ReportError> {
+    let r = &o.report;
+    let limits = ComfortLimits::from_config(&cfg.comfort);
+    let (b, a) = (&r.misfit_before, &r.misfit_after_held_out);
+    let adopted: Vec<&CandidateResult> = r.candidates.iter().filter(|c| c.adopted).collect();
+    let mut p = Page::new("Diagnosis of the embedded model");
+    p.paragraph(format!(
+        "The {} walking crossings ({} subjects) of {} were each simulated with the embedded {} model \
+         and compared with the measurement at the comfort channel {}: where the simulation goes wrong \
+         (while the walker is on the span or in the free vibration after), what the measurements say \
+         about the cause, and whether extending the model by the suspected cause predicts better. \
+         Every extension is judged on held-out data ({}): fitted without a subject's crossings, then asked \
+         to predict them, so that an extra parameter has to earn its place on data it has not seen.",
+        r.n_trials,
+        r.n_subjects,
+        o.file,
+        model_name(o.model),
+        cfg.sensors.comfort_channel,
+        r.held_out
+    ));
+    let verdict: Vec<String> = r
+        .causes
+        .iter()
+        .map(|c| {
+            format!(
+                "{} ({c}).",
+                cause_sentence(c, &r.base_model.walker).trim_end_matches('.')
+            )
+        })
+        .collect();
+    let gain = if adopted.is_empty() {
+        format!(
+            "J2 (misfit of the mean running RMS curve, % of the measured MTVV) of the embedded model: {:.1} %; \
+             no extension was adopted.",
+            b.rmse_pct
+        )
+    } else {
+        format!(
+            "J2 (misfit of the mean running RMS curve, % of the measured MTVV): {:.1} % with the embedded model, \
+             {:.1} % with the extended one predicting held-out subjects.",
+            b.rmse_pct, a.rmse_pct
+        )
+    };
+    if adopted.is_empty() && r.causes.iter().any(|c| c == "unexplained") {
+        p.warning(format!("Verdict: {} {gain}", verdict.join(" ")));
+    } else {
+        p.note(format!("Verdict: {} {gain}", verdict.join(" ")));
+    }
+    let mut t = Table::new(
+        "Misfit of the simulation (comfort channel)",
+        &[
+            "",
+            "J2 (%)",
+            "MTVV predicted / measured",
+            "peak predicted / measured",
+        ],
+    );
+    t.row(vec![
+        "embedded model".into(),
+        f(b.rmse_pct, 1),
+        f(b.mtvv_ratio, 2),
+        f(b.peak_ratio, 2),
+    ])
+    .row(vec![
+        format!("extended model, {}", r.held_out),
+        f(a.rmse_pct, 1),
+        f(a.mtvv_ratio, 2),
+        f(a.peak_ratio, 2),
+    ]);
+    p.table(t);
+
+    let all: Vec<&TrialCurves> = r.curves.trials.iter().collect();
+    if !all.is_empty() {
+        p.heading("Before and after");
+        p.paragraph(format!(
+            "The 1 s running RMS acceleration at {} against time after the walker stepped on, through {} s of \
+             free vibration after the last one stepped off. Grey band: the lowest to the highest measured crossing; \
+             black: their mean; red: the embedded model's simulation of the same crossings (mean); blue: the extended \
+             model's, each crossing predicted by the model fitted without its subject. J2 in the legend is taken up \
+             to each walker's exit + 1 s, as identification takes it.",
+            cfg.sensors.comfort_channel, r.config.decay_window_s
+        ));
+        let figure = |p: &mut Page,
+                      trials: &[&TrialCurves],
+                      what: &str|
+         -> Result<(), ReportError> {
+            let (measured, before, after, jb, ja) = before_after_means(trials);
+            let mut lines = vec![Curve::new(
+                format!(
+                    "before: embedded {} model, J2 {jb:.1} %",
+                    model_name(o.model)
+                ),
+                before,
+            )];
+            if !adopted.is_empty() {
+                lines.push(Curve::new(
+                    format!(
+                        "after: extended model ({}), held out, J2 {ja:.1} %",
+                        r.causes.join(" + ")
+                    ),
+                    after,
+                ));
+            }
+            p.figure(
+                plot::measured_vs_predicted(
+                    &measured,
+                    r.curves.step_s,
+                    &lines,
+                    Some(&limits),
+                    &format!("Running RMS at {}: {what}", cfg.sensors.comfort_channel),
+                )?,
+                if adopted.is_empty() {
+                    format!("{what}: measured against the embedded model (no extension was adopted, so there is no 'after').")
+                } else {
+                    format!("{what}: measured against the embedded model (before) and the extended model predicting held-out subjects (after).")
+                },
+            );
+            Ok(())
+        };
+        figure(&mut p, &all, &format!("all {} crossings", all.len()))?;
+        // Per step frequency too when there are several: interaction and
+        // load factors act differently at and off resonance.
+        let mut groups: Vec<(f64, Vec<&TrialCurves>)> = Vec::new();
+        for t in &all {
+            let hz = (t.step_hz / 0.05).round() * 0.05;
+            match groups.iter_mut().find(|g| (g.0 - hz).abs() < 1e-9) {
+                Some(g) => g.1.push(t),
+                None => groups.push((hz, vec![t])),
+            }
+        }
+        groups.sort_by(|x, y| x.0.total_cmp(&y.0));
+        if groups.len() > 1 {
+            for (hz, g) in &groups {
+                figure(&mut p, g, &format!("{} crossings at {hz:.2} Hz", g.len()))?;
+            }
+        }
+    }
+
+    p.heading("Evidence");
+    p.paragraph("What was measured, the same quantity on the embedded model's simulation (or the value it is judged against), and what it says.");
+    let mut t = Table::new(
+        "Evidence",
+        &["id", "what", "measured", "model / reference", "verdict"],
+    );
+    for e in &r.evidence {
+        t.row(vec![
+            e.id.clone(),
+            e.measured.clone(),
+            f(e.value, 4),
+            f(e.model_value, 4),
+            e.verdict.clone(),
+        ]);
+    }
+    p.table(t);
+
+    p.heading("Candidate extensions");
+    if r.candidates.is_empty() {
+        p.paragraph("The evidence pointed at no candidate: the embedded model was kept as it is.");
+    } else {
+        p.paragraph(format!(
+            "Each candidate the evidence pointed at, with its parameters fitted on all crossings, and its score {} \
+             without it and with it: J2 (%) for the model, or for a sensor's gain the mean deviation from the mode shape \
+             (100 x |ln ratio|). A candidate is adopted when it improves the score by more than {} percentage point(s) \
+             and more than {:.0} % of it.",
+            r.held_out, r.config.margin_pp, 100.0 * r.config.margin_rel
+        ));
+        let mut t = Table::new(
+            "Candidates",
+            &[
+                "candidate",
+                "parameter",
+                "fitted",
+                "embedded model",
+                "held-out before",
+                "held-out with it",
+                "adopted",
+            ],
+        );
+        // One row per parameter; the candidate's scores on its first.
+        for c in &r.candidates {
+            let none = [crate::identify::diagnose::Param {
+                name: "-".into(),
+                value: f64::NAN,
+                before: f64::NAN,
+            }];
+            let params = if c.parameters.is_empty() {
+                &none[..]
+            } else {
+                &c.parameters[..]
+            };
+            for (k, q) in params.iter().enumerate() {
+                let first = k == 0;
+                let on_first = |v: String| if first { v } else { String::new() };
+                t.row(vec![
+                    on_first(c.id.clone()),
+                    q.name.clone(),
+                    f(q.value, 4),
+                    f(q.before, 4),
+                    on_first(f(c.held_out_before, 2)),
+                    on_first(f(c.held_out_after, 2)),
+                    on_first(if c.adopted { "yes" } else { "no" }.into()),
+                ]);
+            }
+        }
+        p.table(t);
+    }
+    if !r.extended_model.parameters.is_empty() {
+        let mut t = Table::new(
+            "The extended model (fitted on all crossings)",
+            &["parameter", "value", "embedded model"],
+        );
+        for q in &r.extended_model.parameters {
+            t.row(vec![q.name.clone(), f(q.value, 4), f(q.before, 4)]);
+        }
+        p.table(t);
+    }
+
+    if !r.trials.is_empty() {
+        p.heading("Every crossing");
+        let names: Vec<String> = r.trials.iter().map(|t| t.trial.clone()).collect();
+        let mut series = vec![Curve::new(
+            "embedded model",
+            r.trials.iter().map(|t| t.rmse_pct).collect(),
+        )];
+        if !adopted.is_empty() {
+            series.push(Curve::new(
+                "extended model, held out",
+                r.trials.iter().map(|t| t.held_out_rmse_pct).collect(),
+            ));
+        }
+        p.figure(
+            plot::grouped_bars(
+                &names,
+                &series,
+                "crossing",
+                "J2 of the crossing (% of its MTVV)",
+                Some((r.config.fits_pct, &format!("fits below {} %", r.config.fits_pct))),
+                "Misfit of each crossing",
+            )?,
+            "J2 of each crossing's own running RMS curve (scatter between walkers included, so higher than the J2 of the mean curves).",
+        );
+        let mut t = Table::new(
+            "Per crossing (embedded model; last column the extended model, held out)",
+            &[
+                "trial",
+                "subject",
+                "mass (kg)",
+                "step (Hz)",
+                "J2 (%)",
+                "on the span (%)",
+                "free decay (%)",
+                "MTVV ratio",
+                "peak ratio",
+                "decay frequency (Hz)",
+                "decay damping (%)",
+                "held-out J2 (%)",
+            ],
+        );
+        for q in &r.trials {
+            t.row(vec![
+                q.trial.clone(),
+                q.subject.clone(),
+                f(q.mass_kg, 1),
+                f(q.step_hz, 2),
+                f(q.rmse_pct, 1),
+                f(q.build_up_pct, 1),
+                f(q.free_decay_pct, 1),
+                f(q.mtvv_ratio, 2),
+                f(q.peak_ratio, 2),
+                q.decay_frequency_hz.map_or("-".into(), |v| f(v, 3)),
+                q.decay_damping_ratio
+                    .map_or("-".into(), |v| f(100.0 * v, 2)),
+                f(q.held_out_rmse_pct, 1),
+            ]);
+        }
+        p.table(t);
+    }
+    if !o.skipped.is_empty() {
+        p.warning(format!("Left out: {}.", o.skipped.join("; ")));
     }
     Ok(p.render())
 }
@@ -646,6 +1093,9 @@ mod tests {
             }],
             damage: None,
             crossings,
+            start_ns: Some(0),
+            comfort_rms: Vec::new(),
+            psd: None,
         }
     }
 
@@ -670,6 +1120,30 @@ mod tests {
         // 1.9 and 1.91 Hz share a figure, 2.2 Hz has its own.
         assert_eq!(svgs.len(), 2);
         assert!(html.contains("3 trials at 1.90 Hz") && html.contains("1 trials at 2.20 Hz"));
+    }
+
+    #[test]
+    fn replay_page_draws_the_whole_recording_when_given_it() {
+        let mut r = replay_report();
+        r.crossings.truncate(1);
+        r.trials.truncate(1);
+        r.comfort_rms = (0..600)
+            .map(|k| (k as f64 * 0.1, 0.01 + 0.5 * curve(600, 1.0)[k].powi(8)))
+            .collect();
+        let mut psd = psd();
+        psd.n_segments = 37;
+        r.psd = Some(psd);
+        let html = replay_page(&r, &cfg()).unwrap();
+        let svgs = check_page(&html, &["37 Hann segments", "0.100 Hz resolution"]);
+        // The trial's band, the recording's RMS, the spectrum.
+        assert_eq!(svgs.len(), 3);
+        use crate::report::plot::tests::{data_lines, texts};
+        assert_eq!(data_lines(&svgs[1]), 1);
+        assert!(texts(&svgs[1])
+            .iter()
+            .any(|t| t.contains("blue: walker on the span")));
+        assert_eq!(data_lines(&svgs[2]), 1);
+        assert!(texts(&svgs[2]).iter().any(|t| t.contains("mode 1 7.66 Hz")));
     }
 
     #[test]
@@ -777,10 +1251,14 @@ mod tests {
                 "GLF_4", "7.5000", "4.56", "7.89", "12.34", "5.67", "well", "MSDA",
             ],
         );
-        assert_eq!(svgs.len(), 1);
-        assert_eq!(crate::report::plot::tests::data_lines(&svgs[0]), 3);
+        // Fig. 11 (J2 per run), then figs. 9/12 (measured and predicted).
+        assert_eq!(svgs.len(), 2);
+        let bars = crate::report::plot::tests::filled_rects(&svgs[0], "#1F77B4");
+        assert_eq!(bars, 2 + 1, "two valid runs and the legend sample");
+        assert!(svgs[0].contains("validity limit 10 %"));
+        assert_eq!(crate::report::plot::tests::data_lines(&svgs[1]), 3);
         let no_curves = identify_page(&r, &IdentifyCurves::default()).unwrap();
-        assert!(check_page(&no_curves, &[]).is_empty());
+        assert_eq!(check_page(&no_curves, &[]).len(), 1, "fig. 11 alone");
     }
 
     #[test]
@@ -799,9 +1277,174 @@ mod tests {
             "ranking": ["f_h", "m_h"], "ranking_std": ["m_h", "f_h"]
         }))
         .unwrap();
-        let html = parametric_page(&r).unwrap();
+        let html = parametric_page(&r, &cfg()).unwrap();
         let svgs = check_page(&html, &["0.2345", "0.98", "0.621", "f_h, m_h"]);
         assert_eq!(svgs.len(), 2);
+    }
+
+    /// A diagnosis of three crossings, two at 1.9 Hz and one at 1.8 Hz:
+    /// the extended model's curves are the measured ones scaled by 1.02,
+    /// the embedded model's by 2.
+    fn diagnose_output(adopted: bool) -> DiagnoseOutput {
+        use crate::identify::diagnose::*;
+        let c = cfg();
+        let base = ModelSpec {
+            structure: c.prediction_model(),
+            walker: WalkerSpec::IsoMovingForce { glf_scale: 1.0 },
+            sensor_gains: Default::default(),
+        };
+        let misfit = |j: f64, r: f64| Misfit {
+            rmse_pct: j,
+            mtvv_ratio: r,
+            peak_ratio: r,
+        };
+        let hz = [1.9, 1.9, 1.8];
+        let curves: Vec<TrialCurves> = hz
+            .iter()
+            .enumerate()
+            .map(|(k, &h)| {
+                let m = curve(100, 0.6 + 0.05 * k as f64);
+                TrialCurves {
+                    trial: format!("T{k}"),
+                    subject: format!("S{k}"),
+                    step_hz: h,
+                    exit_s: 7.0,
+                    n_j2: 80,
+                    before: m.iter().map(|v| 2.0 * v).collect(),
+                    after_held_out: m.iter().map(|v| 1.02 * v).collect(),
+                    measured: m,
+                }
+            })
+            .collect();
+        let report = DiagnoseReport {
+            n_trials: 3,
+            n_subjects: 3,
+            held_out: "leave-one-subject-out".into(),
+            causes: vec![if adopted { "hsi" } else { "unexplained" }.into()],
+            evidence: vec![Evidence {
+                id: "misfit.rmse".into(),
+                measured: "J2 (%) of the mean 1 s RMS curves".into(),
+                value: 61.23,
+                model_value: 5.0,
+                verdict: "misfit".into(),
+            }],
+            candidates: vec![CandidateResult {
+                id: "hsi".into(),
+                parameters: vec![Param {
+                    name: "zeta_h".into(),
+                    value: 0.2345,
+                    before: f64::NAN,
+                }],
+                held_out_before: 61.23,
+                held_out_after: 2.34,
+                adopted,
+            }],
+            base_model: base.clone(),
+            extended_model: ExtendedModel {
+                model: base,
+                parameters: vec![],
+            },
+            misfit_before: misfit(61.23, 2.1),
+            misfit_after_held_out: misfit(if adopted { 2.34 } else { 61.23 }, 1.02),
+            trials: curves
+                .iter()
+                .map(|t| TrialMisfit {
+                    trial: t.trial.clone(),
+                    subject: t.subject.clone(),
+                    mass_kg: 70.0,
+                    step_hz: t.step_hz,
+                    rmse_pct: 65.4,
+                    build_up_pct: 60.0,
+                    free_decay_pct: 20.0,
+                    mtvv_ratio: 2.0,
+                    peak_ratio: 2.0,
+                    decay_frequency_hz: Some(7.631),
+                    decay_damping_ratio: None,
+                    held_out_rmse_pct: 2.5,
+                })
+                .collect(),
+            config: DiagnoseConfig::default(),
+            curves: DiagnoseCurves {
+                step_s: 0.1,
+                trials: curves,
+            },
+        };
+        DiagnoseOutput {
+            file: "walking <x>.mcap".into(),
+            model: ModelKind::Mf,
+            skipped: vec!["T9: capture interrupted by a gap".into()],
+            report,
+        }
+    }
+
+    #[test]
+    fn diagnose_page_has_verdict_before_and_after_evidence_and_candidates() {
+        use crate::report::plot::tests::{count, data_lines, texts};
+        let o = diagnose_output(true);
+        let html = diagnose_page(&o, &cfg()).unwrap();
+        let svgs = check_page(
+            &html,
+            &[
+                "walking &lt;x&gt;.mcap",
+                "Human-structure interaction",
+                "61.2",
+                "misfit.rmse",
+                "<td>zeta_h</td><td class=\"num\">0.2345</td>",
+                "2.34",
+                "7.631",
+                "T9: capture interrupted",
+                "A11",
+            ],
+        );
+        // All crossings, then one per step frequency (1.80, 1.90), then
+        // the per-crossing bars.
+        assert_eq!(svgs.len(), 4);
+        for s in &svgs[..3] {
+            assert_eq!(count(s, "polygon"), 1, "the measured band");
+            assert_eq!(data_lines(s), 3, "measured mean, before, after");
+        }
+        let t = texts(&svgs[0]);
+        // J2 from the curves, by hand: before = 2 x measured, so J2 =
+        // 100 RMS(mean) / max(mean) over the J2 window; after = 1.02 x
+        // measured, 2 % of that.
+        let mean: Vec<f64> = plot::mean_of(
+            &o.report
+                .curves
+                .trials
+                .iter()
+                .map(|c| c.measured[..80].to_vec())
+                .collect::<Vec<_>>(),
+        );
+        let rms = (mean.iter().map(|v| v * v).sum::<f64>() / 80.0).sqrt();
+        let max = mean.iter().copied().fold(0.0, f64::max);
+        let jb = 100.0 * rms / max;
+        let want_b = format!("before: embedded ISO 10137 moving-force model, J2 {jb:.1} %");
+        let want_a = format!(
+            "after: extended model (hsi), held out, J2 {:.1} %",
+            0.02 * jb
+        );
+        let has = |t: &[String], w: &str| t.iter().any(|x| x.trim() == w);
+        assert!(has(&t, &want_b), "{want_b} not in {t:?}");
+        assert!(has(&t, &want_a), "{want_a} not in {t:?}");
+        assert!(has(&t, "measured range (3 trials)"));
+        assert!(texts(&svgs[1])
+            .iter()
+            .any(|x| x.contains("1 crossings at 1.80 Hz")));
+        assert!(texts(&svgs[3])
+            .iter()
+            .any(|x| x == "extended model, held out"));
+
+        // Nothing adopted: no 'after' line, and the verdict is a warning.
+        let html = diagnose_page(&diagnose_output(false), &cfg()).unwrap();
+        let svgs = check_page(
+            &html,
+            &[
+                "class=\"warn\">Verdict: The model does not fit",
+                "no extension was adopted",
+            ],
+        );
+        assert_eq!(data_lines(&svgs[0]), 2, "measured mean and before");
+        assert!(!html.contains("after: extended"));
     }
 
     #[test]
