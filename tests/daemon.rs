@@ -549,6 +549,34 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
     let rel = shifts[0]["detail"]["relative_shift"].as_f64().unwrap();
     assert!((rel - shift).abs() < 0.01, "{rel}");
     assert_eq!(shifts[0]["detail"]["track"], m1["track"]);
+
+    // The daemon's own recording, replayed with a report: the tracked modes
+    // come back from its /spanwatch/modes messages as the tracks figure.
+    let recorded: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(recorded.len(), 1);
+    let report = dir.join("report");
+    let out = spanwatch(&[
+        "replay",
+        "--quiet",
+        "--json",
+        recorded[0].to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(html.contains("Tracked modes over time"), "no tracks figure");
+    assert!(
+        html.contains(&format!("{} track(s)", modes.len())),
+        "track count"
+    );
 }
 
 /// Walking crossings (trial messages present) through the daemon's live

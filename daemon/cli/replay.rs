@@ -38,6 +38,59 @@ pub struct ReplayReport {
     /// the channels.
     #[serde(skip)]
     pub psd: Option<WelchPsd>,
+    /// For the HTML report only: the modes the daemon tracked, from a daemon
+    /// recording's `/spanwatch/modes` messages (empty for other recordings).
+    #[serde(skip)]
+    pub tracks: Vec<crate::oma::Track>,
+}
+
+/// One `/spanwatch/modes` message (as `service::run` writes it).
+#[derive(serde::Deserialize)]
+struct ModesMessage {
+    modes: Vec<ModesRow>,
+}
+
+#[derive(serde::Deserialize)]
+struct ModesRow {
+    track: u64,
+    frequency_hz: f64,
+    damping_ratio: f64,
+    time_ns: u64,
+}
+
+/// Appends a `/spanwatch/modes` message's points to their tracks; a message
+/// repeats a track's latest point until the next analysis sees it again, so
+/// only points newer than the track's last are kept. Returns false for a
+/// message that does not parse.
+fn add_modes(tracks: &mut Vec<crate::oma::Track>, data: &[u8]) -> bool {
+    let Ok(m) = serde_json::from_slice::<ModesMessage>(data) else {
+        return false;
+    };
+    for row in m.modes {
+        let i = match tracks.iter().position(|t| t.id == row.track) {
+            Some(i) => i,
+            None => {
+                tracks.push(crate::oma::Track {
+                    id: row.track,
+                    shape: crate::oma::Shape(Vec::new()),
+                    history: Default::default(),
+                });
+                tracks.len() - 1
+            }
+        };
+        let t = &mut tracks[i];
+        if t.latest().is_none_or(|p| row.time_ns > p.time_ns) {
+            t.history.push_back(crate::oma::TrackPoint {
+                time_ns: row.time_ns,
+                frequency_hz: row.frequency_hz,
+                damping_ratio: row.damping_ratio,
+                frequency_std_hz: f64::NAN,
+                damping_std: f64::NAN,
+                mac_to_previous: None,
+            });
+        }
+    }
+    true
 }
 
 /// Welch PSD averaged over channels, fed block by block: each channel's
@@ -188,6 +241,7 @@ pub fn process_recording_with(
         start_ns: None,
         comfort_rms: Vec::new(),
         psd: None,
+        tracks: Vec::new(),
     };
     let mut pipeline = Pipeline::new(cfg, opts);
     let mut events = Vec::new();
@@ -228,6 +282,25 @@ pub fn process_recording_with(
                     byte_offset,
                     reason: reason.to_string(),
                 });
+            }
+            Item::Other {
+                topic,
+                data,
+                log_time,
+                ..
+            } if &*topic == "/spanwatch/modes" => {
+                if !add_modes(&mut report.tracks, &data) {
+                    report.faults.push(FaultRow {
+                        t_s: first_ns.map(|f| (log_time as f64 - f as f64) * 1e-9),
+                        description: "a /spanwatch/modes message that is not the daemon's JSON"
+                            .into(),
+                        detail: FaultDetail::Message {
+                            kind: "bad_message",
+                            byte_offset: reader.byte_offset(),
+                            topic: topic.to_string(),
+                        },
+                    });
+                }
             }
             Item::Metadata { .. } | Item::Other { .. } => {}
         }
@@ -500,6 +573,42 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn modes_messages_become_tracks_without_repeated_points() {
+        let msg = |t: u64, rows: &[(u64, f64, u64)]| {
+            let modes: Vec<_> = rows
+                .iter()
+                .map(|&(track, f, time_ns)| {
+                    serde_json::json!({"track": track, "frequency_hz": f, "damping_ratio": 0.014,
+                        "first_frequency_hz": 7.66, "reference_frequency_hz": 7.66,
+                        "reference": "config", "time_ns": time_ns})
+                })
+                .collect();
+            serde_json::to_vec(&serde_json::json!({"t_ns": t, "modes": modes})).unwrap()
+        };
+        let mut tracks = Vec::new();
+        assert!(add_modes(&mut tracks, &msg(60, &[(0, 7.66, 60)])));
+        // Track 0 not seen at 120: its row repeats the 60 s point.
+        assert!(add_modes(
+            &mut tracks,
+            &msg(120, &[(0, 7.66, 60), (1, 10.96, 120)])
+        ));
+        assert!(add_modes(
+            &mut tracks,
+            &msg(180, &[(0, 7.60, 180), (1, 10.95, 180)])
+        ));
+        assert_eq!(tracks.len(), 2);
+        let f: Vec<Vec<f64>> = tracks
+            .iter()
+            .map(|t| t.history.iter().map(|p| p.frequency_hz).collect())
+            .collect();
+        assert_eq!(f, vec![vec![7.66, 7.60], vec![10.96, 10.95]]);
+        assert!(!add_modes(&mut tracks, b"{\"modes\": 3}"));
+        assert!(!add_modes(&mut tracks, b"not json"));
+        assert_eq!(tracks[0].history.len(), 2);
+    }
+
     use super::*;
 
     #[test]

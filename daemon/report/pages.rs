@@ -242,6 +242,19 @@ pub fn replay_page(r: &ReplayReport, cfg: &Config) -> Result<String, ReportError
         );
     }
 
+    if !r.tracks.is_empty() {
+        p.paragraph(format!(
+            "This is a recording of the monitoring daemon: it holds the modes its automated \
+             modal analysis (SSI-data) tracked while it ran, {} track(s). Frequency is drawn as \
+             the change from each track's first value.",
+            r.tracks.len()
+        ));
+        p.figure(
+            plot::tracks(&r.tracks)?,
+            "Tracked modal frequencies and damping ratios over the recording.",
+        );
+    }
+
     p.heading("Channels");
     p.paragraph(
         "Statistics of every sensor channel over the whole recording, after the band-pass filter.",
@@ -1096,6 +1109,7 @@ mod tests {
             start_ns: Some(0),
             comfort_rms: Vec::new(),
             psd: None,
+            tracks: Vec::new(),
         }
     }
 

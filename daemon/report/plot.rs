@@ -941,7 +941,18 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
         .flat_map(|t| t.history.iter().map(|p| p.time_ns))
         .min()
         .unwrap_or(0);
-    let hours = |ns: u64| (ns.saturating_sub(t0)) as f64 / 3.6e12;
+    let t1 = tracks
+        .iter()
+        .flat_map(|t| t.history.iter().map(|p| p.time_ns))
+        .max()
+        .unwrap_or(0);
+    // Minutes for a recording of an hour or two (a daemon file), hours beyond.
+    let (unit_ns, unit) = if (t1.saturating_sub(t0)) as f64 > 2.0 * 3.6e12 {
+        (3.6e12, "h")
+    } else {
+        (6e10, "min")
+    };
+    let hours = |ns: u64| (ns.saturating_sub(t0)) as f64 / unit_ns;
     let series: Vec<TrackSeries> = tracks
         .iter()
         .map(|t| {
@@ -967,21 +978,24 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
             let label = match (f0, t.latest()) {
                 (Some(f0), Some(p)) => {
                     format!(
-                        "mode {}: {:.2} Hz at first, now {:.3} Hz",
+                        "track {}: {:.2} Hz at first, now {:.3} Hz",
                         t.id, f0, p.frequency_hz
                     )
                 }
-                _ => format!("mode {}", t.id),
+                _ => format!("track {}", t.id),
             };
             (label, df, z)
         })
         .collect();
-    let x_range = span(
+    let mut x_range = span(
         series
             .iter()
             .flat_map(|s| s.1.iter().chain(&s.2).map(|p| p.0)),
         true,
     );
+    // Time starts at the first analysis; a single analysis still gets an
+    // axis one unit long rather than one around zero.
+    x_range = 0.0..x_range.end.max(1.0);
     let labels: Vec<&str> = series.iter().map(|s| s.0.as_str()).collect();
     let (box_w, box_h) = legend_size(&labels, 12);
     let from = x_range.end - (box_w + 20.0) / PLOT_W * (x_range.end - x_range.start);
@@ -1023,7 +1037,7 @@ pub fn tracks(tracks: &[Track]) -> Result<String, ReportError> {
             let yf = tick_fmt(range);
             chart
                 .configure_mesh()
-                .x_desc("time since the first analysis (h)")
+                .x_desc(format!("time since the first analysis ({unit})"))
                 .y_desc(desc)
                 .x_label_formatter(&xf)
                 .y_label_formatter(&yf)
@@ -1958,8 +1972,17 @@ pub(crate) mod tests {
         assert_eq!(data_lines(&s), 2 * 2);
         assert!(has_text(&s, "frequency change (%)"));
         assert!(has_text(&s, "damping ratio (%)"));
-        assert!(has_text(&s, "mode 2: 15.00 Hz at first, now 15.040 Hz"));
-        assert!(has_text(&s, "time since the first analysis (h)"));
+        assert!(has_text(&s, "track 2: 15.00 Hz at first, now 15.040 Hz"));
+        // 40 minutes of analyses: a minute axis; a day of them: hours.
+        assert!(has_text(&s, "time since the first analysis (min)"));
+        let mut day = mk(1, 7.66);
+        for p in day.history.iter_mut() {
+            p.time_ns *= 100;
+        }
+        assert!(has_text(
+            &tracks(&[day]).unwrap(),
+            "time since the first analysis (h)"
+        ));
         assert!(tracks(&[]).is_ok());
     }
 
