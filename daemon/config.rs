@@ -489,6 +489,17 @@ impl Config {
     }
 
     /// The model walker responses are predicted with.
+    /// The `[processing]` band and RMS window as identification takes its
+    /// running-RMS curves.
+    pub fn curve_band(&self) -> crate::identify::CurveBand {
+        crate::identify::CurveBand {
+            low_hz: self.processing.bandpass_low_hz,
+            high_hz: self.processing.bandpass_high_hz,
+            order: self.processing.bandpass_order,
+            rms_window_s: self.processing.rms_window_s,
+        }
+    }
+
     pub fn prediction_model(&self) -> ModalModel {
         ModalModel {
             span_m: self.bridge.span_m,

@@ -87,8 +87,9 @@ pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput
     let (input, skipped) =
         DiagnoseInput::from_captures(&caps, &ids, &layout, &cfg.sensors.comfort_channel, delay)
             .map_err(|e| data(e.to_string()))?;
-    let report = run_diagnosis(&input, &base, &DiagnoseConfig::default())
-        .map_err(|e| data(e.to_string()))?;
+    let mut dcfg = DiagnoseConfig::default();
+    dcfg.hsi.window.band = cfg.curve_band();
+    let report = run_diagnosis(&input, &base, &dcfg).map_err(|e| data(e.to_string()))?;
     Ok(DiagnoseOutput {
         file: file.display().to_string(),
         model: kind,

@@ -213,7 +213,7 @@ fn moving_force_curves(
             &mut out,
         )
         .map_err(|e| err(e.to_string()))?;
-        let mut proc = crate::identify::CurveProcessor::new(t.sample_rate_hz)
+        let mut proc = crate::identify::CurveProcessor::new(t.sample_rate_hz, &window.band)
             .map_err(|e| err(e.to_string()))?;
         let mut c = Vec::new();
         proc.curve_into(&out.accel[0], 0.0, window.step_s, n, &mut c, &tr.trial)
@@ -296,6 +296,7 @@ pub fn identify(
         seed,
         ..IdentifyConfig::default()
     };
+    icfg.window.band = cfg.curve_band();
     if let Some(r) = runs {
         icfg.runs = r;
     }
@@ -378,11 +379,12 @@ pub fn run_parametric(
     seed: u64,
 ) -> Result<ParametricReport, CliError> {
     let cfg = Config::load(config)?;
-    let pcfg = ParametricConfig {
+    let mut pcfg = ParametricConfig {
         samples,
         seed,
         ..ParametricConfig::default()
     };
+    pcfg.window.band = cfg.curve_band();
     let base = crate::identify::MsdaParams {
         m_h_kg: cfg.walker.body_mass_factor * pcfg.walker_mass_kg,
         f_h_hz: cfg.walker.frequency_hz,

@@ -4,21 +4,41 @@
 use super::IdentifyError;
 use crate::dsp::{butter, BandKind, RunningRms, Sos, SosFilter};
 
-/// Band of the comfort processing (sec. 3.3).
-pub const BAND_HZ: (f64, f64) = (1.0, 10.0);
-/// Butterworth order per band edge (`butter` convention: 8 poles in all).
-pub const BAND_ORDER: usize = 4;
-/// Running RMS window (ISO 2631-1 MTVV).
-pub const RMS_WINDOW_S: f64 = 1.0;
+/// The comfort processing a curve is taken with: the configuration's
+/// `[processing]` band and RMS window (`ProcessingConfig::curve_band`), so
+/// that identified and diagnosed curves are the figures the pipeline reports.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CurveBand {
+    pub low_hz: f64,
+    pub high_hz: f64,
+    /// Butterworth order per band edge (`butter` convention: 2N poles in all).
+    pub order: usize,
+    /// Running RMS window (ISO 2631-1 MTVV: 1 s).
+    pub rms_window_s: f64,
+}
+
+impl Default for CurveBand {
+    /// Sec. 3.3: 1-10 Hz, order 4 per edge, 1 s.
+    fn default() -> Self {
+        CurveBand {
+            low_hz: 1.0,
+            high_hz: 10.0,
+            order: 4,
+            rms_window_s: 1.0,
+        }
+    }
+}
 
 /// Where a curve is sampled: t_j = j * step_s after entry, j = 0..n with
-/// t_n <= exit + after_exit_s.
+/// t_n <= exit + after_exit_s; and the processing it is taken with.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CurveWindow {
     pub step_s: f64,
     /// The curve continues this long after the walker steps off, so that the
     /// free decay (which carries the structural damping) is part of the fit.
     pub after_exit_s: f64,
+    #[serde(default)]
+    pub band: CurveBand,
 }
 
 impl Default for CurveWindow {
@@ -26,6 +46,7 @@ impl Default for CurveWindow {
         CurveWindow {
             step_s: 0.1,
             after_exit_s: 1.0,
+            band: CurveBand::default(),
         }
     }
 }
@@ -62,13 +83,17 @@ pub struct CurveProcessor {
 }
 
 impl CurveProcessor {
-    pub fn new(fs: f64) -> Result<CurveProcessor, IdentifyError> {
-        let sos = butter(BAND_ORDER, BandKind::BandPass(BAND_HZ.0, BAND_HZ.1), fs)?;
+    pub fn new(fs: f64, band: &CurveBand) -> Result<CurveProcessor, IdentifyError> {
+        let sos = butter(
+            band.order,
+            BandKind::BandPass(band.low_hz, band.high_hz),
+            fs,
+        )?;
         Ok(CurveProcessor {
             fs,
             filter: SosFilter::new(&sos),
             sos,
-            rms: RunningRms::new(RMS_WINDOW_S, fs)?,
+            rms: RunningRms::new(band.rms_window_s, fs)?,
         })
     }
 
@@ -165,7 +190,7 @@ pub fn rms_curve(
     window: &CurveWindow,
 ) -> Result<Vec<f64>, IdentifyError> {
     window.validate()?;
-    let mut p = CurveProcessor::new(fs)?;
+    let mut p = CurveProcessor::new(fs, &window.band)?;
     let mut out = Vec::new();
     p.curve_into(
         signal,
@@ -237,6 +262,49 @@ pub(crate) fn mean_curve_into<'a>(curves: impl Iterator<Item = &'a [f64]>, out: 
 mod tests {
     use super::*;
     use std::f64::consts::PI;
+
+    #[test]
+    fn the_curve_follows_the_configured_band_and_window() {
+        // 7.6 Hz at amplitude 2: in the 1-10 Hz band its RMS is 2/sqrt(2)
+        // less the Butterworth's roll-off 2.4 Hz below its upper edge (~2 %);
+        // a 1-4 Hz band (4 poles on the upper edge, 24 dB per octave: about
+        // 30 dB down at 7.6 Hz) removes nearly all of it. A 2 s window averages the same steady sine to the same RMS.
+        let fs = 80.0;
+        let sig: Vec<f64> = (0..1200)
+            .map(|k| 2.0 * (2.0 * PI * 7.6 * k as f64 / fs).sin())
+            .collect();
+        let w = CurveWindow::default();
+        let narrow = CurveWindow {
+            band: CurveBand {
+                high_hz: 4.0,
+                ..CurveBand::default()
+            },
+            ..w
+        };
+        let long = CurveWindow {
+            band: CurveBand {
+                rms_window_s: 2.0,
+                ..CurveBand::default()
+            },
+            ..w
+        };
+        let at = |w: &CurveWindow, k: usize| rms_curve(&sig, fs, -1.0, 10.0, w).unwrap()[k];
+        assert!(
+            (at(&w, 60) / 2f64.sqrt() - 1.0).abs() < 0.03,
+            "{}",
+            at(&w, 60)
+        );
+        assert!(at(&narrow, 60) < 0.05 * at(&w, 60), "{}", at(&narrow, 60));
+        assert!((at(&long, 60) / at(&w, 60) - 1.0).abs() < 0.01);
+        // At entry, 1 s after the signal starts, the 1 s window is full and
+        // the 2 s one half: RMS 1/sqrt(2) of it.
+        assert!(
+            at(&long, 0) < 0.8 * at(&w, 0),
+            "{} {}",
+            at(&long, 0),
+            at(&w, 0)
+        );
+    }
 
     #[test]
     fn sine_in_band_gives_amplitude_over_sqrt2() {

@@ -662,17 +662,17 @@ impl<'a> Engine<'a> {
         let band_hi = (1.25 * f1).min(0.45 * fs);
         let mode1_sos = butter(2, BandKind::BandPass(0.8 * f1, band_hi), fs)?;
         let broad_sos = butter(2, BandKind::BandPass(1.0, 20.0f64.min(0.45 * fs)), fs)?;
+        let window = cfg.hsi.window;
         let comfort_sos = butter(
-            super::curve::BAND_ORDER,
-            BandKind::BandPass(super::curve::BAND_HZ.0, super::curve::BAND_HZ.1),
+            window.band.order,
+            BandKind::BandPass(window.band.low_hz, window.band.high_hz),
             fs,
         )?;
-        let window = CurveWindow::default();
         let long = CurveWindow {
-            step_s: window.step_s,
             after_exit_s: cfg.decay_window_s.max(window.after_exit_s),
+            ..window
         };
-        let mut proc = CurveProcessor::new(fs)?;
+        let mut proc = CurveProcessor::new(fs, &window.band)?;
         let mut preps = Vec::new();
         for t in &input.trials {
             let label = &t.trial.trial;
@@ -776,7 +776,7 @@ impl<'a> Engine<'a> {
     ) -> Result<Vec<Pred>, DiagnoseError> {
         let mut sim = Simulator::new();
         let mut out = Prediction::default();
-        let mut proc = CurveProcessor::new(self.fs)?;
+        let mut proc = CurveProcessor::new(self.fs, &self.cfg.hsi.window.band)?;
         let gain = self.comfort_gain(spec);
         let sensor = [self.input.channels[self.input.comfort].sensor];
         let mut res = Vec::with_capacity(idx.len());

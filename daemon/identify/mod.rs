@@ -23,7 +23,7 @@ pub mod optim;
 pub mod parametric;
 pub mod synthetic;
 
-pub use curve::{j2_pct, mean_curve, rms_curve, CurveProcessor, CurveWindow};
+pub use curve::{j2_pct, mean_curve, rms_curve, CurveBand, CurveProcessor, CurveWindow};
 pub use msda::{
     identify_msda, Identifiability, IdentifyConfig, IdentifyReport, MsdaParams, Objective,
     ParamSummary, TrialEvaluator, PARAM_NAMES,

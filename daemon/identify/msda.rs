@@ -243,7 +243,7 @@ impl TrialEvaluator {
                 return Err(bad("exit is not after entry"));
             }
             let n_points = window.n_points(duration);
-            let mut proc = CurveProcessor::new(t.sample_rate_hz)?;
+            let mut proc = CurveProcessor::new(t.sample_rate_hz, &window.band)?;
             let mut measured = Vec::new();
             proc.curve_into(
                 &t.signal,
@@ -317,7 +317,7 @@ impl TrialEvaluator {
                 n_points,
                 measured: measured_mean.clone(),
             });
-            procs.insert(0, CurveProcessor::new(fs)?);
+            procs.insert(0, CurveProcessor::new(fs, &window.band)?);
         }
         Ok(TrialEvaluator {
             model: model.clone(),

@@ -306,7 +306,7 @@ pub fn parametric(
                 .collect::<Result<_, _>>()?,
         );
     }
-    let mut proc = CurveProcessor::new(cfg.sample_rate_hz)?;
+    let mut proc = CurveProcessor::new(cfg.sample_rate_hz, &cfg.window.band)?;
     let mut sim = Simulator::new();
     let mut out = Prediction::default();
     let mut base_curve = Vec::new();
@@ -339,7 +339,8 @@ pub fn parametric(
                 let ctx = &ctx;
                 let values = &values;
                 s.spawn(move || -> Result<(), IdentifyError> {
-                    let mut proc = CurveProcessor::new(ctx.cfg.sample_rate_hz)?;
+                    let mut proc =
+                        CurveProcessor::new(ctx.cfg.sample_rate_hz, &ctx.cfg.window.band)?;
                     let mut sim = Simulator::new();
                     let mut out = Prediction::default();
                     for (k, curve) in slot.iter_mut().enumerate() {
