@@ -10,11 +10,12 @@
 //! `SPANWATCH_REQUIRE_CHROMIUM=1` (CI sets it).
 
 mod common;
+use common::daemon::*;
 use common::*;
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::net::{SocketAddr, TcpListener};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// 3 walkers x 1 crossing at 1.9 Hz (running RMS up to ~0.75 m/s^2 at
@@ -59,65 +60,6 @@ fn chromium_available() -> bool {
             );
             false
         }
-    }
-}
-
-struct Daemon {
-    child: Child,
-    addr: SocketAddr,
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-fn start(cfg: &Path) -> Daemon {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_spanwatch"))
-        .args(["run", "--config"])
-        .arg(cfg)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("spanwatch: listening on http://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .parse()
-        .unwrap();
-    let f = std::fs::read_to_string(cfg.parent().unwrap().join("addr")).unwrap();
-    assert_eq!(f.trim(), format!("{addr}"));
-    Daemon { child, addr }
-}
-
-fn status(addr: SocketAddr) -> serde_json::Value {
-    let mut s = std::net::TcpStream::connect(addr).unwrap();
-    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    write!(
-        s,
-        "GET /status HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n"
-    )
-    .unwrap();
-    let mut buf = String::new();
-    s.read_to_string(&mut buf).unwrap();
-    serde_json::from_str(buf.split_once("\r\n\r\n").unwrap().1).unwrap()
-}
-
-fn wait_for(what: &str, secs: f64, mut f: impl FnMut() -> bool) {
-    let t = Instant::now();
-    while !f() {
-        assert!(
-            t.elapsed().as_secs_f64() < secs,
-            "timed out waiting for {what}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
     }
 }
 

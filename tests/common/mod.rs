@@ -2,6 +2,8 @@
 //! silence with known amplitudes, so every expected figure has a closed form).
 #![allow(dead_code)]
 
+pub mod daemon;
+
 use spanwatch::block::AccelBlock;
 use spanwatch::campaign::{reference_layout, CampaignInfo, Trial};
 use spanwatch::record::writer::{Writer, WriterOptions};
