@@ -122,6 +122,33 @@ fn text_style(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().color(&BLACK)
 }
 
+/// A dashed reference line from `a` to `b`, and its label at `at` (the
+/// limits on the comfort figures, the modes on the spectra).
+#[allow(clippy::too_many_arguments)]
+fn marked_line<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    a: (f64, f64),
+    b: (f64, f64),
+    (dash, gap): (u32, u32),
+    style: ShapeStyle,
+    label: String,
+    at: (f64, f64),
+    font: TextStyle,
+) -> Result<(), ReportError>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    chart
+        .draw_series(DashedLineSeries::new([a, b], dash, gap, style))
+        .map_err(pe)?;
+    chart
+        .draw_series(std::iter::once(Text::new(label, at, font)))
+        .map_err(pe)?;
+    Ok(())
+}
+
 /// The legend box, the same on every chart.
 fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
@@ -392,23 +419,18 @@ fn time_chart(c: &TimeChart) -> Result<String, ReportError> {
                 .map_err(pe)?;
         }
         for (y, label, col) in &limits.lines {
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(x_range.start, *y), (x_range.end, *y)],
-                    8,
-                    5,
-                    col.stroke_width(2),
-                ))
-                .map_err(pe)?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    label.clone(),
-                    (x_range.end - 0.005 * (x_range.end - x_range.start), *y),
-                    text_style(12)
-                        .color(col)
-                        .pos(Pos::new(HPos::Right, VPos::Bottom)),
-                )))
-                .map_err(pe)?;
+            marked_line(
+                &mut chart,
+                (x_range.start, *y),
+                (x_range.end, *y),
+                (8, 5),
+                col.stroke_width(2),
+                label.clone(),
+                (x_range.end - 0.005 * (x_range.end - x_range.start), *y),
+                text_style(12)
+                    .color(col)
+                    .pos(Pos::new(HPos::Right, VPos::Bottom)),
+            )?;
         }
         if let Some((lo, hi, label)) = &band {
             let mut poly: Vec<(f64, f64)> = Vec::new();
@@ -739,23 +761,18 @@ pub fn stabilization(
         }
         for (k, m) in modes.iter().enumerate() {
             let col = PALETTE[0].mix(0.7);
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(m.frequency_hz, 0.0), (m.frequency_hz, data_top)],
-                    6,
-                    4,
-                    col.stroke_width(1),
-                ))
-                .map_err(pe)?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    format!("{}: {:.2} Hz", k + 1, m.frequency_hz),
-                    (m.frequency_hz, data_top),
-                    text_style(12)
-                        .color(&PALETTE[0])
-                        .pos(Pos::new(HPos::Center, VPos::Bottom)),
-                )))
-                .map_err(pe)?;
+            marked_line(
+                &mut chart,
+                (m.frequency_hz, 0.0),
+                (m.frequency_hz, data_top),
+                (6, 4),
+                col.stroke_width(1),
+                format!("{}: {:.2} Hz", k + 1, m.frequency_hz),
+                (m.frequency_hz, data_top),
+                text_style(12)
+                    .color(&PALETTE[0])
+                    .pos(Pos::new(HPos::Center, VPos::Bottom)),
+            )?;
         }
         let all = || d.poles.iter().flatten();
         chart
@@ -1363,21 +1380,16 @@ pub fn recording_rms(
             } else {
                 (right, HPos::Right)
             };
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(x_range.start, *y), (x_range.end, *y)],
-                    8,
-                    5,
-                    col.stroke_width(2),
-                ))
-                .map_err(pe)?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    label.clone(),
-                    (at, *y),
-                    text_style(12).color(col).pos(Pos::new(h, VPos::Bottom)),
-                )))
-                .map_err(pe)?;
+            marked_line(
+                &mut chart,
+                (x_range.start, *y),
+                (x_range.end, *y),
+                (8, 5),
+                col.stroke_width(2),
+                label.clone(),
+                (at, *y),
+                text_style(12).color(col).pos(Pos::new(h, VPos::Bottom)),
+            )?;
         }
         chart
             .draw_series(LineSeries::new(pts.iter().copied(), BLACK.stroke_width(1)))
@@ -1446,23 +1458,18 @@ pub fn spectrum(
             .draw()
             .map_err(pe)?;
         for (f, text) in marks.iter().filter(|m| m.0 > 0.0 && m.0 <= f_max) {
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(*f, y_range.start), (*f, y_range.end)],
-                    6,
-                    4,
-                    PALETTE[0].mix(0.7).stroke_width(1),
-                ))
-                .map_err(pe)?;
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    format!(" {text}"),
-                    (*f, y_range.end),
-                    text_style(12)
-                        .color(&PALETTE[0])
-                        .pos(Pos::new(HPos::Left, VPos::Top)),
-                )))
-                .map_err(pe)?;
+            marked_line(
+                &mut chart,
+                (*f, y_range.start),
+                (*f, y_range.end),
+                (6, 4),
+                PALETTE[0].mix(0.7).stroke_width(1),
+                format!(" {text}"),
+                (*f, y_range.end),
+                text_style(12)
+                    .color(&PALETTE[0])
+                    .pos(Pos::new(HPos::Left, VPos::Top)),
+            )?;
         }
         chart
             .draw_series(LineSeries::new(
