@@ -208,6 +208,15 @@ pub fn butter(order: usize, kind: BandKind, fs: f64) -> Result<Sos, DspError> {
     Ok(sos)
 }
 
+/// Time for a band-pass of prototype order `order` to forget a (re)start:
+/// its slowest poles sit at the low corner with damping sin(pi / 2N) (0.38
+/// for order 4: time constant 0.42 s at 1 Hz); 4.8 time constants bring the
+/// transient below 1 % (2 s at 1 Hz, order 4).
+pub fn settle_s(low_corner_hz: f64, order: usize) -> f64 {
+    let zeta = (PI / (2.0 * order.max(1) as f64)).sin();
+    4.8 / (zeta * 2.0 * PI * low_corner_hz)
+}
+
 /// Left-half-plane poles of the normalised analog Butterworth prototype
 /// (|p| = 1), scipy's `buttap`: p_k = -exp(j pi m / 2N), m = -N+1, -N+3, .., N-1.
 pub fn prototype_poles(order: usize) -> Vec<Complex64> {
@@ -473,5 +482,39 @@ mod tests {
         ));
         assert!(Sos::new(vec![]).is_err());
         assert!(Sos::new(vec![[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]]).is_err());
+    }
+
+    /// The widest band the configuration accepts (`config::MIN_CORNER_OVER_FS`
+    /// and `MAX_CORNER_OVER_FS` of the rate, the highest order it accepts)
+    /// still passes its centre at unit gain once `settle_s` has passed,
+    /// filtered sample by sample in f64: the bounds are where the design is
+    /// still trustworthy (order 12 over this band amplifies its start-up
+    /// transient ~1e10 times), not a guess.
+    #[test]
+    fn the_widest_accepted_band_passes_its_centre_after_settling() {
+        let fs = 5120.0;
+        let (lo, hi) = (
+            crate::config::MIN_CORNER_OVER_FS * fs,
+            crate::config::MAX_CORNER_OVER_FS * fs,
+        );
+        let order = crate::config::MAX_BANDPASS_ORDER;
+        let sos = butter(order, BandKind::BandPass(lo, hi), fs).unwrap();
+        let f = (lo * hi).sqrt();
+        assert!((sos.gain_db(f, fs)).abs() < 1e-6);
+        let mut filt = SosFilter::new(&sos);
+        let n = ((settle_s(lo, order) + 5.0) * fs) as usize;
+        let y: Vec<f64> = (0..n)
+            .map(|k| filt.process_sample((2.0 * PI * f * k as f64 / fs).sin()))
+            .collect();
+        let k0 = n - (5.0 * fs) as usize;
+        let (amp, _) = fit_sine(&y[k0..], f, fs, k0);
+        assert!((amp - 1.0).abs() < 1e-3, "amplitude {amp}");
+        assert!(y.iter().all(|v| v.abs() < 3.0));
+    }
+
+    #[test]
+    fn settling_time_is_the_papers_two_seconds_at_1_hz_order_4() {
+        assert!((settle_s(1.0, 4) - 2.0).abs() < 0.01);
+        assert!(settle_s(1.0, 8) > settle_s(1.0, 4));
     }
 }

@@ -299,7 +299,9 @@ impl Pipeline {
             waiting: Vec::new(),
             captures_on: self.opts.capture_trials,
             warm_until_ns: 0,
-            warm_ns: ((settle_s(cc.band_low_hz) + cc.rms_window_s) * 1e9) as u64,
+            warm_ns: ((crate::dsp::butterworth::settle_s(cc.band_low_hz, cc.band_order)
+                + cc.rms_window_s)
+                * 1e9) as u64,
             chain,
         })
     }
@@ -339,13 +341,6 @@ impl Pipeline {
                 .collect(),
         );
     }
-}
-
-/// Time for the band-pass to forget a (re)start: its slowest poles sit near
-/// the low corner (Butterworth order 4: damping 0.38, time constant 0.42 s at
-/// 1 Hz), so two periods of the low corner bring the transient below 1 %.
-fn settle_s(low_corner_hz: f64) -> f64 {
-    2.0 / low_corner_hz
 }
 
 fn take_capture(caps: &mut Vec<TrialCapture>, trial: &Trial) -> Option<TrialCapture> {

@@ -18,8 +18,8 @@
 //! A time gap between blocks restarts the runs (nothing is judged across it);
 //! states already entered stay until the data show otherwise.
 
-use super::settings::HealthConfig;
 use crate::block::AccelBlock;
+use crate::config::HealthConfig;
 use serde::Serialize;
 use std::sync::Arc;
 

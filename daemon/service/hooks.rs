@@ -7,7 +7,7 @@
 //! or failing hook) drops the alert and counts it.
 
 use super::state::{Alert, Counters, Shared};
-use crate::config::HookConfig;
+use crate::config::{parse_url, HookConfig};
 use std::collections::VecDeque;
 use std::future::Future;
 use std::sync::Arc;
@@ -225,30 +225,6 @@ async fn run_command(argv: &[String], a: &Alert, body: &[u8]) -> Result<(), Stri
     } else {
         Err(format!("{prog} exited with {status}"))
     }
-}
-
-/// `http://host[:port][/path]` -> (host, port, path).
-pub fn parse_url(url: &str) -> Result<(String, u16, String), String> {
-    let rest = url
-        .strip_prefix("http://")
-        .ok_or_else(|| format!("{url:?}: only http:// is supported"))?;
-    let (auth, path) = match rest.find('/') {
-        Some(i) => (&rest[..i], &rest[i..]),
-        None => (rest, "/"),
-    };
-    let (host, port) = match auth.rsplit_once(':') {
-        Some((h, p)) if !h.ends_with(']') || auth.starts_with('[') => (
-            h,
-            p.parse::<u16>()
-                .map_err(|_| format!("{url:?}: bad port {p:?}"))?,
-        ),
-        _ => (auth, 80),
-    };
-    let host = host.trim_start_matches('[').trim_end_matches(']');
-    if host.is_empty() {
-        return Err(format!("{url:?}: no host"));
-    }
-    Ok((host.to_string(), port, path.to_string()))
 }
 
 /// A minimal HTTP/1.1 POST (Connection: close); any 2xx status is success.

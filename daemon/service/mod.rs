@@ -9,6 +9,5 @@ pub mod live;
 pub mod metrics;
 pub mod notify;
 pub mod run;
-pub mod settings;
 pub mod shift;
 pub mod state;

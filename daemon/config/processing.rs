@@ -1,0 +1,129 @@
+//! `[processing]`: the band-pass, running RMS and decimation every figure
+//! and every OMA window go through.
+
+use super::check::{bad, count, positive_up_to, within, Check};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessingConfig {
+    /// Band-pass for comfort figures (sec. 3.3: 1-10 Hz).
+    pub bandpass_low_hz: f64,
+    pub bandpass_high_hz: f64,
+    /// Butterworth order per band edge (scipy's meaning: 2N poles in all).
+    pub bandpass_order: usize,
+    /// Decimation factor for OMA (5120 -> 80 Hz by 64, sec. 3.2).
+    pub decimation: usize,
+    /// Running-RMS integration time (ISO 2631-1: 1 s).
+    pub rms_window_s: f64,
+    /// How often the running RMS is published as an event.
+    pub rms_publish_hz: f64,
+}
+
+impl Default for ProcessingConfig {
+    fn default() -> Self {
+        ProcessingConfig {
+            bandpass_low_hz: 1.0,
+            bandpass_high_hz: 10.0,
+            bandpass_order: 4,
+            decimation: 64,
+            rms_window_s: 1.0,
+            rms_publish_hz: 10.0,
+        }
+    }
+}
+
+/// Highest band-pass corner as a fraction of the sample rate: above it the
+/// bilinear design warps the corner and a sensor's anti-alias filter has
+/// already cut the band.
+pub const MAX_CORNER_OVER_FS: f64 = 0.45;
+/// Lowest corner as a fraction of the sample rate: below it the second-order
+/// sections' poles sit so close to z = 1 that f64 loses the passband (a
+/// 1e-9 Hz corner at 5120 Hz gives a filter that passes nothing).
+pub const MIN_CORNER_OVER_FS: f64 = 1e-5;
+
+/// Highest band-pass order: above 8, the widest accepted band amplifies its
+/// start-up transient by orders of magnitude in f64 (see the dsp test).
+pub const MAX_BANDPASS_ORDER: usize = 8;
+
+impl ProcessingConfig {
+    pub(super) fn check(&self) -> Check {
+        within(
+            "processing.bandpass_low_hz",
+            self.bandpass_low_hz,
+            0.01,
+            10_000.0,
+            " Hz",
+        )?;
+        within(
+            "processing.bandpass_high_hz",
+            self.bandpass_high_hz,
+            0.01,
+            100_000.0,
+            " Hz",
+        )?;
+        if self.bandpass_low_hz >= self.bandpass_high_hz {
+            return bad(
+                "processing.bandpass_low_hz",
+                format!(
+                    "must be below bandpass_high_hz ({} Hz), got {}",
+                    self.bandpass_high_hz, self.bandpass_low_hz
+                ),
+            );
+        }
+        count(
+            "processing.bandpass_order",
+            self.bandpass_order as u64,
+            1,
+            MAX_BANDPASS_ORDER as u64,
+        )?;
+        count("processing.decimation", self.decimation as u64, 1, 1024)?;
+        positive_up_to("processing.rms_window_s", self.rms_window_s, 60.0, " s")?;
+        positive_up_to(
+            "processing.rms_publish_hz",
+            self.rms_publish_hz,
+            1000.0,
+            " Hz",
+        )
+    }
+
+    /// The checks that need the stream's sample rate (known once a source is
+    /// opened or a recording read): the band must lie inside what `fs`
+    /// can carry, and the decimated rate must still hold the band.
+    pub fn check_rate(&self, fs: f64) -> Check {
+        if !(fs.is_finite() && fs > 0.0) {
+            return bad("processing", format!("sample rate {fs} Hz is not usable"));
+        }
+        if self.bandpass_high_hz > MAX_CORNER_OVER_FS * fs {
+            return bad(
+                "processing.bandpass_high_hz",
+                format!(
+                    "{} Hz is above {:.0} % of the stream's {fs} Hz sample rate (at most {:.4} Hz)",
+                    self.bandpass_high_hz,
+                    MAX_CORNER_OVER_FS * 100.0,
+                    MAX_CORNER_OVER_FS * fs
+                ),
+            );
+        }
+        if self.bandpass_low_hz < MIN_CORNER_OVER_FS * fs {
+            return bad(
+                "processing.bandpass_low_hz",
+                format!(
+                    "{} Hz is too low to design at the stream's {fs} Hz sample rate (at least {:.4} Hz)",
+                    self.bandpass_low_hz,
+                    MIN_CORNER_OVER_FS * fs
+                ),
+            );
+        }
+        if self.rms_window_s * fs < 2.0 {
+            return bad(
+                "processing.rms_window_s",
+                format!(
+                    "{} s holds fewer than 2 samples at {fs} Hz",
+                    self.rms_window_s
+                ),
+            );
+        }
+        Ok(())
+    }
+}
