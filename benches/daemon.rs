@@ -18,7 +18,7 @@ use spanwatch::config::Config;
 use spanwatch::pipeline::{Pipeline, PipelineOptions};
 use spanwatch::record::reader::{Item, Reader};
 use spanwatch::synth::{self, Scenario};
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -44,7 +44,7 @@ fn config(dir: &Path, rec: &Path, speed: f64, recording: bool, window: (f64, f64
     .unwrap();
     let head = &base[..base.find("[oma.window]").unwrap()];
     let text = format!(
-        "{head}[oma.window]\nlength_s = {}\nmin_length_s = {}\nupdate_interval_s = {}\n\n[source]\nkind = \"mcap\"\npath = \"{}\"\nspeed = {speed}\n\n[recording]\nenabled = {recording}\ndir = \"{}\"\nrotate_mb = 512\nrotate_minutes = 60\n\n[http]\nlisten = \"127.0.0.1:0\"\n",
+        "{head}[oma.window]\nlength_s = {}\nmin_length_s = {}\nupdate_interval_s = {}\n\n[source]\nkind = \"mcap\"\npath = \"{}\"\nspeed = {speed}\n\n[recording]\nenabled = {recording}\ndir = \"{}\"\nrotate_mb = 512\nrotate_minutes = 60\n\n[http]\nlisten = \"127.0.0.1:0\"\naddress_file = \"addr\"\n",
         window.0,
         window.1,
         window.2,
@@ -110,21 +110,23 @@ struct RunResult {
 
 /// Runs the daemon until its replay ended and `until(metrics)` holds.
 fn run_daemon(cfg: &Path, until: impl Fn(&str) -> bool) -> RunResult {
+    let addr_file = cfg.parent().unwrap().join("addr");
+    let _ = std::fs::remove_file(&addr_file);
     let mut child = Command::new(env!("CARGO_BIN_EXE_spanwatch"))
         .args(["run", "--config"])
         .arg(cfg)
-        .stdout(Stdio::piped())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
         .spawn()
         .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("spanwatch: listening on http://")
-        .unwrap()
-        .to_string();
+    let addr = loop {
+        if let Ok(a) = std::fs::read_to_string(&addr_file) {
+            if !a.trim().is_empty() {
+                break a.trim().to_string();
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
     let pid = child.id();
     let (c0, t0) = (proc_cpu_s(pid), Instant::now());
     loop {

@@ -167,6 +167,12 @@ impl ComfortTracker {
     }
 
     /// Forgets the state (after a gap nothing is carried across).
+    /// New limits (a configuration reload): the current class stays until
+    /// the next value is judged against them.
+    pub fn set_limits(&mut self, limits: ComfortLimits) {
+        self.limits = limits;
+    }
+
     pub fn reset(&mut self) {
         self.current = ComfortClass(1);
         self.below_since = None;

@@ -154,13 +154,18 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    // Die quietly on a closed pipe (`spanwatch replay ... | head`) like other
-    // command-line tools, instead of panicking in println!.
-    // SAFETY: called before any thread starts; resets one signal disposition.
-    unsafe {
-        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
     let args = Args::parse();
+    if !matches!(args.command, Command::Run { .. }) {
+        // Die quietly on a closed pipe (`spanwatch replay ... | head`) like
+        // other command-line tools, instead of panicking in println!. Not the
+        // daemon: a hook that exits without reading its stdin, or a closed
+        // log pipe, must give it EPIPE on that write, not kill it (systemd
+        // would count the signal death as clean and not restart it).
+        // SAFETY: called before any thread starts; resets one signal disposition.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     let result = match args.command {
         Command::CheckConfig { file } => cli::check_config(&file),
         Command::Run { config } => cli::run::run(&config),
@@ -257,7 +262,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("spanwatch: {e}");
+            spanwatch::log_err!("{e}");
             ExitCode::from(e.exit_code())
         }
     }

@@ -424,7 +424,9 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
     let cfg = config_with(
         &dir,
         &format!(
-            "kind = \"mcap\"\npath = \"{}\"\nspeed = 40.0\n",
+            // speed 0: every scheduled analysis runs (the source waits for
+            // OMA), so the tracks are the same on every run and machine.
+            "kind = \"mcap\"\npath = \"{}\"\nspeed = 0.0\n",
             rec.display()
         ),
         &hook(&url, "\"modal_shift\""),
@@ -746,7 +748,7 @@ fn forced_response_is_kept_out_of_the_oma_window() {
         let cfg = config_with(
             &dir,
             &format!(
-                "kind = \"mcap\"\npath = \"{}\"\nspeed = 10.0\n",
+                "kind = \"mcap\"\npath = \"{}\"\nspeed = 0.0\n",
                 rec.display()
             ),
             "",
@@ -764,8 +766,7 @@ fn forced_response_is_kept_out_of_the_oma_window() {
         wait_for("the replay to end", 60.0, || {
             status(d.addr)["source_done"] == true
         });
-        // Let a last analysis finish.
-        std::thread::sleep(Duration::from_millis(1500));
+        // At speed 0 every analysis finished before the data went on.
         let st = status(d.addr);
         let (_, m) = get(d.addr, "/metrics");
         stop(d);

@@ -66,7 +66,7 @@ impl McapSource {
             let ok = match item {
                 Item::Accel(b) => {
                     // A block is released when its last sample has been taken.
-                    if !self.pacer.wait(b.end_ns(), stop) {
+                    if !self.pacer.wait_with(b.end_ns(), stop, &mut || sink.idle()) {
                         st.stopped = true;
                         break;
                     }

@@ -23,6 +23,9 @@ pub enum SourceItem {
 /// Receives items; returns false when the daemon no longer wants any.
 pub trait Sink {
     fn put(&mut self, item: SourceItem) -> bool;
+    /// The source is waiting (pacing, a quiet bus) and alive; called at
+    /// least every 100 ms while it waits.
+    fn idle(&mut self) {}
 }
 
 impl<F: FnMut(SourceItem) -> bool> Sink for F {
@@ -56,6 +59,11 @@ impl Pacer {
     /// Sleeps until `t_ns` is due, in slices so that `stop` is seen within
     /// 100 ms. Returns false if stopped.
     pub fn wait(&mut self, t_ns: u64, stop: &AtomicBool) -> bool {
+        self.wait_with(t_ns, stop, &mut || {})
+    }
+
+    /// [`Pacer::wait`], calling `idle` between the slices.
+    pub fn wait_with(&mut self, t_ns: u64, stop: &AtomicBool, idle: &mut dyn FnMut()) -> bool {
         loop {
             if stop.load(Ordering::Relaxed) {
                 return false;
@@ -65,6 +73,7 @@ impl Pacer {
                 return true;
             }
             std::thread::sleep(d.min(Duration::from_millis(100)));
+            idle();
         }
     }
 }

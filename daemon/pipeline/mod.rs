@@ -168,6 +168,18 @@ impl Pipeline {
         &self.limits
     }
 
+    /// New comfort limits (a configuration reload): the running stream
+    /// keeps its filters, RMS windows and classes; the next values are
+    /// judged against the new limits.
+    pub fn set_comfort_limits(&mut self, limits: ComfortLimits) {
+        if let Some(s) = self.stream.as_mut() {
+            for t in &mut s.comfort {
+                t.set_limits(limits.clone());
+            }
+        }
+        self.limits = limits;
+    }
+
     /// A walking trial starts (its `/campaign/trial` message arrived).
     pub fn trial(&mut self, trial: Trial) {
         match self.stream.as_mut() {

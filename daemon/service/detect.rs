@@ -118,6 +118,11 @@ impl CrossingDetector {
         self.active.is_some()
     }
 
+    /// New thresholds (a configuration reload); an open crossing goes on.
+    pub fn set_config(&mut self, cfg: DetectorConfig) {
+        self.cfg = cfg;
+    }
+
     /// Seconds kept before an onset: settling of the band-pass plus the RMS lag.
     fn lead_s(&self) -> f64 {
         2.0 / self.cfg.band_low_hz + self.cfg.rms_window_s

@@ -48,9 +48,39 @@ impl HookHandle {
 /// Where alerts go: the status snapshot, the recorder (through `record`),
 /// and every hook whose `events` and `channels` lists admit the alert.
 pub struct AlertBus {
-    hooks: Vec<HookHandle>,
+    hooks: std::sync::RwLock<Vec<HookHandle>>,
     shared: Arc<Shared>,
     record: Option<RecordAlert>,
+    rt: tokio::runtime::Handle,
+}
+
+fn spawn_hooks(
+    hooks: &[HookConfig],
+    shared: &Arc<Shared>,
+    rt: &tokio::runtime::Handle,
+) -> Vec<HookHandle> {
+    let mut handles = Vec::new();
+    for h in hooks {
+        let (tx, rx) = mpsc::channel(QUEUE);
+        shared.hook(&h.name, |_| ());
+        let cfg = h.clone();
+        let sh = shared.clone();
+        rt.spawn(async move {
+            let c2 = cfg.clone();
+            run_hook(&cfg, rx, sh, move |a: Arc<Alert>, pending: Pending| {
+                let c = c2.clone();
+                async move { deliver(&c, &a, pending).await }
+            })
+            .await
+        });
+        handles.push(HookHandle {
+            name: h.name.clone(),
+            events: h.events.clone(),
+            channels: h.channels.clone(),
+            tx,
+        });
+    }
+    handles
 }
 
 impl AlertBus {
@@ -61,32 +91,19 @@ impl AlertBus {
         rt: &tokio::runtime::Handle,
         record: Option<RecordAlert>,
     ) -> AlertBus {
-        let mut handles = Vec::new();
-        for h in hooks {
-            let (tx, rx) = mpsc::channel(QUEUE);
-            shared.hook(&h.name, |_| ());
-            let cfg = h.clone();
-            let sh = shared.clone();
-            rt.spawn(async move {
-                let c2 = cfg.clone();
-                run_hook(&cfg, rx, sh, move |a: Arc<Alert>, pending: Pending| {
-                    let c = c2.clone();
-                    async move { deliver(&c, &a, pending).await }
-                })
-                .await
-            });
-            handles.push(HookHandle {
-                name: h.name.clone(),
-                events: h.events.clone(),
-                channels: h.channels.clone(),
-                tx,
-            });
-        }
         AlertBus {
-            hooks: handles,
+            hooks: std::sync::RwLock::new(spawn_hooks(hooks, &shared, rt)),
             shared,
             record,
+            rt: rt.clone(),
         }
+    }
+
+    /// New hooks (a configuration reload). The old hooks' tasks deliver what
+    /// they have queued and end; counters stay by hook name.
+    pub fn reconfigure(&self, hooks: &[HookConfig]) {
+        let new = spawn_hooks(hooks, &self.shared, &self.rt);
+        *self.hooks.write().unwrap_or_else(|e| e.into_inner()) = new;
     }
 
     pub fn raise(&self, a: Alert) {
@@ -95,12 +112,20 @@ impl AlertBus {
             r(&a);
         }
         let a = Arc::new(a);
-        for h in &self.hooks {
+        for h in self.hooks.read().unwrap_or_else(|e| e.into_inner()).iter() {
             if !h.wants(&a) {
                 continue;
             }
             if h.tx.try_send(a.clone()).is_err() {
                 self.shared.hook(&h.name, |c| c.dropped += 1);
+                super::log::events().write(
+                    "hook-queue",
+                    super::log::Level::Warning,
+                    format_args!(
+                        "hook {:?}: {} alert dropped: its queue of {QUEUE} is full (the hook is too slow)",
+                        h.name, a.kind
+                    ),
+                );
             }
         }
         self.shared.live().push_alert((*a).clone());
@@ -137,6 +162,14 @@ pub async fn run_hook<F, Fut>(
         }
         if sent.len() >= cfg.max_per_minute as usize {
             shared.hook(&cfg.name, |c| c.rate_limited += 1);
+            super::log::events().write(
+                "hook-rate",
+                super::log::Level::Warning,
+                format_args!(
+                    "hook {:?}: {} alert dropped: over max_per_minute = {}",
+                    cfg.name, a.kind, cfg.max_per_minute
+                ),
+            );
             continue;
         }
         sent.push_back(now);
@@ -154,12 +187,16 @@ pub async fn run_hook<F, Fut>(
             }
             if attempt >= cfg.retries {
                 shared.hook(&cfg.name, |c| c.failed += 1);
-                eprintln!(
-                    "spanwatch: hook {:?}: {} alert not delivered after {} attempt(s): {}",
-                    cfg.name,
-                    a.kind,
-                    attempt + 1,
-                    err.unwrap_or_default()
+                super::log::events().write(
+                    "hook",
+                    super::log::Level::Warning,
+                    format_args!(
+                        "hook {:?}: {} alert not delivered after {} attempt(s): {}",
+                        cfg.name,
+                        a.kind,
+                        attempt + 1,
+                        err.unwrap_or_default()
+                    ),
                 );
                 break;
             }
@@ -196,8 +233,31 @@ async fn deliver(cfg: &HookConfig, a: &Alert, mut p: Pending) -> (Pending, Optio
     (p, err)
 }
 
-/// Runs argv with the alert on stdin and in the environment. The child is
-/// killed if the timeout drops this future.
+/// Bytes of a hook's stderr kept for the log; the rest is read and dropped,
+/// so a hook that prints megabytes neither blocks on a full pipe nor floods
+/// the journal.
+pub const HOOK_STDERR_KEEP: usize = 2048;
+
+/// Kills a hook's whole process group when dropped: on completion, on an
+/// error and when the timeout drops the delivery future. `kill_on_drop`
+/// reaches only the direct child, and a `sh -c` hook's own children (or a
+/// hung `curl` it started) would outlive it and pile up.
+struct GroupKill(Option<u32>);
+
+impl Drop for GroupKill {
+    fn drop(&mut self) {
+        if let Some(pid) = self.0.and_then(|p| i32::try_from(p).ok()) {
+            // SAFETY: kill(2) on our own child's process group (pgid = its pid,
+            // set by process_group(0)); ESRCH when it is already gone.
+            unsafe {
+                libc::kill(-pid, libc::SIGKILL);
+            }
+        }
+    }
+}
+
+/// Runs argv with the alert on stdin and in the environment, in a process
+/// group of its own that is killed when this future ends or is dropped.
 async fn run_command(argv: &[String], a: &Alert, body: &[u8]) -> Result<(), String> {
     let (prog, args) = argv.split_first().ok_or("empty command")?;
     let mut cmd = tokio::process::Command::new(prog);
@@ -213,17 +273,44 @@ async fn run_command(argv: &[String], a: &Alert, body: &[u8]) -> Result<(), Stri
         .env("SPANWATCH_EVENT_MESSAGE", &a.message)
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .process_group(0)
         .kill_on_drop(true);
     let mut child = cmd.spawn().map_err(|e| format!("{prog}: {e}"))?;
+    let _group = GroupKill(child.id());
+    let stderr = child.stderr.take();
+    let keep = tokio::spawn(async move {
+        let mut kept = Vec::new();
+        if let Some(mut e) = stderr {
+            let mut buf = [0u8; 4096];
+            while let Ok(n) = e.read(&mut buf).await {
+                if n == 0 {
+                    break;
+                }
+                let room = HOOK_STDERR_KEEP.saturating_sub(kept.len());
+                kept.extend_from_slice(&buf[..n.min(room)]);
+            }
+        }
+        kept
+    });
     if let Some(mut stdin) = child.stdin.take() {
-        // A command that does not read its stdin is not an error.
+        // A command that does not read its stdin is not an error (EPIPE).
         let _ = stdin.write_all(body).await;
     }
     let status = child.wait().await.map_err(|e| e.to_string())?;
+    drop(_group);
+    // The group is gone, so the pipe's writers are too: this ends at once.
+    let kept = keep.await.unwrap_or_default();
     if status.success() {
         Ok(())
     } else {
-        Err(format!("{prog} exited with {status}"))
+        let err = String::from_utf8_lossy(&kept);
+        let err = err.trim();
+        if err.is_empty() {
+            Err(format!("{prog} exited with {status}"))
+        } else {
+            Err(format!("{prog} exited with {status}: {err}"))
+        }
     }
 }
 

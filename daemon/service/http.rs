@@ -13,19 +13,40 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
 const MAX_HEAD: usize = 8192;
-/// `/health` reports the pipeline stalled once its thread has not turned for this long.
-pub const STALL_S: f64 = 10.0;
 
-pub async fn serve(listener: TcpListener, shared: Arc<Shared>) {
+/// Serves connections from `listener`, at most `max_connections` at once: a
+/// connection over the limit is answered `503` at once and closed, so that
+/// a flood of idle clients costs one descriptor each for a moment, never the
+/// descriptors the recorder and the hooks need, and `/health` keeps
+/// answering (each served connection has 5 s for its request head and 10 s
+/// in all).
+pub async fn serve(listener: Arc<TcpListener>, shared: Arc<Shared>, max_connections: usize) {
+    let slots = Arc::new(tokio::sync::Semaphore::new(max_connections.max(1)));
     loop {
-        let Ok((stream, _)) = listener.accept().await else {
+        let Ok((mut stream, _)) = listener.accept().await else {
             // Out of descriptors and the like: back off instead of spinning.
             tokio::time::sleep(Duration::from_millis(100)).await;
+            continue;
+        };
+        let Ok(permit) = slots.clone().try_acquire_owned() else {
+            Counters::inc(&shared.counters.http_rejected);
+            tokio::spawn(async move {
+                let busy = Response {
+                    status: "503 Service Unavailable",
+                    content_type: "text/plain; charset=utf-8",
+                    body: "too many connections\n".into(),
+                };
+                let len = busy.body.len();
+                let _ =
+                    tokio::time::timeout(Duration::from_secs(1), write(&mut stream, &busy, len))
+                        .await;
+            });
             continue;
         };
         let sh = shared.clone();
         tokio::spawn(async move {
             let _ = tokio::time::timeout(Duration::from_secs(10), handle(stream, sh)).await;
+            drop(permit);
         });
     }
 }
@@ -48,8 +69,8 @@ pub fn route(method: &str, path: &str, shared: &Shared) -> Response {
     }
     match path {
         "/health" => {
-            let age = shared.heartbeat_age_s();
-            if age < STALL_S {
+            let troubles = shared.troubles();
+            if troubles.is_empty() {
                 Response {
                     status: "200 OK",
                     content_type: "text/plain; charset=utf-8",
@@ -59,7 +80,7 @@ pub fn route(method: &str, path: &str, shared: &Shared) -> Response {
                 Response {
                     status: "503 Service Unavailable",
                     content_type: "text/plain; charset=utf-8",
-                    body: format!("pipeline stalled for {age:.1} s\n"),
+                    body: format!("{}\n", troubles.join("\n")),
                 }
             }
         }
@@ -126,7 +147,11 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         },
         "pipeline_lag_s": l.lag_s,
         "recording": l.recording,
+        "recorder_down": l.recorder_down,
         "recorded_blocks": Counters::get(&c.recorded_blocks),
+        "recorder_lost_blocks": Counters::get(&c.recorder_lost_blocks),
+        "config": l.config,
+        "threads": super::liveness::Part::ALL.iter().map(|p| json!({"thread": p.name(), "heartbeat_age_s": shared.liveness.age_s(*p)})).collect::<Vec<_>>(),
         "comfort_limits": l.comfort_limits,
         "comfort_history": {
             "channel": l.comfort_limits.as_ref().map(|c| c.channel.as_str()),
@@ -229,7 +254,7 @@ mod tests {
         let shared = Arc::new(Shared::new());
         shared.beat();
         Counters::add(&shared.counters.blocks, 3);
-        tokio::spawn(serve(l, shared.clone()));
+        tokio::spawn(serve(Arc::new(l), shared.clone(), 8));
         let (code, body) = get(addr, "/health").await.unwrap();
         assert_eq!((code, body.as_str()), (200, "ok\n"));
         let (code, body) = get(addr, "/status").await.unwrap();
@@ -290,19 +315,47 @@ mod tests {
     }
 
     #[test]
-    fn health_turns_503_when_the_pipeline_stalls() {
-        let shared = Shared::new();
-        shared
-            .heartbeat_ms
-            .store(0, std::sync::atomic::Ordering::Relaxed);
-        // Pretend the daemon started STALL_S + 1 s ago.
-        let old =
-            Shared::started_at(std::time::Instant::now() - Duration::from_secs_f64(STALL_S + 1.0));
-        assert_eq!(
-            route("GET", "/health", &old).status,
-            "503 Service Unavailable"
-        );
-        shared.beat();
+    fn health_turns_503_when_a_thread_stalls_or_dies_or_recording_is_down() {
+        use crate::service::liveness::Part;
+        let shared = Shared::started_at(std::time::Instant::now() - Duration::from_secs(100));
         assert_eq!(route("GET", "/health", &shared).status, "200 OK");
+        let _g = shared.liveness.enter(Part::Source);
+        shared.liveness.backdate(Part::Source, 0);
+        let r = route("GET", "/health", &shared);
+        assert_eq!(r.status, "503 Service Unavailable");
+        assert!(r.body.contains("source thread stalled"), "{}", r.body);
+        shared.liveness.beat(Part::Source);
+        assert_eq!(route("GET", "/health", &shared).status, "200 OK");
+        shared.live().recorder_down = Some(crate::service::state::RecorderDown {
+            error: "No space left on device (os error 28)".into(),
+            since_uptime_s: 1.0,
+        });
+        let r = route("GET", "/health", &shared);
+        assert!(
+            r.body.contains("recording down: No space left"),
+            "{}",
+            r.body
+        );
+    }
+
+    #[tokio::test]
+    async fn connections_over_the_limit_are_answered_503_at_once() {
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let shared = Arc::new(Shared::new());
+        tokio::spawn(serve(Arc::new(l), shared.clone(), 2));
+        // Two idle clients hold both slots...
+        let _a = TcpStream::connect(addr).await.unwrap();
+        let _b = TcpStream::connect(addr).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        // ...so a third is turned away at once rather than queued.
+        let t = std::time::Instant::now();
+        let (code, _) = get(addr, "/health").await.unwrap();
+        assert_eq!(code, 503);
+        assert!(t.elapsed() < Duration::from_secs(1));
+        assert_eq!(Counters::get(&shared.counters.http_rejected), 1);
+        drop((_a, _b));
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        assert_eq!(get(addr, "/health").await.unwrap().0, 200);
     }
 }

@@ -32,7 +32,7 @@ fn num(v: f64) -> String {
 pub fn render(s: &Shared) -> String {
     let c = &s.counters;
     let mut out = String::with_capacity(8192);
-    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 20] = [
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 24] = [
         (
             "spanwatch_blocks_total",
             &c.blocks,
@@ -96,7 +96,12 @@ pub fn render(s: &Shared) -> String {
         (
             "spanwatch_recorded_blocks_total",
             &c.recorded_blocks,
-            "Blocks queued to the recorder (written unless a recorder error is counted).",
+            "Blocks in a recording file, up to a flush.",
+        ),
+        (
+            "spanwatch_recorder_lost_blocks_total",
+            &c.recorder_lost_blocks,
+            "Blocks not recorded because storage failed (unflushed when it struck, or arriving while recording was down).",
         ),
         (
             "spanwatch_recorder_dropped_total",
@@ -106,7 +111,7 @@ pub fn render(s: &Shared) -> String {
         (
             "spanwatch_recorder_errors_total",
             &c.recorder_errors,
-            "Recorder write errors.",
+            "Recorder errors: storage failures and retries, refused messages, retention failures.",
         ),
         (
             "spanwatch_recording_files_total",
@@ -132,6 +137,21 @@ pub fn render(s: &Shared) -> String {
             "spanwatch_http_requests_total",
             &c.http_requests,
             "HTTP requests served.",
+        ),
+        (
+            "spanwatch_http_rejected_total",
+            &c.http_rejected,
+            "HTTP connections answered 503 at once: http.max_connections were being served.",
+        ),
+        (
+            "spanwatch_config_reloads_total",
+            &c.config_reloads,
+            "Configuration reloads that took effect (SIGHUP).",
+        ),
+        (
+            "spanwatch_config_reload_errors_total",
+            &c.config_reload_errors,
+            "Reloads refused: the file did not load; the running configuration stayed.",
         ),
     ];
     for (name, v, help) in counters.iter() {
@@ -290,6 +310,31 @@ pub fn render(s: &Shared) -> String {
         out,
         "spanwatch_heartbeat_age_seconds {}",
         num(s.heartbeat_age_s())
+    );
+    head(
+        &mut out,
+        "spanwatch_thread_heartbeat_age_seconds",
+        "gauge",
+        "Seconds since each thread last turned (/health calls it stalled past its limit).",
+    );
+    for p in super::liveness::Part::ALL {
+        let _ = writeln!(
+            out,
+            "spanwatch_thread_heartbeat_age_seconds{{thread=\"{}\"}} {}",
+            p.name(),
+            num(s.liveness.age_s(p))
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_recording_up",
+        "gauge",
+        "0 while recording is down (storage failed), else 1.",
+    );
+    let _ = writeln!(
+        out,
+        "spanwatch_recording_up {}",
+        u8::from(l.recorder_down.is_none())
     );
     head(
         &mut out,

@@ -24,6 +24,17 @@ pub fn notify(state: &str) -> io::Result<bool> {
     Ok(true)
 }
 
+/// CLOCK_MONOTONIC in microseconds, for `RELOADING=1`'s `MONOTONIC_USEC=`.
+pub fn monotonic_usec() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec we own.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000 + ts.tv_nsec as u64 / 1000
+}
+
 /// The watchdog interval systemd asks for (`WATCHDOG_USEC`, for this process
 /// when `WATCHDOG_PID` is set), if any.
 pub fn watchdog_interval() -> Option<Duration> {

@@ -19,7 +19,9 @@ use super::compare::{compare, CrossingInput};
 use super::detect::{CrossingDetector, DetectedCrossing, DetectorConfig};
 use super::health::{ChannelHealth, HealthChange};
 use super::hooks::AlertBus;
+use super::liveness::Part;
 use super::notify;
+use super::reload::ConfigCell;
 use super::shift::ShiftWatch;
 use super::state::{Alert, Counters, FaultRow, ModeRow, Shared};
 use crate::block::AccelBlock;
@@ -32,7 +34,7 @@ use crate::ingest::source::{Sink, SourceItem};
 use crate::oma::{ModeTracker, OmaWindow, Record};
 use crate::pipeline::faults::Fault;
 use crate::pipeline::{Event, Pipeline, PipelineOptions};
-use crate::record::rotate::{RotateOptions, Rotating};
+use crate::record::rotate::{RecorderEvent, RotateOptions, Rotating};
 use crate::record::WriterOptions;
 use serde_json::json;
 use std::path::PathBuf;
@@ -82,6 +84,8 @@ enum RecMsg {
         t_ns: u64,
         value: serde_json::Value,
     },
+    /// New rotation and retention settings (a reload).
+    Options(Box<RotateOptions>),
 }
 
 #[derive(Clone)]
@@ -141,6 +145,13 @@ struct OmaJob {
     t_ns: u64,
 }
 
+/// A crossing to predict, with the tracked modes as they were when it ended:
+/// the prediction does not depend on how far the OMA worker has got since.
+struct PredictJob {
+    input: CrossingInput,
+    tracked: Vec<(f64, f64)>,
+}
+
 /// How far back from the moment a forced response is recognised the OMA
 /// window is cut: the 1 s RMS window plus the build-up of a walker's
 /// resonant response to the on threshold (a few seconds at 1.9 Hz).
@@ -148,6 +159,9 @@ const OMA_FORCED_LEAD_NS: u64 = 5_000_000_000;
 
 /// Everything on the pipeline thread.
 struct Stages {
+    /// The running configuration; `cfg` is its value at `generation`.
+    cell: Arc<ConfigCell>,
+    generation: u64,
     cfg: Arc<Config>,
     pipeline: Pipeline,
     health: Option<ChannelHealth>,
@@ -168,7 +182,10 @@ struct Stages {
     shared: Arc<Shared>,
     oma_tx: Option<SyncSender<OmaJob>>,
     oma_busy: Arc<AtomicBool>,
-    predict_tx: SyncSender<CrossingInput>,
+    /// Replays at `speed = 0` wait for every analysis instead of skipping
+    /// one while the previous runs: the same tracks and alerts on every run.
+    oma_wait: bool,
+    predict_tx: SyncSender<PredictJob>,
 }
 
 impl Stages {
@@ -203,7 +220,31 @@ impl Stages {
         });
     }
 
+    /// Takes up a reloaded configuration (what can change live; see
+    /// `service::reload`).
+    fn refresh(&mut self) {
+        let g = self.cell.generation();
+        if g == self.generation {
+            return;
+        }
+        self.generation = g;
+        self.cfg = self.cell.get();
+        self.pipeline
+            .set_comfort_limits(crate::comfort::ComfortLimits::from_config(
+                &self.cfg.comfort,
+            ));
+        self.detector
+            .set_config(DetectorConfig::from_config(&self.cfg));
+        self.oma_gate
+            .set_config(DetectorConfig::from_config(&self.cfg));
+        self.rms_record_every_ns = (1e9 / self.cfg.recording.rms_hz) as u64;
+        if let Some(r) = &self.recorder {
+            r.send(RecMsg::Options(Box::new(rotate_options(&self.cfg))));
+        }
+    }
+
     fn item(&mut self, item: SourceItem, arrived: Instant) {
+        self.refresh();
         match item {
             SourceItem::Block(b) => self.block(b, arrived),
             SourceItem::Trial(t) => {
@@ -293,9 +334,7 @@ impl Stages {
             l.lag_s = lat;
         }
         if let Some(r) = &self.recorder {
-            if r.send(RecMsg::Block(b)) {
-                Counters::inc(&self.shared.counters.recorded_blocks);
-            }
+            r.send(RecMsg::Block(b));
         }
     }
 
@@ -464,6 +503,17 @@ impl Stages {
             {
                 self.oma_busy.store(false, Ordering::Release);
                 Counters::inc(&self.shared.counters.oma_skipped);
+            } else if self.oma_wait {
+                // The analysis belongs to this point of the data: finish it
+                // before the data go on (crossings after it see its modes).
+                self.shared.liveness.waiting(Part::Pipeline, true);
+                while self.oma_busy.load(Ordering::Acquire)
+                    && !self.shared.liveness.panicked().contains(&Part::Oma)
+                {
+                    std::thread::sleep(Duration::from_millis(1));
+                    self.shared.liveness.waiting(Part::Pipeline, true);
+                }
+                self.shared.liveness.waiting(Part::Pipeline, false);
             }
         }
     }
@@ -487,7 +537,23 @@ impl Stages {
     }
 
     fn predict(&self, input: CrossingInput) {
-        if self.predict_tx.try_send(input).is_err() {
+        let tracked: Vec<(f64, f64)> = self
+            .shared
+            .live()
+            .modes
+            .iter()
+            .map(|m| (m.frequency_hz, m.damping_ratio))
+            .collect();
+        let job = PredictJob { input, tracked };
+        let sent = if self.oma_wait {
+            self.shared.liveness.waiting(Part::Pipeline, true);
+            let ok = self.predict_tx.send(job).is_ok();
+            self.shared.liveness.waiting(Part::Pipeline, false);
+            ok
+        } else {
+            self.predict_tx.try_send(job).is_ok()
+        };
+        if !sent {
             Counters::inc(&self.shared.counters.predictions_dropped);
         }
     }
@@ -506,29 +572,52 @@ impl Stages {
     }
 }
 
+/// Receives the next job, beating as a thread that waits on purpose; `None`
+/// once the queue is closed.
+fn next_job<T>(rx: &Receiver<T>, shared: &Shared, part: Part) -> Option<T> {
+    loop {
+        shared.liveness.waiting(part, true);
+        match rx.recv_timeout(Duration::from_millis(500)) {
+            Ok(job) => {
+                shared.liveness.waiting(part, false);
+                return Some(job);
+            }
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => return None,
+        }
+    }
+}
+
 fn oma_worker(
-    cfg: Arc<Config>,
+    cell: Arc<ConfigCell>,
     rx: Receiver<OmaJob>,
     busy: Arc<AtomicBool>,
     shared: Arc<Shared>,
     rec: Option<RecorderTx>,
     alerts: Arc<AlertBus>,
 ) {
-    let analysis = cfg.oma.analysis();
+    let _alive = shared.liveness.enter(Part::Oma);
+    let cfg = cell.get();
     let mut tracker = ModeTracker::new(cfg.oma.tracker.clone());
     let mut watch = ShiftWatch::new(
         cfg.bridge.modes.iter().map(|m| m.frequency_hz).collect(),
         cfg.live.tracked_mode_rel,
         cfg.live.modal_shift_rel,
     );
-    while let Ok(job) = rx.recv() {
-        let r = crate::oma::run_oma(&job.record, &analysis);
-        busy.store(false, Ordering::Release);
+    while let Some(job) = next_job(&rx, &shared, Part::Oma) {
+        let cfg = cell.get();
+        watch.set_thresholds(cfg.live.tracked_mode_rel, cfg.live.modal_shift_rel);
+        let r = crate::oma::run_oma(&job.record, &cfg.oma.analysis());
         let mut res = match r {
             Ok(r) => r,
             Err(e) => {
                 Counters::inc(&shared.counters.oma_failures);
-                eprintln!("spanwatch: OMA failed: {e}");
+                super::log::events().write(
+                    "oma",
+                    super::log::Level::Warning,
+                    format_args!("OMA failed: {e}"),
+                );
+                busy.store(false, Ordering::Release);
                 continue;
             }
         };
@@ -581,23 +670,21 @@ fn oma_worker(
             );
         }
         shared.live().modes = rows;
+        // Only now: a replay waiting for this analysis must see its modes.
+        busy.store(false, Ordering::Release);
     }
 }
 
 fn predict_worker(
-    cfg: Arc<Config>,
-    rx: Receiver<CrossingInput>,
+    cell: Arc<ConfigCell>,
+    rx: Receiver<PredictJob>,
     shared: Arc<Shared>,
     rec: Option<RecorderTx>,
     alerts: Arc<AlertBus>,
 ) {
-    while let Ok(input) = rx.recv() {
-        let tracked: Vec<(f64, f64)> = shared
-            .live()
-            .modes
-            .iter()
-            .map(|m| (m.frequency_hz, m.damping_ratio))
-            .collect();
+    let _alive = shared.liveness.enter(Part::Predict);
+    while let Some(PredictJob { input, tracked }) = next_job(&rx, &shared, Part::Predict) {
+        let cfg = cell.get();
         let t_ns = input.t_ns;
         match compare(&cfg, input, &tracked) {
             Ok(c) => {
@@ -641,51 +728,178 @@ fn predict_worker(
     }
 }
 
+/// The recorder's settings from the configuration (also on a reload).
+fn rotate_options(cfg: &Config) -> RotateOptions {
+    let r = &cfg.recording;
+    RotateOptions {
+        dir: r.dir.clone(),
+        max_bytes: r.rotate_mb.saturating_mul(1 << 20),
+        max_age: Duration::from_secs(r.rotate_minutes.saturating_mul(60)),
+        flush_every: Duration::from_secs_f64(r.flush_s),
+        writer: WriterOptions::default(),
+        keep_bytes: (r.keep_gb > 0.0).then_some((r.keep_gb * 1e9) as u64),
+        keep_age: (r.keep_days > 0.0).then(|| Duration::from_secs_f64(r.keep_days * 86_400.0)),
+        storage: Default::default(),
+    }
+}
+
+/// The bus the recorder raises its faults on: it is created after the
+/// recorder (the bus records every alert through the recorder's queue), and
+/// held weakly: a strong hold would keep the recorder's own queue open and
+/// the recorder would never see it close at shutdown.
+type LateBus = Arc<std::sync::OnceLock<std::sync::Weak<AlertBus>>>;
+
+fn recorder_event(e: RecorderEvent, shared: &Shared, bus: &LateBus) {
+    let raise = |subkind: &str, message: String, active: bool| {
+        if active {
+            shared.live().push_fault(FaultRow {
+                t_ns: wall_ns(),
+                kind: "recording".into(),
+                description: message.clone(),
+            });
+        }
+        if let Some(b) = bus.get().and_then(|w| w.upgrade()) {
+            b.raise(Alert {
+                kind: "fault",
+                subkind: subkind.into(),
+                t_ns: wall_ns(),
+                channel: None,
+                message,
+                detail: json!({"active": active}),
+            });
+        }
+    };
+    match e {
+        RecorderEvent::Opened(p) => {
+            Counters::inc(&shared.counters.recording_files);
+            crate::log_info!("recording to {}", p.display());
+            shared.live().recording = Some(p.display().to_string());
+        }
+        RecorderEvent::Failed {
+            path,
+            error,
+            lost_blocks,
+        } => {
+            Counters::inc(&shared.counters.recorder_errors);
+            let msg = format!(
+                "recording stopped: {error}{}; {lost_blocks} unflushed block(s) lost; monitoring goes on, recording is retried",
+                path.map(|p| format!(" ({})", p.display())).unwrap_or_default()
+            );
+            crate::log_err!("{msg}");
+            {
+                let mut l = shared.live();
+                l.recorder_down = Some(super::state::RecorderDown {
+                    error,
+                    since_uptime_s: shared.started.elapsed().as_secs_f64(),
+                });
+                l.recording = None;
+            }
+            raise("recording", msg, true);
+        }
+        RecorderEvent::RetryFailed { error, next_in } => {
+            Counters::inc(&shared.counters.recorder_errors);
+            super::log::events().write(
+                "recorder-retry",
+                super::log::Level::Warning,
+                format_args!(
+                    "recording still down: {error}; next try in {} s",
+                    next_in.as_secs()
+                ),
+            );
+            if let Some(d) = shared.live().recorder_down.as_mut() {
+                d.error = error;
+            }
+        }
+        RecorderEvent::Resumed {
+            path,
+            down_s,
+            lost_blocks,
+        } => {
+            let msg = format!(
+                "recording resumed in {} after {down_s:.0} s down; {lost_blocks} block(s) not recorded",
+                path.display()
+            );
+            crate::log_notice!("{msg}");
+            shared.live().recorder_down = None;
+            raise("recording", msg, false);
+        }
+        RecorderEvent::Pruned(p) => {
+            Counters::inc(&shared.counters.recordings_pruned);
+            crate::log_info!("retention: deleted {}", p.display());
+        }
+        RecorderEvent::PruneFailed(e) => {
+            Counters::inc(&shared.counters.recorder_errors);
+            crate::log_warn!("recorder: {e}");
+        }
+    }
+}
+
+fn wall_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
+}
+
 fn recorder_thread(
     mut r: Rotating,
     rx: Receiver<RecMsg>,
-    flush: Duration,
     shared: Arc<Shared>,
-) -> Result<Vec<PathBuf>, String> {
-    let mut errors = 0u64;
-    let mut current: Option<PathBuf> = None;
+    bus: LateBus,
+) -> Vec<PathBuf> {
+    let _alive = shared.liveness.enter(Part::Recorder);
+    let publish = |r: &Rotating| {
+        let st = r.stats();
+        let c = &shared.counters;
+        c.recorded_blocks
+            .store(st.recorded_blocks, std::sync::atomic::Ordering::Relaxed);
+        c.recorder_lost_blocks
+            .store(st.lost_blocks, std::sync::atomic::Ordering::Relaxed);
+    };
+    // Turns at least this often, so flushes, retries and the heartbeat go
+    // on without data.
+    let turn = Duration::from_millis(250);
     loop {
+        shared.liveness.beat(Part::Recorder);
         let now = Instant::now();
-        let res = match rx.recv_timeout(flush / 2) {
-            Ok(RecMsg::Block(b)) => r.write_block(&b, now),
-            Ok(RecMsg::Trial(t)) => r.write_trial(&t, now),
+        let res = match rx.recv_timeout(turn) {
+            Ok(RecMsg::Block(b)) => r.write_block(&b, now).map(|_| ()),
+            Ok(RecMsg::Trial(t)) => r.write_trial(&t, now).map(|_| ()),
             Ok(RecMsg::Json {
                 topic,
                 schema,
                 t_ns,
                 value,
-            }) => r.write_json(topic, schema, t_ns, &value, now),
-            Err(RecvTimeoutError::Timeout) => r.flush_if_due(now),
+            }) => r.write_json(topic, schema, t_ns, &value, now).map(|_| ()),
+            Ok(RecMsg::Options(o)) => {
+                r.set_options(*o);
+                Ok(())
+            }
+            Err(RecvTimeoutError::Timeout) => Ok(()),
             Err(RecvTimeoutError::Disconnected) => break,
         };
-        if let Err(e) = res.and_then(|_| r.flush_if_due(now)) {
+        r.flush_if_due(now);
+        if let Err(e) = res {
+            // A message the writer refuses (not the storage failing).
             Counters::inc(&shared.counters.recorder_errors);
-            errors += 1;
-            if errors <= 10 || errors.is_multiple_of(1000) {
-                eprintln!("spanwatch: recorder: {e} ({errors} error(s) so far)");
-            }
+            super::log::events().write(
+                "recorder",
+                super::log::Level::Warning,
+                format_args!("recorder: message not recorded: {e}"),
+            );
         }
-        let (pruned, prune_errors) = r.take_pruned();
-        for p in &pruned {
-            Counters::inc(&shared.counters.recordings_pruned);
-            eprintln!("spanwatch: retention: deleted {}", p.display());
+        for e in r.take_events() {
+            recorder_event(e, &shared, &bus);
         }
-        for e in prune_errors {
-            Counters::inc(&shared.counters.recorder_errors);
-            eprintln!("spanwatch: recorder: {e}");
-        }
-        if r.current() != current.as_deref() {
-            current = r.current().map(|p| p.to_path_buf());
-            Counters::inc(&shared.counters.recording_files);
-            shared.live().recording = current.as_ref().map(|p| p.display().to_string());
-        }
+        publish(&r);
     }
-    r.finish().map_err(|e| e.to_string())
+    publish(&r);
+    let (files, events) = r.finish();
+    for e in events {
+        recorder_event(e, &shared, &bus);
+    }
+    publish(&r);
+    files
 }
 
 fn can_layout(s: &SourceConfig) -> Result<CanLayout, RunError> {
@@ -720,7 +934,7 @@ pub fn run(config: &std::path::Path) -> Result<(), RunError> {
         .enable_all()
         .build()
         .map_err(|e| RunError::Internal(format!("tokio runtime: {e}")))?;
-    rt.block_on(main(Arc::new(cfg), src))
+    rt.block_on(main(config.to_path_buf(), Arc::new(cfg), src))
 }
 
 type SourceFn = Box<dyn FnOnce(&mut dyn Sink, &AtomicBool) -> Result<String, String> + Send>;
@@ -857,6 +1071,7 @@ fn live_can(
                 .encode(),
             );
         }
+        sink.idle();
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(r) => asm.push(r.rx_ns, &r.frame, &mut out),
             Err(RecvTimeoutError::Timeout) => asm.tick(now_ns(), &mut out),
@@ -873,26 +1088,11 @@ fn live_can(
     }
 }
 
-async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
-    let shared = Arc::new(Shared::new());
-    shared.beat();
-    let (source_fn, campaign, sensors, replay) = open_source(&cfg, &src, &shared)?;
-    shared.live().source = format!(
-        "{}{}",
-        src.kind,
-        src.path
-            .as_ref()
-            .map(|p| format!(" {}", p.display()))
-            .unwrap_or_default()
-    );
-    shared.live().comfort_limits = Some(super::state::ComfortLimitsInfo {
-        channel: cfg.sensors.comfort_channel.clone(),
-        class_limits_mps2: cfg.comfort.class_limits_mps2.clone(),
-        en1990_limit_mps2: cfg.comfort.en1990_limit_mps2,
-        crossing_metric: cfg.comfort.crossing_metric.clone(),
-        rms_window_s: cfg.processing.rms_window_s,
-    });
-
+/// Binds `http.listen`, writes `http.address_file`, and serves there.
+async fn start_http(
+    cfg: &Config,
+    shared: &Arc<Shared>,
+) -> Result<(tokio::task::JoinHandle<()>, std::net::SocketAddr), RunError> {
     let listener = tokio::net::TcpListener::bind(&cfg.http.listen)
         .await
         .map_err(|e| RunError::Unavailable(format!("http.listen {}: {e}", cfg.http.listen)))?;
@@ -905,41 +1105,127 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             .and_then(|_| std::fs::rename(&tmp, f))
             .map_err(|e| RunError::CantCreate(format!("http.address_file {}: {e}", f.display())))?;
     }
-    println!("spanwatch: listening on http://{addr}");
-    use std::io::Write;
-    let _ = std::io::stdout().flush();
+    let task = tokio::spawn(super::http::serve(
+        Arc::new(listener),
+        shared.clone(),
+        cfg.http.max_connections,
+    ));
+    Ok((task, addr))
+}
+
+/// Everything a reload touches outside the threads that poll the cell.
+struct Reloadable {
+    file: PathBuf,
+    cell: Arc<ConfigCell>,
+    alerts: Arc<AlertBus>,
+    http: tokio::task::JoinHandle<()>,
+}
+
+impl Reloadable {
+    async fn reload(&mut self, shared: &Arc<Shared>) {
+        let _ = notify::notify(&format!(
+            "RELOADING=1\nMONOTONIC_USEC={}",
+            notify::monotonic_usec()
+        ));
+        let old = self.cell.get();
+        match Config::load(&self.file) {
+            Err(e) => {
+                Counters::inc(&shared.counters.config_reload_errors);
+                crate::log_err!("reload refused, the running configuration stays: {e}");
+                shared.live().config.last_reload_error = Some(e.to_string());
+            }
+            Ok(new) => {
+                let (mut run, m) = super::reload::merge(&old, new);
+                if run.http != old.http {
+                    match start_http(&run, shared).await {
+                        Ok((task, addr)) => {
+                            self.http.abort();
+                            self.http = task;
+                            crate::log_info!("listening on http://{addr}");
+                        }
+                        Err(e) => {
+                            crate::log_err!("reload: http not changed: {e}");
+                            run.http = old.http.clone();
+                        }
+                    }
+                }
+                if run.alerts != old.alerts {
+                    self.alerts.reconfigure(&run.alerts.hooks);
+                }
+                {
+                    let mut l = shared.live();
+                    l.config.pending_restart =
+                        m.need_restart.iter().map(|s| s.to_string()).collect();
+                    l.config.last_reload_error = None;
+                    if let Some(c) = l.comfort_limits.as_mut() {
+                        c.class_limits_mps2 = run.comfort.class_limits_mps2.clone();
+                        c.en1990_limit_mps2 = run.comfort.en1990_limit_mps2;
+                        c.crossing_metric = run.comfort.crossing_metric.clone();
+                    }
+                }
+                self.cell.set(Arc::new(run));
+                shared.live().config.generation = self.cell.generation();
+                Counters::inc(&shared.counters.config_reloads);
+                crate::log_notice!(
+                    "reloaded {}: applied [{}]{}",
+                    self.file.display(),
+                    m.applied.join(", "),
+                    if m.need_restart.is_empty() {
+                        String::new()
+                    } else {
+                        format!(
+                            "; changed but kept until a restart: [{}]",
+                            m.need_restart.join(", ")
+                        )
+                    }
+                );
+            }
+        }
+        let _ = notify::notify("READY=1");
+    }
+}
+
+async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
+    let shared = Arc::new(Shared::new());
+    let cell = Arc::new(ConfigCell::new(cfg.clone()));
+    let (source_fn, campaign, sensors, replay) = open_source(&cfg, &src, &shared)?;
+    let oma_wait = replay && src.speed == 0.0;
+    {
+        let mut l = shared.live();
+        l.source = format!(
+            "{}{}",
+            src.kind,
+            src.path
+                .as_ref()
+                .map(|p| format!(" {}", p.display()))
+                .unwrap_or_default()
+        );
+        l.config.file = file.display().to_string();
+        l.comfort_limits = Some(super::state::ComfortLimitsInfo {
+            channel: cfg.sensors.comfort_channel.clone(),
+            class_limits_mps2: cfg.comfort.class_limits_mps2.clone(),
+            en1990_limit_mps2: cfg.comfort.en1990_limit_mps2,
+            crossing_metric: cfg.comfort.crossing_metric.clone(),
+            rms_window_s: cfg.processing.rms_window_s,
+        });
+    }
 
     // Recorder.
+    let late_bus: LateBus = Arc::default();
     let mut recorder_join = None;
     let recorder = if cfg.recording.enabled {
-        let r = Rotating::new(
-            RotateOptions {
-                dir: cfg.recording.dir.clone(),
-                max_bytes: cfg.recording.rotate_mb.saturating_mul(1 << 20),
-                max_age: Duration::from_secs(cfg.recording.rotate_minutes.saturating_mul(60)),
-                flush_every: Duration::from_secs_f64(cfg.recording.flush_s),
-                writer: WriterOptions::default(),
-                keep_bytes: (cfg.recording.keep_gb > 0.0)
-                    .then(|| (cfg.recording.keep_gb * 1e9) as u64),
-                keep_age: (cfg.recording.keep_days > 0.0)
-                    .then(|| Duration::from_secs_f64(cfg.recording.keep_days * 86_400.0)),
-            },
-            campaign,
-            sensors,
-        )
-        .map_err(|e| {
+        let r = Rotating::new(rotate_options(&cfg), campaign, sensors).map_err(|e| {
             RunError::CantCreate(format!(
                 "recording.dir {}: {e}",
                 cfg.recording.dir.display()
             ))
         })?;
         let (tx, rx) = sync_channel(RECORDER_QUEUE);
-        let sh = shared.clone();
-        let flush = Duration::from_secs_f64(cfg.recording.flush_s);
+        let (sh, bus) = (shared.clone(), late_bus.clone());
         recorder_join = Some(
             std::thread::Builder::new()
                 .name("recorder".into())
-                .spawn(move || recorder_thread(r, rx, flush, sh))
+                .spawn(move || recorder_thread(r, rx, sh, bus))
                 .map_err(|e| RunError::Internal(e.to_string()))?,
         );
         Some(RecorderTx {
@@ -971,13 +1257,14 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
         &tokio::runtime::Handle::current(),
         record_alert,
     ));
+    let _ = late_bus.set(Arc::downgrade(&alerts));
 
     // Workers.
     let oma_busy = Arc::new(AtomicBool::new(false));
     let oma_tx = if cfg.live.oma {
         let (tx, rx) = sync_channel(1);
         let (c, b, s, r, a) = (
-            cfg.clone(),
+            cell.clone(),
             oma_busy.clone(),
             shared.clone(),
             recorder.clone(),
@@ -994,7 +1281,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
     let (predict_tx, prx) = sync_channel(PREDICT_QUEUE);
     {
         let (c, s, r, a) = (
-            cfg.clone(),
+            cell.clone(),
             shared.clone(),
             recorder.clone(),
             alerts.clone(),
@@ -1005,6 +1292,22 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             .map_err(|e| RunError::Internal(e.to_string()))?;
     }
 
+    // HTTP before the source, so that a port in use fails before any data.
+    let (http_task, addr) = start_http(&cfg, &shared).await?;
+    crate::log_notice!(
+        "spanwatch {} starting: configuration {}, bridge {:?}, source {}, recording {}, {} hook(s), listening on http://{addr}",
+        env!("CARGO_PKG_VERSION"),
+        file.display(),
+        cfg.bridge.name,
+        shared.live().source,
+        if cfg.recording.enabled {
+            cfg.recording.dir.display().to_string()
+        } else {
+            "off".into()
+        },
+        cfg.alerts.hooks.len(),
+    );
+
     // Source thread.
     let stop = Arc::new(AtomicBool::new(false));
     let (itx, irx) = sync_channel::<Ingest>(INGEST_QUEUE);
@@ -1014,27 +1317,16 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
         std::thread::Builder::new()
             .name("source".into())
             .spawn(move || {
-                let tx = itx.clone();
-                let st2 = stop.clone();
-                let mut sink = move |item: SourceItem| -> bool {
-                    if st2.load(Ordering::Relaxed) {
-                        return false;
-                    }
-                    let m = Ingest::Item(item, Instant::now());
-                    if replay {
-                        tx.send(m).is_ok()
-                    } else {
-                        match tx.try_send(m) {
-                            Ok(()) => true,
-                            Err(TrySendError::Full(_)) => {
-                                Counters::inc(&sh.counters.ingest_dropped);
-                                true
-                            }
-                            Err(TrySendError::Disconnected(_)) => false,
-                        }
-                    }
+                let _alive = sh.liveness.enter(Part::Source);
+                let r = {
+                    let mut sink = DaemonSink {
+                        tx: itx.clone(),
+                        stop: stop.clone(),
+                        replay,
+                        shared: sh.clone(),
+                    };
+                    source_fn(&mut sink, &stop)
                 };
-                let r = source_fn(&mut sink, &stop);
                 let _ = itx.send(Ingest::End(r));
             })
             .map_err(|e| RunError::Internal(e.to_string()))?;
@@ -1068,7 +1360,10 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             shared: shared.clone(),
             oma_tx,
             oma_busy,
+            oma_wait,
             predict_tx,
+            generation: cell.generation(),
+            cell: cell.clone(),
             cfg: cfg.clone(),
         };
         let sh = shared.clone();
@@ -1076,6 +1371,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
         std::thread::Builder::new()
             .name("pipeline".into())
             .spawn(move || {
+                let _alive = sh.liveness.enter(Part::Pipeline);
                 loop {
                     sh.beat();
                     match irx.recv_timeout(Duration::from_millis(500)) {
@@ -1085,7 +1381,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
                             sh.live().source_done = true;
                             let _ = done_tx.blocking_send(r);
                         }
-                        Err(RecvTimeoutError::Timeout) => {}
+                        Err(RecvTimeoutError::Timeout) => stages.refresh(),
                         // The source is gone (a replay that ended): idle,
                         // still turning, until the daemon is stopped.
                         Err(RecvTimeoutError::Disconnected) if !stop.load(Ordering::Relaxed) => {
@@ -1099,7 +1395,12 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             .map_err(|e| RunError::Internal(e.to_string()))?
     };
 
-    tokio::spawn(super::http::serve(listener, shared.clone()));
+    let mut reloadable = Reloadable {
+        file: file.clone(),
+        cell: cell.clone(),
+        alerts: alerts.clone(),
+        http: http_task,
+    };
     let _ = notify::notify("READY=1\nSTATUS=running");
     if let Some(iv) = notify::watchdog_interval() {
         let sh = shared.clone();
@@ -1107,28 +1408,42 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             let mut tick = tokio::time::interval(iv / 2);
             loop {
                 tick.tick().await;
-                // Only a pipeline thread that keeps turning earns a ping.
-                if sh.heartbeat_age_s() < (iv / 2).as_secs_f64() {
+                // Only a daemon whose every thread is alive earns a ping; a
+                // recorder that cannot write is not one a restart would mend.
+                if sh.liveness.troubles().is_empty() {
                     let _ = notify::notify("WATCHDOG=1");
                 }
             }
         });
     }
 
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-        .map_err(|e| RunError::Internal(format!("SIGTERM handler: {e}")))?;
-    let mut int = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())
-        .map_err(|e| RunError::Internal(format!("SIGINT handler: {e}")))?;
+    use tokio::signal::unix::{signal, SignalKind};
+    let sig = |k: SignalKind, name: &str| {
+        signal(k).map_err(|e| RunError::Internal(format!("{name} handler: {e}")))
+    };
+    let mut term = sig(SignalKind::terminate(), "SIGTERM")?;
+    let mut int = sig(SignalKind::interrupt(), "SIGINT")?;
+    let mut hup = sig(SignalKind::hangup(), "SIGHUP")?;
+    let mut check = tokio::time::interval(Duration::from_secs(1));
     let mut failure = None;
     loop {
         tokio::select! {
-            _ = term.recv() => break,
-            _ = int.recv() => break,
+            _ = term.recv() => { crate::log_notice!("SIGTERM: stopping"); break }
+            _ = int.recv() => { crate::log_notice!("SIGINT: stopping"); break }
+            _ = hup.recv() => reloadable.reload(&shared).await,
+            _ = check.tick() => {
+                // A dead thread is not monitoring: exit non-zero so that
+                // systemd restarts the daemon.
+                if let Some(p) = shared.liveness.panicked().first() {
+                    failure = Some(RunError::Internal(format!("the {} thread panicked", p.name())));
+                    break;
+                }
+            }
             r = done_rx.recv() => match r {
                 Some(Ok(msg)) => {
-                    eprintln!("spanwatch: {msg}");
+                    crate::log_notice!("{msg}");
                     if !replay {
-                        failure = Some(format!("live source ended: {msg}"));
+                        failure = Some(RunError::Unavailable(format!("live source ended: {msg}")));
                         break;
                     }
                     if src.at_end == "exit" {
@@ -1136,7 +1451,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
                     }
                 }
                 Some(Err(e)) => {
-                    failure = Some(format!("source failed: {e}"));
+                    failure = Some(RunError::Unavailable(format!("source failed: {e}")));
                     break;
                 }
                 None => break,
@@ -1145,24 +1460,77 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
     }
     let _ = notify::notify("STOPPING=1");
     stop.store(true, Ordering::Relaxed);
+    // A second SIGTERM/SIGINT while draining changes nothing: the drain is
+    // bounded (the source stops within 100 ms, the queues hold seconds).
     let pj = tokio::task::spawn_blocking(move || pipeline_join.join());
     let _ = pj.await;
     // The bus holds a recorder handle (alerts are recorded): let it go so
     // that the recorder sees its queue close once the workers are done.
+    drop(reloadable);
     drop(alerts);
     if let Some(j) = recorder_join {
         match tokio::task::spawn_blocking(move || j.join()).await {
-            Ok(Ok(Ok(files))) => {
+            Ok(Ok(files)) => {
                 for f in files {
-                    eprintln!("spanwatch: recorded {}", f.display());
+                    crate::log_info!("recorded {}", f.display());
                 }
             }
-            Ok(Ok(Err(e))) => return Err(RunError::CantCreate(format!("recorder: {e}"))),
-            _ => return Err(RunError::Internal("recorder thread panicked".into())),
+            _ => crate::log_err!(
+                "the recorder thread panicked; its last file reads up to its last flush"
+            ),
         }
     }
+    let c = &shared.counters;
+    crate::log_notice!(
+        "stopped: {} blocks processed, {} dropped at ingest, {} recorded, {} not recorded, {} alerts",
+        Counters::get(&c.blocks),
+        Counters::get(&c.ingest_dropped),
+        Counters::get(&c.recorded_blocks),
+        Counters::get(&c.recorder_lost_blocks) + Counters::get(&c.recorder_dropped),
+        Counters::get(&c.alerts),
+    );
     match failure {
-        Some(f) => Err(RunError::Unavailable(f)),
+        Some(f) => Err(f),
         None => Ok(()),
+    }
+}
+
+/// The source thread's end of the ingest queue. A replay waits for the
+/// pipeline (backpressure; the source says it waits on purpose); a live
+/// source never does: a block the pipeline cannot take is dropped and
+/// counted, and the pipeline sees the seq gap.
+struct DaemonSink {
+    tx: SyncSender<Ingest>,
+    stop: Arc<AtomicBool>,
+    replay: bool,
+    shared: Arc<Shared>,
+}
+
+impl Sink for DaemonSink {
+    fn put(&mut self, item: SourceItem) -> bool {
+        if self.stop.load(Ordering::Relaxed) {
+            return false;
+        }
+        self.shared.liveness.beat(Part::Source);
+        let m = Ingest::Item(item, Instant::now());
+        if self.replay {
+            self.shared.liveness.waiting(Part::Source, true);
+            let ok = self.tx.send(m).is_ok();
+            self.shared.liveness.waiting(Part::Source, false);
+            ok
+        } else {
+            match self.tx.try_send(m) {
+                Ok(()) => true,
+                Err(TrySendError::Full(_)) => {
+                    Counters::inc(&self.shared.counters.ingest_dropped);
+                    true
+                }
+                Err(TrySendError::Disconnected(_)) => false,
+            }
+        }
+    }
+
+    fn idle(&mut self) {
+        self.shared.liveness.beat(Part::Source);
     }
 }

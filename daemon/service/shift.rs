@@ -43,6 +43,12 @@ impl ShiftWatch {
         }
     }
 
+    /// New thresholds (a configuration reload); references and raised states stay.
+    pub fn set_thresholds(&mut self, match_rel: f64, threshold_rel: f64) {
+        self.match_rel = match_rel;
+        self.threshold_rel = threshold_rel;
+    }
+
     /// The reference of `track` now at `f` Hz, and where it came from.
     pub fn reference(&mut self, track: u64, f: f64) -> (f64, &'static str) {
         let first = *self.first.entry(track).or_insert(f);

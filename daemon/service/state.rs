@@ -29,7 +29,11 @@ pub struct Counters {
     pub oma_skipped: AtomicU64,
     /// Decimated blocks kept out of the OMA window (forced response).
     pub oma_excluded_blocks: AtomicU64,
+    /// Blocks in a recording file, up to a flush.
     pub recorded_blocks: AtomicU64,
+    /// Blocks the recorder could not record (storage failed: unflushed when
+    /// it struck, or arriving while recording was down).
+    pub recorder_lost_blocks: AtomicU64,
     pub recorder_dropped: AtomicU64,
     pub recorder_errors: AtomicU64,
     pub recording_files: AtomicU64,
@@ -37,6 +41,12 @@ pub struct Counters {
     pub recordings_pruned: AtomicU64,
     pub alerts: AtomicU64,
     pub http_requests: AtomicU64,
+    /// Connections answered 503 at once because `http.max_connections`
+    /// were being served.
+    pub http_rejected: AtomicU64,
+    pub config_reloads: AtomicU64,
+    /// Reloads refused because the file did not load.
+    pub config_reload_errors: AtomicU64,
 }
 
 impl Counters {
@@ -152,10 +162,31 @@ pub struct Live {
     /// Wall-clock lag of the latest processed block behind its arrival.
     pub lag_s: f64,
     pub recording: Option<String>,
+    /// Set while recording is down (storage failed), with the error.
+    pub recorder_down: Option<RecorderDown>,
+    /// The configuration file and what its last reload did.
+    pub config: ConfigStatus,
     /// The comfort channel and its limits, for the live page (set at start).
     pub comfort_limits: Option<ComfortLimitsInfo>,
     /// The comfort channel's recent running RMS, for the live page's chart.
     pub comfort_history: RmsHistory,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RecorderDown {
+    pub error: String,
+    /// Data-independent wall time: seconds since the daemon started.
+    pub since_uptime_s: f64,
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ConfigStatus {
+    pub file: String,
+    /// +1 per reload that took effect.
+    pub generation: u64,
+    /// Sections changed in the file that keep their running values until a restart.
+    pub pending_restart: Vec<String>,
+    pub last_reload_error: Option<String>,
 }
 
 /// What the live page draws its limit lines from (the `[comfort]` section).
@@ -286,11 +317,10 @@ impl Live {
 
 pub struct Shared {
     pub counters: Counters,
+    /// Which threads are alive (see `service::liveness`).
+    pub liveness: super::liveness::Liveness,
     live: Mutex<Live>,
     pub started: Instant,
-    /// ms since `started` of the pipeline thread's latest loop turn: the
-    /// watchdog pings only while this moves.
-    pub heartbeat_ms: AtomicU64,
 }
 
 impl Default for Shared {
@@ -307,9 +337,9 @@ impl Shared {
     pub fn started_at(started: Instant) -> Shared {
         Shared {
             counters: Counters::default(),
+            liveness: super::liveness::Liveness::new(started),
             live: Mutex::new(Live::default()),
             started,
-            heartbeat_ms: AtomicU64::new(0),
         }
     }
 
@@ -319,15 +349,29 @@ impl Shared {
         self.live.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// The pipeline thread turned.
     pub fn beat(&self) {
-        self.heartbeat_ms
-            .store(self.started.elapsed().as_millis() as u64, Ordering::Relaxed);
+        self.liveness.beat(super::liveness::Part::Pipeline);
     }
 
     /// Seconds since the pipeline thread last turned.
     pub fn heartbeat_age_s(&self) -> f64 {
-        let now = self.started.elapsed().as_millis() as u64;
-        now.saturating_sub(self.heartbeat_ms.load(Ordering::Relaxed)) as f64 * 1e-3
+        self.liveness.age_s(super::liveness::Part::Pipeline)
+    }
+
+    /// Why the daemon is not healthy now: threads stalled or dead, recording
+    /// down. Empty = healthy.
+    pub fn troubles(&self) -> Vec<String> {
+        let mut t: Vec<String> = self
+            .liveness
+            .troubles()
+            .iter()
+            .map(|x| x.to_string())
+            .collect();
+        if let Some(d) = &self.live().recorder_down {
+            t.push(format!("recording down: {}", d.error));
+        }
+        t
     }
 
     pub fn hook<R>(&self, name: &str, f: impl FnOnce(&mut HookCounts) -> R) -> R {

@@ -2,7 +2,7 @@
 //! `[http]` listens on an ephemeral port with an `address_file` named `addr`
 //! beside it; plain-HTTP GETs of its routes; polling with a deadline.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -17,41 +17,78 @@ pub fn fresh_dir(name: &str) -> PathBuf {
 pub struct Daemon {
     pub child: Child,
     pub addr: std::net::SocketAddr,
+    /// The daemon's stderr (its log), written to a file beside the config.
+    pub log_path: PathBuf,
+}
+
+impl Daemon {
+    /// The log so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(&self.log_path).unwrap_or_default()
+    }
 }
 
 /// A failed assertion must not leave the daemon running: it would hold the
-/// test harness's output pipes open and hang the run.
+/// test harness's output pipes open and hang the run. Its log is shown then.
 impl Drop for Daemon {
     fn drop(&mut self) {
         if let Ok(None) = self.child.try_wait() {
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
+        if std::thread::panicking() {
+            eprintln!(
+                "--- daemon log ({}):\n{}",
+                self.log_path.display(),
+                self.log()
+            );
+        }
     }
 }
 
+/// Starts `spanwatch run` on `cfg`, whose `[http]` writes its address to
+/// `addr` beside it, and waits for that file (the daemon is listening).
 pub fn start(cfg: &Path) -> Daemon {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_spanwatch"))
+    let dir = cfg.parent().unwrap();
+    let addr_file = dir.join("addr");
+    let _ = std::fs::remove_file(&addr_file);
+    let log_path = dir.join("daemon.log");
+    let child = Command::new(env!("CARGO_BIN_EXE_spanwatch"))
         .args(["run", "--config"])
         .arg(cfg)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log_path).unwrap())
         .spawn()
         .unwrap();
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .trim()
-        .strip_prefix("spanwatch: listening on http://")
-        .unwrap_or_else(|| panic!("first line: {line:?}"))
-        .parse()
-        .unwrap();
-    // The address file says the same.
-    let f = std::fs::read_to_string(cfg.parent().unwrap().join("addr")).unwrap();
-    assert_eq!(f.trim(), format!("{addr}"));
-    Daemon { child, addr }
+    let mut d = Daemon {
+        child,
+        addr: "0.0.0.0:0".parse().unwrap(),
+        log_path,
+    };
+    let t = Instant::now();
+    let addr = loop {
+        if let Ok(a) = std::fs::read_to_string(&addr_file) {
+            if let Ok(a) = a.trim().parse() {
+                break a;
+            }
+        }
+        if let Some(st) = d.child.try_wait().unwrap() {
+            panic!("daemon exited with {st} before listening:\n{}", d.log());
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "daemon not listening:\n{}",
+            d.log()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    d.addr = addr;
+    assert!(
+        d.log().contains(&format!("listening on http://{addr}")),
+        "{}",
+        d.log()
+    );
+    d
 }
 
 pub fn get(addr: std::net::SocketAddr, path: &str) -> (u16, String) {
