@@ -7,6 +7,14 @@
 //! check (`body[h..body.len() - 4]`), so corrupt input could panic it.
 //! Memory is bounded by the largest record (one chunk, 1 MiB from our
 //! writer) plus a `BufReader`: it does not grow with the file.
+//!
+//! Chunks may be uncompressed (ours), zstd or lz4 (LZ4 frame format), the
+//! two compressions the MCAP spec names and what other writers use by
+//! default. A compressed chunk is decompressed whole into a buffer of the
+//! size its header states, refused as damage when that size is over
+//! [`ReaderOptions::max_chunk_size`], so a decompression bomb cannot make it
+//! grow; the chunk's CRC (of the uncompressed records, when not 0) is checked
+//! before any record in it is used.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -58,8 +66,26 @@ pub enum Damage {
     BadChunkCrc { stored: u32, computed: u32 },
     #[error("summary CRC mismatch (stored {stored:08x}, computed {computed:08x})")]
     BadSummaryCrc { stored: u32, computed: u32 },
-    #[error("chunk compression {0:?} not supported (files are written uncompressed)")]
+    #[error("chunk compression {0:?} not supported (zstd, lz4 and uncompressed chunks are read)")]
     UnsupportedCompression(String),
+    #[error("chunk states {size} uncompressed bytes, over the limit of {limit}")]
+    ChunkTooLarge { size: u64, limit: u64 },
+    #[error("{compression} chunk does not decompress: {reason}")]
+    Decompress {
+        compression: &'static str,
+        reason: String,
+    },
+    #[error("{compression} chunk decompresses to {actual} bytes, its header states {stated}")]
+    ChunkShort {
+        compression: &'static str,
+        stated: u64,
+        actual: u64,
+    },
+    #[error("{compression} chunk decompresses to more than the {stated} bytes its header states")]
+    ChunkLong {
+        compression: &'static str,
+        stated: u64,
+    },
     #[error("I/O error: {0}")]
     Io(String),
 }
@@ -98,6 +124,8 @@ pub enum Item {
         fault: MessageFault,
     },
     /// Last item of a damaged file: everything before `byte_offset` was read.
+    /// Records inside a compressed chunk have no file offset of their own:
+    /// damage (or a bad message) there is reported at the chunk's offset.
     Damage {
         byte_offset: u64,
         reason: Damage,
@@ -120,15 +148,27 @@ pub struct ReaderOptions {
     /// Longest record accepted; a longer length field is treated as damage, so
     /// a corrupt length cannot drive a huge allocation.
     pub max_record_len: u64,
+    /// Largest uncompressed size a compressed chunk may state; a larger one
+    /// is damage, found before anything is allocated for it. Writers' chunks
+    /// are around 1 MiB (4 MiB for ROS 2 bags); the default is 64 MiB.
+    pub max_chunk_size: u64,
 }
 
 impl Default for ReaderOptions {
     fn default() -> Self {
         ReaderOptions {
             max_record_len: 256 << 20,
+            max_chunk_size: 64 << 20,
         }
     }
 }
+
+/// History a zstd frame may ask for beyond its chunk's stated size.
+/// Streaming encoders (the Rust and Go `mcap` writers) declare their level's
+/// window whatever the chunk's length: at most 8 MiB below the `--ultra`
+/// levels. The decoder reserves the window up front, so a frame asking for
+/// more than this or the chunk's size is refused instead.
+const ZSTD_MIN_WINDOW: u64 = 8 << 20;
 
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {
@@ -160,12 +200,16 @@ pub struct Reader<R: Read> {
     /// File offset of the next top-level byte to read.
     pos: u64,
     buf: Vec<u8>,
-    /// The current chunk's body; records are parsed out of `chunk[chunk_pos..chunk_end]`.
+    /// The current chunk's records (decompressed), parsed out of `chunk[chunk_pos..chunk_end]`.
     chunk: Vec<u8>,
     chunk_pos: usize,
     chunk_end: usize,
-    /// File offset of `chunk[0]`.
+    /// File offset of `chunk[0]` for an uncompressed chunk.
     chunk_base: u64,
+    /// File offset of the current chunk's record if it was compressed: the
+    /// offset reported for everything inside it.
+    compressed_chunk_at: Option<u64>,
+    zstd: ruzstd::decoding::FrameDecoder,
     schemas: HashMap<u16, Arc<str>>,
     channels: HashMap<u16, Chan>,
     last_channels: Option<Arc<[String]>>,
@@ -217,6 +261,8 @@ impl<R: Read> Reader<R> {
             chunk_pos: 0,
             chunk_end: 0,
             chunk_base: 0,
+            compressed_chunk_at: None,
+            zstd: ruzstd::decoding::FrameDecoder::new(),
             schemas: HashMap::new(),
             channels: HashMap::new(),
             last_channels: None,
@@ -285,7 +331,9 @@ impl<R: Read> Reader<R> {
             return Ok(None);
         }
         if self.chunk_pos < self.chunk_end {
-            let off = self.chunk_base + self.chunk_pos as u64;
+            let off = self
+                .compressed_chunk_at
+                .unwrap_or(self.chunk_base + self.chunk_pos as u64);
             let chunk = std::mem::take(&mut self.chunk);
             let res = self.chunk_record(&chunk, off);
             self.chunk = chunk;
@@ -512,6 +560,8 @@ impl<R: Read> Reader<R> {
             opcode: op::CHUNK,
             what,
         };
+        self.chunk_pos = 0;
+        self.chunk_end = 0;
         let mut c = Bytes::new(body);
         c.take(16).ok_or(bad("chunk times"))?;
         let uncompressed_size = c.u64().ok_or(bad("chunk size"))?;
@@ -519,19 +569,41 @@ impl<R: Read> Reader<R> {
         let compression = c.str().ok_or(bad("chunk compression"))?;
         let records_len = c.u64().ok_or(bad("chunk records length"))?;
         let start = c.pos;
-        if records_len != (body.len() - start) as u64 {
-            return Err(bad("records length disagrees with record length"));
-        }
-        if !compression.is_empty() {
-            return Err(Damage::UnsupportedCompression(compression.to_string()));
-        }
-        if uncompressed_size != records_len {
-            return Err(bad("uncompressed size disagrees with records length"));
+        // Fields after `records` are a later spec's, to be ignored.
+        let records = c
+            .take(usize::try_from(records_len).unwrap_or(usize::MAX))
+            .ok_or(bad("records overrun the chunk record"))?;
+        self.chunk.clear();
+        match compression {
+            "" => {
+                if uncompressed_size != records_len {
+                    return Err(bad("uncompressed size disagrees with records length"));
+                }
+                self.chunk.extend_from_slice(records);
+                self.chunk_base = off + 9 + start as u64;
+                self.compressed_chunk_at = None;
+            }
+            "zstd" | "lz4" => {
+                if uncompressed_size > self.opts.max_chunk_size {
+                    return Err(Damage::ChunkTooLarge {
+                        size: uncompressed_size,
+                        limit: self.opts.max_chunk_size,
+                    });
+                }
+                self.chunk.resize(uncompressed_size as usize, 0);
+                if compression == "zstd" {
+                    unzstd(&mut self.zstd, records, &mut self.chunk)?;
+                } else {
+                    unlz4(records, &mut self.chunk)?;
+                }
+                self.compressed_chunk_at = Some(off);
+            }
+            other => return Err(Damage::UnsupportedCompression(other.to_string())),
         }
         // Checked before yielding anything from the chunk, so that no
         // corrupted sample is ever passed on as data.
         if crc != 0 {
-            let computed = crc32fast::hash(&body[start..]);
+            let computed = crc32fast::hash(&self.chunk);
             if computed != crc {
                 return Err(Damage::BadChunkCrc {
                     stored: crc,
@@ -539,12 +611,75 @@ impl<R: Read> Reader<R> {
                 });
             }
         }
-        self.chunk.clear();
-        self.chunk.extend_from_slice(body);
-        self.chunk_pos = start;
-        self.chunk_end = body.len();
-        self.chunk_base = off + 9;
+        self.chunk_end = self.chunk.len();
         Ok(())
+    }
+}
+
+/// Decompresses a zstd chunk into `out`, whose length is the size the chunk
+/// states: the decoder writes into that slice and fails rather than grow it.
+fn unzstd(
+    dec: &mut ruzstd::decoding::FrameDecoder,
+    src: &[u8],
+    out: &mut [u8],
+) -> Result<(), Damage> {
+    use ruzstd::decoding::errors::FrameDecoderError;
+    let stated = out.len() as u64;
+    dec.set_max_window_size(stated.max(ZSTD_MIN_WINDOW));
+    match dec.decode_all(src, out) {
+        Ok(n) if n as u64 == stated => Ok(()),
+        Ok(n) => Err(Damage::ChunkShort {
+            compression: "zstd",
+            stated,
+            actual: n as u64,
+        }),
+        Err(FrameDecoderError::TargetTooSmall) => Err(Damage::ChunkLong {
+            compression: "zstd",
+            stated,
+        }),
+        Err(e) => Err(Damage::Decompress {
+            compression: "zstd",
+            reason: e.to_string(),
+        }),
+    }
+}
+
+/// Decompresses an lz4 (frame format) chunk into `out`, whose length is the
+/// size the chunk states. The decoder's own buffers are bounded by the
+/// format (one block, at most 4 MiB).
+fn unlz4(src: &[u8], out: &mut [u8]) -> Result<(), Damage> {
+    let stated = out.len() as u64;
+    let err = |e: io::Error| Damage::Decompress {
+        compression: "lz4",
+        reason: e.to_string(),
+    };
+    let mut dec = lz4_flex::frame::FrameDecoder::new(src);
+    let mut filled = 0;
+    // The decoder reads 0 at the end of each frame; frames may follow.
+    while filled < out.len() {
+        match dec.read(&mut out[filled..]).map_err(err)? {
+            0 if dec.get_ref().is_empty() => {
+                return Err(Damage::ChunkShort {
+                    compression: "lz4",
+                    stated,
+                    actual: filled as u64,
+                })
+            }
+            n => filled += n,
+        }
+    }
+    let mut probe = [0u8; 1];
+    loop {
+        match dec.read(&mut probe).map_err(err)? {
+            0 if dec.get_ref().is_empty() => return Ok(()),
+            0 => {}
+            _ => {
+                return Err(Damage::ChunkLong {
+                    compression: "lz4",
+                    stated,
+                })
+            }
+        }
     }
 }
 
@@ -721,9 +856,14 @@ fn head_metadata<R: Read + Seek>(
 }
 
 #[cfg(test)]
+#[path = "../../tests/common/mcap_chunks.rs"]
+mod mcap_chunks;
+
+#[cfg(test)]
 mod tests {
     use std::io::Cursor;
 
+    use super::mcap_chunks::{self, Chunk, Compression};
     use super::*;
     use crate::campaign::reference_layout;
     use crate::record::writer::tests::{blocks, sample_file, trial};
@@ -1054,9 +1194,347 @@ mod tests {
             MessageFault::Cdr(CdrError::Short { .. })
         ));
         assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. })));
+
+        // The same in a zstd chunk: the same faults, each at the chunk's offset.
+        let chunk_at: Vec<u64> = mcap_chunks::top_records(&bytes)
+            .iter()
+            .filter(|r| r.opcode == op::CHUNK)
+            .map(|r| r.offset as u64)
+            .collect();
+        assert_eq!(chunk_at.len(), 1);
+        let items = read_all(&mcap_chunks::recompress(&bytes, Compression::Zstd, 1));
+        let zfaults: Vec<_> = items
+            .iter()
+            .filter_map(|i| {
+                if let Item::BadMessage {
+                    fault,
+                    topic,
+                    byte_offset,
+                    ..
+                } = i
+                {
+                    assert_eq!(*byte_offset, chunk_at[0]);
+                    Some((topic.to_string(), fault.clone()))
+                } else {
+                    None
+                }
+            })
+            .collect();
+        assert_eq!(zfaults, faults);
+        assert_eq!(accel(&items).len(), 4);
     }
 
     fn cdr_encode_unchecked(b: &AccelBlock, out: &mut Vec<u8>) {
         cdr::encode(b, out)
+    }
+
+    const COMPRESSIONS: [Compression; 2] = [Compression::Zstd, Compression::Lz4];
+
+    #[test]
+    fn compressed_chunks_read_exactly_as_uncompressed_ones() {
+        let plain = sample_file(&blocks(30, 3, 16), 1500);
+        let want = read_all(&plain);
+        assert_eq!(accel(&want).len(), 30);
+        assert!(!want.iter().any(|i| matches!(i, Item::Damage { .. })));
+        for c in COMPRESSIONS {
+            // Several frames per chunk too: the spec does not forbid it.
+            for frames in [1, 3] {
+                let file = mcap_chunks::recompress(&plain, c, frames);
+                let names = mcap_chunks::chunk_compressions(&file);
+                assert!(names.len() > 5 && names.iter().all(|n| n == c.name()));
+                assert_eq!(read_all(&file), want, "{c:?}, {frames} frame(s)");
+            }
+        }
+    }
+
+    /// Fields a later version of the spec may add after a chunk's records
+    /// are ignored, compressed or not.
+    #[test]
+    fn bytes_after_a_chunks_records_are_ignored() {
+        let plain = sample_file(&blocks(30, 3, 16), 1500);
+        let want = read_all(&plain);
+        for c in [Compression::None, Compression::Zstd, Compression::Lz4] {
+            let mut file = plain[..8].to_vec();
+            for r in mcap_chunks::top_records(&plain) {
+                if r.opcode != op::CHUNK {
+                    file.extend_from_slice(&plain[r.offset..r.end()]);
+                    continue;
+                }
+                let (start_time, end_time, crc, records) =
+                    mcap_chunks::parse_chunk(&plain[r.body.clone()]);
+                file.extend(
+                    Chunk {
+                        start_time,
+                        end_time,
+                        uncompressed_size: records.len() as u64,
+                        crc,
+                        compression: c.name(),
+                        payload: &c.compress(records),
+                    }
+                    .record_with_trailing(b"a later field"),
+                );
+            }
+            file.extend_from_slice(&MAGIC);
+            assert_eq!(read_all(&file), want, "{c:?}");
+        }
+    }
+
+    /// Every way a compressed chunk can be wrong, in the second chunk of a
+    /// file: the first chunk's blocks come back intact, then one Damage at
+    /// the second chunk's offset saying what is wrong.
+    #[test]
+    fn damaged_compressed_chunks_keep_everything_before_them() {
+        let bl = blocks(30, 3, 16);
+        let plain = sample_file(&bl, 1500);
+        let recs = mcap_chunks::top_records(&plain);
+        let chunks: Vec<_> = recs.iter().filter(|r| r.opcode == op::CHUNK).collect();
+        let second = chunks[1];
+        let n_before = accel(&read_all(&plain[..second.offset])).len();
+        assert!(n_before > 0 && n_before < 30);
+        let (t0, t1, crc, records) = mcap_chunks::parse_chunk(&plain[second.body.clone()]);
+        assert_ne!(crc, 0, "our writer computes chunk CRCs");
+        let size = records.len() as u64;
+        for c in COMPRESSIONS {
+            let name = c.name();
+            let payload = c.compress(records);
+            let mut flipped = payload.clone();
+            let mid = flipped.len() / 2;
+            flipped[mid..mid + 8].iter_mut().for_each(|b| *b ^= 0x55);
+            let chunk = |payload: &[u8], size: u64, crc: u32, compression: &str| {
+                Chunk {
+                    start_time: t0,
+                    end_time: t1,
+                    uncompressed_size: size,
+                    crc,
+                    compression,
+                    payload,
+                }
+                .record()
+            };
+            type Check = Box<dyn Fn(&Damage) -> bool>;
+            let cases: Vec<(&str, Vec<u8>, Check)> = vec![
+                (
+                    "truncated payload",
+                    chunk(&payload[..payload.len() - 7], size, crc, name),
+                    Box::new(move |d| {
+                        matches!(d, Damage::Decompress { compression, .. } if *compression == name)
+                            || matches!(d, Damage::ChunkShort { compression, stated, .. }
+                                if *compression == name && *stated == size)
+                    }),
+                ),
+                (
+                    "stated size too small",
+                    chunk(&payload, size - 1, crc, name),
+                    Box::new(move |d| {
+                        *d == Damage::ChunkLong {
+                            compression: name,
+                            stated: size - 1,
+                        }
+                    }),
+                ),
+                (
+                    "stated size too large",
+                    chunk(&payload, size + 1, crc, name),
+                    Box::new(move |d| {
+                        *d == Damage::ChunkShort {
+                            compression: name,
+                            stated: size + 1,
+                            actual: size,
+                        }
+                    }),
+                ),
+                (
+                    "absurd stated size",
+                    chunk(&payload, 1 << 40, crc, name),
+                    Box::new(|d| {
+                        *d == Damage::ChunkTooLarge {
+                            size: 1 << 40,
+                            limit: 64 << 20,
+                        }
+                    }),
+                ),
+                (
+                    "corrupt stream",
+                    chunk(&flipped, size, crc, name),
+                    Box::new(move |d| match d {
+                        Damage::Decompress { compression, .. }
+                        | Damage::ChunkShort { compression, .. }
+                        | Damage::ChunkLong { compression, .. } => *compression == name,
+                        Damage::BadChunkCrc { .. } => true,
+                        _ => false,
+                    }),
+                ),
+                (
+                    "unknown compression",
+                    chunk(&payload, size, crc, "brotli"),
+                    Box::new(|d| *d == Damage::UnsupportedCompression("brotli".into())),
+                ),
+                (
+                    "CRC mismatch after decompression",
+                    chunk(&payload, size, crc ^ 0x0bad_f00d, name),
+                    Box::new(move |d| {
+                        *d == Damage::BadChunkCrc {
+                            stored: crc ^ 0x0bad_f00d,
+                            computed: crc,
+                        }
+                    }),
+                ),
+            ];
+            for (what, rec, check) in cases {
+                let mut file = plain[..second.offset].to_vec();
+                file.extend_from_slice(&rec);
+                file.extend_from_slice(&plain[second.end()..]);
+                let items = read_all(&file);
+                let got = accel(&items);
+                assert_eq!(got.len(), n_before, "{name} {what}");
+                assert!(got.iter().zip(&bl).all(|(a, b)| *a == b), "{name} {what}");
+                match items.last() {
+                    Some(Item::Damage {
+                        byte_offset,
+                        reason,
+                    }) => {
+                        assert_eq!(*byte_offset, second.offset as u64, "{name} {what}");
+                        assert!(check(reason), "{name} {what}: {reason:?}");
+                    }
+                    other => panic!("{name} {what}: last item {other:?}"),
+                }
+            }
+            // CRC 0 means "not computed": the same chunk reads in full.
+            let mut file = plain[..second.offset].to_vec();
+            file.extend_from_slice(&chunk(&payload, size, 0, name));
+            file.extend_from_slice(&plain[second.end()..]);
+            let items = read_all(&file);
+            assert_eq!(accel(&items).len(), 30, "{name} crc 0");
+            assert!(!items.iter().any(|i| matches!(i, Item::Damage { .. })));
+        }
+    }
+
+    /// A chunk stating 4 KiB that decompresses to 32 MiB of zeros: refused
+    /// at its stated size (the heap bound is tests/reader_memory.rs).
+    #[test]
+    fn a_decompression_bomb_is_refused() {
+        let zeros = vec![0u8; 32 << 20];
+        for c in COMPRESSIONS {
+            let payload = c.compress(&zeros);
+            assert!(payload.len() < 1 << 20, "{c:?}: {}", payload.len());
+            let plain = sample_file(&blocks(3, 3, 16), 1 << 20);
+            let first = mcap_chunks::top_records(&plain)
+                .into_iter()
+                .find(|r| r.opcode == op::CHUNK)
+                .unwrap();
+            let mut file = plain[..first.offset].to_vec();
+            file.extend(
+                Chunk {
+                    start_time: 0,
+                    end_time: 0,
+                    uncompressed_size: 4096,
+                    crc: 0,
+                    compression: c.name(),
+                    payload: &payload,
+                }
+                .record(),
+            );
+            let items = read_all(&file);
+            assert_eq!(
+                items.last(),
+                Some(&Item::Damage {
+                    byte_offset: first.offset as u64,
+                    reason: Damage::ChunkLong {
+                        compression: c.name(),
+                        stated: 4096
+                    }
+                })
+            );
+        }
+    }
+
+    /// Truncation of a compressed file anywhere: blocks of every chunk that
+    /// ends before the cut, in order, then one Damage at or before the cut.
+    #[test]
+    fn truncated_compressed_files_return_their_complete_chunks() {
+        let bl = blocks(30, 3, 16);
+        let plain = sample_file(&bl, 1500);
+        for c in COMPRESSIONS {
+            let bytes = mcap_chunks::recompress(&plain, c, 1);
+            let ends: Vec<usize> = mcap_chunks::top_records(&bytes)
+                .iter()
+                .filter(|r| r.opcode == op::CHUNK)
+                .map(|r| r.end())
+                .collect();
+            for cut in (0..bytes.len()).step_by(13) {
+                let items = read_all(&bytes[..cut]);
+                let got = accel(&items);
+                assert!(got.iter().zip(&bl).all(|(a, b)| *a == b), "{c:?} cut {cut}");
+                let complete = ends.iter().filter(|&&e| e <= cut).count();
+                assert_eq!(
+                    got.len(),
+                    mcap_blocks_in_first_chunks(&plain, complete),
+                    "{c:?} cut {cut}"
+                );
+                assert_eq!(
+                    items
+                        .iter()
+                        .filter(|i| matches!(i, Item::Damage { .. }))
+                        .count(),
+                    1
+                );
+                assert!(
+                    matches!(items.last(), Some(Item::Damage { byte_offset, .. }) if *byte_offset as usize <= cut),
+                    "{c:?} cut {cut}"
+                );
+            }
+        }
+    }
+
+    /// Byte flips in a compressed file: never a panic, never a corrupted
+    /// block, every block of the chunks wholly before the flip returned, and
+    /// a flip in a chunk's compressed payload reported unless it changed
+    /// nothing decoded (a zstd window or content-size field, say): the CRC of
+    /// the decompressed records catches what the decoder does not.
+    #[test]
+    fn flipped_bytes_in_compressed_files_never_pass_corrupt_blocks() {
+        let bl = blocks(30, 3, 16);
+        let plain = sample_file(&bl, 1500);
+        for c in COMPRESSIONS {
+            let bytes = mcap_chunks::recompress(&plain, c, 1);
+            let chunks: Vec<_> = mcap_chunks::top_records(&bytes)
+                .into_iter()
+                .filter(|r| r.opcode == op::CHUNK)
+                .collect();
+            let (mut payload_flips, mut detected) = (0, 0);
+            for at in (8..bytes.len()).step_by(5) {
+                let mut b = bytes.clone();
+                b[at] ^= 0x5a;
+                let items = read_all(&b);
+                let got = accel(&items);
+                assert!(
+                    got.iter().all(|g| bl.get(g.seq as usize) == Some(*g)),
+                    "{c:?} flip {at}"
+                );
+                let before = chunks.iter().filter(|r| r.end() <= at).count();
+                assert!(
+                    got.len() >= mcap_blocks_in_first_chunks(&plain, before),
+                    "{c:?} flip {at}"
+                );
+                // The payload starts after the 8-byte records length that
+                // follows the compression name.
+                let in_payload = chunks
+                    .iter()
+                    .any(|r| r.body.start + 40 + c.name().len() <= at && at < r.end());
+                let damaged = items.iter().any(|i| matches!(i, Item::Damage { .. }));
+                if in_payload {
+                    assert!(
+                        damaged || got.len() == 30,
+                        "{c:?} flip {at} in a compressed payload went unnoticed"
+                    );
+                    payload_flips += 1;
+                    detected += damaged as usize;
+                }
+            }
+            assert!(
+                detected * 10 > payload_flips * 9,
+                "{c:?}: {detected}/{payload_flips}"
+            );
+        }
     }
 }

@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod daemon;
+pub mod mcap_chunks;
 
 use spanwatch::block::AccelBlock;
 use spanwatch::campaign::{reference_layout, CampaignInfo, Trial};
