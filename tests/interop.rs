@@ -199,3 +199,77 @@ fn candump_log_assembles_back_into_the_recorded_blocks() {
     }
     assert!(compared > 5120 * 5, "only {compared} samples compared");
 }
+
+/// Recordings as the Python `mcap` writer makes them (tests/interop/write_foreign.py):
+/// zstd (its default), lz4, uncompressed, unchunked, and zstd without any summary, each
+/// with a foreign ros2msg topic, a schemaless JSON topic, an attachment and foreign
+/// metadata. Each must hold what the script wrote (its expected.json) and replay to the
+/// same report as the uncompressed file, number for number; the uncompressed one must
+/// replay as its copy written by spanwatch itself does.
+#[test]
+fn recordings_from_the_python_mcap_writer_replay_alike_in_every_compression() {
+    use common::foreign::{check_against_expected, replay_json};
+    use common::mcap_chunks::chunk_compressions;
+    let Some(py) = python() else { return };
+    let dir = tmp("python-writer");
+    run_py(&py, "write_foreign.py", &[dir.to_str().unwrap()]);
+    let expected: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("expected.json")).unwrap()).unwrap();
+    let baseline_path = dir.join("none.mcap");
+    let baseline = replay_json(&baseline_path);
+    assert_eq!(baseline["blocks"], expected["blocks"]);
+    let trials = baseline["trials"].as_array().unwrap();
+    assert_eq!(trials.len(), 1);
+    assert!(trials[0]["mtvv_mps2"].as_f64().unwrap() > 0.1, "{trials:?}");
+    assert!(
+        baseline["faults"].as_array().unwrap().len() == 1,
+        "the dropped block is the one fault: {}",
+        baseline["faults"]
+    );
+
+    // The same data through spanwatch's own writer (its framing, uncompressed), in
+    // the same order (a trial after the block that starts at its entry).
+    let base = check_against_expected(&baseline_path, &expected);
+    let own = dir.join("spanwatch-copy.mcap");
+    let src = spanwatch::record::Reader::open(&baseline_path).unwrap();
+    let (sensors, _) = src.sensors().unwrap();
+    let mut w = spanwatch::record::Writer::create(
+        &own,
+        &src.campaign().unwrap(),
+        &sensors,
+        &Default::default(),
+    )
+    .unwrap();
+    let mut trials = base.trials.iter().peekable();
+    for b in &base.blocks {
+        while let Some(t) = trials.next_if(|t| t.enter_ns < b.first_sample_ns) {
+            w.write_trial(t).unwrap();
+        }
+        w.write_block(b).unwrap();
+    }
+    w.finish().unwrap();
+    assert_eq!(replay_json(&own), baseline, "spanwatch's copy");
+
+    for v in expected["variants"].as_array().unwrap() {
+        let v = v.as_str().unwrap();
+        let path = dir.join(format!("{v}.mcap"));
+        let bytes = std::fs::read(&path).unwrap();
+        // What the writer made: chunks of the named compression, or none.
+        let chunks = chunk_compressions(&bytes);
+        match v {
+            "unchunked" => assert!(chunks.is_empty()),
+            _ => {
+                let name = v.split('-').next().unwrap().replace("none", "");
+                assert!(
+                    chunks.len() > 1 && chunks.iter().all(|c| *c == name),
+                    "{v}: {chunks:?}"
+                );
+            }
+        }
+        let summary = mcap::Summary::read(&bytes).unwrap();
+        assert_eq!(summary.is_none(), v == "zstd-bare", "{v}");
+        let read = check_against_expected(&path, &expected);
+        assert!(read.blocks == base.blocks, "{v}: blocks differ");
+        assert_eq!(replay_json(&path), baseline, "{v}");
+    }
+}

@@ -1,9 +1,10 @@
 //! MCAP chunks made by hand: compressed as the spec allows (zstd frames by
 //! ruzstd's encoder, LZ4 frames by lz4_flex's), with any header fields, and
 //! whole files rewritten with compressed chunks. spanwatch writes only
-//! uncompressed chunks, so this is how the reader's unit tests, the
-//! conformance test and the decode benchmark get compressed ones. Shared by
-//! `#[path]` (the library's tests cannot use `tests/common`).
+//! uncompressed chunks, so this is how the reader's unit tests, the heap
+//! test and the decode benchmark get compressed ones (other writers' files
+//! are in tests/interop.rs and tests/foreign.rs). Shared by `#[path]` (the
+//! library's tests and the benches cannot use `tests/common`).
 #![allow(dead_code)]
 
 use std::io::Write;

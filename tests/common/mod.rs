@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod daemon;
+pub mod foreign;
 pub mod mcap_chunks;
 
 use spanwatch::block::AccelBlock;
