@@ -2,8 +2,20 @@
 //! sequential read of the same bytes, and peak RSS against file length.
 //!
 //! Writes a 2-minute and a 10-minute file (18 channels, 5120 Hz, 256-sample
-//! blocks) to a temp dir, then decodes each. `SPANWATCH_BENCH_MINUTES=a,b`
-//! overrides the two lengths.
+//! blocks) to a temp dir, then decodes each; then the same file with its
+//! chunks recompressed as zstd and as lz4 (as other writers make them), each
+//! decode against the uncompressed one's in the same run.
+//! `SPANWATCH_BENCH_MINUTES=a,b` overrides the two lengths.
+//!
+//! The test encoders barely compress float32 samples (ruzstd's only level is
+//! about zstd's level 1), so those copies show the decoders' overhead, not
+//! real zstd work. For that, `SPANWATCH_BENCH_FILES=none.mcap,zstd.mcap,...`
+//! decodes recordings of the same data written by another tool (e.g.
+//! tests/interop/write_foreign.py, libzstd level 3) and sets each against the
+//! first, best of 3.
+
+#[path = "../tests/common/mcap_chunks.rs"]
+mod mcap_chunks;
 
 use std::io::Read;
 use std::sync::Arc;
@@ -77,6 +89,8 @@ struct Run {
     checksum: f64,
     hwm_before_kb: u64,
     hwm_after_kb: u64,
+    /// First sample to the end of the last block.
+    span_ns: u64,
 }
 
 fn decode(path: &std::path::Path) -> Run {
@@ -85,13 +99,19 @@ fn decode(path: &std::path::Path) -> Run {
     let t = Instant::now();
     let r = Reader::open(path).unwrap();
     let (mut blocks, mut samples, mut checksum) = (0u64, 0u64, 0f64);
+    let (mut first_ns, mut end_ns) = (None, 0u64);
     for item in r {
         match item {
             Item::Accel(b) => {
+                first_ns.get_or_insert(b.first_sample_ns);
+                end_ns = end_ns.max(b.end_ns());
                 blocks += 1;
                 samples += b.data.len() as u64;
                 // Touch the data so the decode cannot be optimised away.
-                checksum += b.data[b.data.len() - 1].abs() as f64;
+                let last = b.data[b.data.len() - 1];
+                if last.is_finite() {
+                    checksum += last.abs() as f64;
+                }
             }
             Item::Damage {
                 byte_offset,
@@ -109,6 +129,7 @@ fn decode(path: &std::path::Path) -> Run {
         checksum,
         hwm_before_kb,
         hwm_after_kb: status_kb("VmHWM:"),
+        span_ns: end_ns.saturating_sub(first_ns.unwrap_or(end_ns)),
     }
 }
 
@@ -172,7 +193,74 @@ fn main() {
             run.hwm_after_kb.saturating_sub(run.hwm_before_kb),
             run.checksum
         );
+        compressed_copies(&dir, &path, &run, recorded_s);
         std::fs::remove_file(&path).ok();
     }
+    if let Ok(files) = std::env::var("SPANWATCH_BENCH_FILES") {
+        // (decode time, blocks, samples) of the first file.
+        let mut base: Option<(f64, u64, u64)> = None;
+        for file in files.split(',') {
+            let path = std::path::Path::new(file);
+            plain_read(path);
+            let run = (0..3)
+                .map(|_| decode(path))
+                .min_by(|a, b| a.secs.total_cmp(&b.secs))
+                .unwrap();
+            let (base_s, blocks, samples) =
+                *base.get_or_insert((run.secs, run.blocks, run.samples));
+            assert_eq!((run.blocks, run.samples), (blocks, samples), "{file}");
+            println!(
+                "{file}: {:.1} MB, {} blocks | decode {:.3} s = {:.3e} ch-samples/s, {:.0}x real time, {:.2}x the first file's decode time",
+                std::fs::metadata(path).unwrap().len() as f64 / 1e6,
+                run.blocks,
+                run.secs,
+                run.samples as f64 / run.secs,
+                run.span_ns as f64 * 1e-9 / run.secs,
+                run.secs / base_s,
+            );
+        }
+    }
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `path` with its chunks recompressed as zstd and as lz4 (ruzstd's and
+/// lz4_flex's encoders: about zstd level 1 and lz4's default), each decoded
+/// and set against `run`, the uncompressed file's decode.
+fn compressed_copies(dir: &std::path::Path, path: &std::path::Path, run: &Run, recorded_s: f64) {
+    let bytes = std::fs::metadata(path).unwrap().len();
+    let plain = std::fs::read(path).unwrap();
+    let copies: Vec<_> = [
+        mcap_chunks::Compression::Zstd,
+        mcap_chunks::Compression::Lz4,
+    ]
+    .into_iter()
+    .map(|c| {
+        let cpath = dir.join(format!("copy-{}.mcap", c.name()));
+        let t = Instant::now();
+        std::fs::write(&cpath, mcap_chunks::recompress(&plain, c, 1)).unwrap();
+        (c, cpath, t.elapsed().as_secs_f64())
+    })
+    .collect();
+    drop(plain);
+    for (c, cpath, compress_s) in copies {
+        let cbytes = std::fs::metadata(&cpath).unwrap().len();
+        plain_read(&cpath);
+        let crun = decode(&cpath);
+        assert_eq!(
+            (crun.blocks, crun.samples, crun.checksum),
+            (run.blocks, run.samples, run.checksum)
+        );
+        println!(
+            "         {:<4}: {:.1} MB ({:.0} % of uncompressed; compressed by the test encoder in {compress_s:.1} s) | decode {:.3} s = {:.3e} ch-samples/s, {:.0}x real time, {:.2}x the uncompressed decode time; VmHWM +{} kB",
+            c.name(),
+            cbytes as f64 / 1e6,
+            100.0 * cbytes as f64 / bytes as f64,
+            crun.secs,
+            crun.samples as f64 / crun.secs,
+            recorded_s / crun.secs,
+            crun.secs / run.secs,
+            crun.hwm_after_kb.saturating_sub(crun.hwm_before_kb),
+        );
+        std::fs::remove_file(&cpath).ok();
+    }
 }
