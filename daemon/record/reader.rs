@@ -646,7 +646,7 @@ fn unzstd(
 
 /// Decompresses an lz4 (frame format) chunk into `out`, whose length is the
 /// size the chunk states. The decoder's own buffers are bounded by the
-/// format (one block, at most 4 MiB).
+/// format's block size (4 MiB at most: about 12 MiB with its history).
 fn unlz4(src: &[u8], out: &mut [u8]) -> Result<(), Damage> {
     let stated = out.len() as u64;
     let err = |e: io::Error| Damage::Decompress {
