@@ -3,6 +3,8 @@
 #![allow(dead_code)]
 
 pub mod daemon;
+pub mod foreign;
+pub mod mcap_chunks;
 
 use spanwatch::block::AccelBlock;
 use spanwatch::campaign::{reference_layout, CampaignInfo, Trial};
