@@ -75,7 +75,7 @@ pub enum RecordError {
     #[error("I/O: {0}")]
     Io(#[from] std::io::Error),
     #[error("MCAP: {0}")]
-    Mcap(#[from] mcap::McapError),
+    Mcap(mcap::McapError),
     #[error("JSON: {0}")]
     Json(#[from] serde_json::Error),
     #[error("block seq {seq}: {reason}")]
@@ -87,6 +87,18 @@ pub enum RecordError {
         path: std::path::PathBuf,
         source: std::io::Error,
     },
+}
+
+/// The `mcap` crate wraps the file's I/O errors in its own, whose message
+/// ("I/O error from writing, or reading a compression stream") hides the
+/// cause an operator needs ("No space left on device"): they are I/O here.
+impl From<mcap::McapError> for RecordError {
+    fn from(e: mcap::McapError) -> Self {
+        match e {
+            mcap::McapError::Io(io) => RecordError::Io(io),
+            other => RecordError::Mcap(other),
+        }
+    }
 }
 
 /// The `spanwatch.campaign` map for `info`. `format` is always

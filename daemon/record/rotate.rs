@@ -926,6 +926,11 @@ mod tests {
             .iter()
             .position(|e| matches!(e, RecorderEvent::Failed { .. }))
             .expect("the full disk is reported");
+        // In the operator's words, not the mcap crate's wrapper's.
+        let RecorderEvent::Failed { error, .. } = &events[failed] else {
+            unreachable!()
+        };
+        assert!(error.contains("No space left on device"), "{error}");
         let resumed = events
             .iter()
             .position(|e| matches!(e, RecorderEvent::Resumed { .. }))

@@ -15,13 +15,15 @@ use tokio::net::{TcpListener, TcpStream};
 const MAX_HEAD: usize = 8192;
 
 /// Serves connections from `listener`, at most `max_connections` at once: a
-/// connection over the limit is answered `503` at once and closed, so that
-/// a flood of idle clients costs one descriptor each for a moment, never the
-/// descriptors the recorder and the hooks need, and `/health` keeps
-/// answering (each served connection has 5 s for its request head and 10 s
-/// in all).
+/// connection over the limit is answered `503` at once and closed (as many
+/// again at most are being turned away; beyond that they are closed
+/// unanswered), so that a flood of idle clients holds at most twice
+/// `max_connections` descriptors, never the ones the recorder and the hooks
+/// need, and `/health` keeps answering (each served connection has 5 s for
+/// its request head and 10 s in all).
 pub async fn serve(listener: Arc<TcpListener>, shared: Arc<Shared>, max_connections: usize) {
     let slots = Arc::new(tokio::sync::Semaphore::new(max_connections.max(1)));
+    let turning_away = Arc::new(tokio::sync::Semaphore::new(max_connections.max(1)));
     loop {
         let Ok((mut stream, _)) = listener.accept().await else {
             // Out of descriptors and the like: back off instead of spinning.
@@ -30,6 +32,13 @@ pub async fn serve(listener: Arc<TcpListener>, shared: Arc<Shared>, max_connecti
         };
         let Ok(permit) = slots.clone().try_acquire_owned() else {
             Counters::inc(&shared.counters.http_rejected);
+            // As many again are told "503" properly (their request taken
+            // for up to 1 s, so that closing does not reset the connection
+            // before they read it); past that they are closed at once.
+            let Ok(turned) = turning_away.clone().try_acquire_owned() else {
+                drop(stream);
+                continue;
+            };
             tokio::spawn(async move {
                 let busy = Response {
                     status: "503 Service Unavailable",
@@ -37,9 +46,19 @@ pub async fn serve(listener: Arc<TcpListener>, shared: Arc<Shared>, max_connecti
                     body: "too many connections\n".into(),
                 };
                 let len = busy.body.len();
-                let _ =
-                    tokio::time::timeout(Duration::from_secs(1), write(&mut stream, &busy, len))
-                        .await;
+                let _ = tokio::time::timeout(Duration::from_secs(1), async {
+                    write(&mut stream, &busy, len).await;
+                    let mut sink = [0u8; 1024];
+                    let mut taken = 0;
+                    while taken < MAX_HEAD {
+                        match stream.read(&mut sink).await {
+                            Ok(n) if n > 0 => taken += n,
+                            _ => break,
+                        }
+                    }
+                })
+                .await;
+                drop(turned);
             });
             continue;
         };

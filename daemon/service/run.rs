@@ -197,6 +197,11 @@ impl Stages {
         channel: Option<String>,
         detail: serde_json::Value,
     ) {
+        super::log::events().write(
+            "fault",
+            super::log::Level::Warning,
+            format_args!("fault {kind}: {description}"),
+        );
         self.shared.live().push_fault(FaultRow {
             t_ns,
             kind: kind.to_string(),
