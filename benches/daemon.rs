@@ -176,7 +176,7 @@ fn main() {
     for it in Reader::open(&short).unwrap() {
         let Item::Accel(b) = it else { continue };
         let t = Instant::now();
-        p.push(&b, &mut ev).unwrap();
+        p.push(&b, &mut ev);
         push_s.push(t.elapsed().as_secs_f64());
         ev.clear();
     }

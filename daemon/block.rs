@@ -34,9 +34,12 @@ impl AccelBlock {
             .unwrap_or(0)
     }
 
-    /// Time of sample `k` of this block, ns since the epoch.
+    /// Time of sample `k` of this block, ns since the epoch. Saturates: a
+    /// corrupt `first_sample_ns` near the end of u64 is a fault to report
+    /// (time going backwards after it), not an overflow.
     pub fn sample_time_ns(&self, k: usize) -> u64 {
-        self.first_sample_ns + (k as f64 * 1e9 / self.sample_rate_hz).round() as u64
+        self.first_sample_ns
+            .saturating_add((k as f64 * 1e9 / self.sample_rate_hz).round() as u64)
     }
 
     /// Time just after the last sample: where the next contiguous block starts.

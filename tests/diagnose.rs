@@ -29,12 +29,8 @@ struct PipeSink {
 
 impl Sink for PipeSink {
     fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError> {
-        self.p
-            .push(b, &mut self.ev)
-            .map_err(|e| SynthError::Invalid {
-                field: "pipeline",
-                reason: e.to_string(),
-            })
+        self.p.push(b, &mut self.ev);
+        Ok(())
     }
     fn trial(&mut self, t: &Trial) -> Result<(), SynthError> {
         self.p.trial(t.clone());

@@ -254,10 +254,7 @@ pub fn process_recording_with(
                 first_ns.get_or_insert(b.first_sample_ns);
                 last_end_ns = last_end_ns.max(b.end_ns());
                 report.blocks += 1;
-                pipeline.push(&b, &mut events).map_err(|e| CliError::Data {
-                    path: path.to_path_buf(),
-                    reason: format!("block seq {}: {e}", b.seq),
-                })?;
+                pipeline.push(&b, &mut events);
             }
             Item::Trial(t) => pipeline.trial(t),
             Item::BadMessage {

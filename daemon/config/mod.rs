@@ -94,7 +94,8 @@ pub struct Config {
     /// The daemon's HTTP endpoint (`spanwatch run`).
     #[serde(default)]
     pub http: HttpConfig,
-    /// The daemon's channel health checks (dead, stuck, clipped channels).
+    /// Channel health checks (dead, stuck, clipped channels): a pipeline
+    /// stage, so the daemon and `replay` both apply them.
     #[serde(default)]
     pub health: HealthConfig,
     /// The daemon's live crossing comparison, OMA and modal-shift alerts.
@@ -146,8 +147,9 @@ impl Config {
     }
 
     /// The checks that need the stream's sample rate, as a [`ConfigError`]
-    /// naming `file`: run by the daemon once its source is open and by every
-    /// command once it has read a recording's first block.
+    /// naming `file`. The pipeline runs the same checks on every new stream
+    /// (`pipeline::bounds::check_stream`) but reports a failure as a data
+    /// fault and skips the stream: one odd block must not stop a recording.
     pub fn check_rate(&self, fs: f64, file: &Path) -> Result<(), ConfigError> {
         self.processing
             .check_rate(fs)

@@ -84,7 +84,10 @@ impl CaptureBuffer {
             return;
         }
         let start_ns = trial.enter_ns.saturating_sub(self.before_ns);
-        let end_ns = trial.exit_ns.max(trial.enter_ns) + self.after_ns;
+        let end_ns = trial
+            .exit_ns
+            .max(trial.enter_ns)
+            .saturating_add(self.after_ns);
         let mut a = Active {
             cap: TrialCapture {
                 trial: trial.clone(),
@@ -115,7 +118,7 @@ impl CaptureBuffer {
             self.interrupt();
         }
         for (k, row) in rows.chunks_exact(self.n).enumerate() {
-            let t = first_t_ns + (k as f64 * dt_ns).round() as u64;
+            let t = first_t_ns.saturating_add((k as f64 * dt_ns).round() as u64);
             for a in &mut self.active {
                 if t >= a.start_ns && t <= a.end_ns && !a.cap.interrupted {
                     a.append(t, row.iter());
@@ -126,7 +129,7 @@ impl CaptureBuffer {
             while self
                 .history_t
                 .front()
-                .is_some_and(|&h| h + self.before_ns < t)
+                .is_some_and(|&h| h.saturating_add(self.before_ns) < t)
             {
                 self.history_t.pop_front();
                 self.history.drain(..self.n);

@@ -75,7 +75,10 @@ impl CrossingTracker {
     }
 
     pub fn start(&mut self, trial: Trial) {
-        let end_ns = trial.exit_ns.max(trial.enter_ns) + self.tail_ns;
+        let end_ns = trial
+            .exit_ns
+            .max(trial.enter_ns)
+            .saturating_add(self.tail_ns);
         self.active.push(Active {
             trial,
             end_ns,
@@ -105,7 +108,7 @@ impl CrossingTracker {
             // Coverage counts the part of the interval inside the window...
             a.covered_ns += s.end_ns.min(a.end_ns) - s.start_ns.max(a.trial.enter_ns);
             // ...the figures only intervals that end inside it.
-            if s.end_ns > a.end_ns + 1 {
+            if s.end_ns > a.end_ns.saturating_add(1) {
                 continue;
             }
             for c in 0..self.n_channels.min(s.rms_max.len()) {

@@ -31,6 +31,37 @@ pub enum Fault {
         channel: String,
         samples: usize,
     },
+    /// Blocks of a layout (sample rate, channels) that cannot be processed:
+    /// a rate outside the accepted range, a configured band that does not
+    /// fit the rate (`key` names the configuration key), or buffers beyond
+    /// the bounds. Reported once per run of such blocks; they are skipped.
+    UnusableStream {
+        t_ns: u64,
+        seq: u64,
+        sample_rate_hz: f64,
+        channels: usize,
+        key: Option<String>,
+        reason: String,
+    },
+    /// A channel's samples are all identical (`active`), or move again.
+    ChannelStuck {
+        t_ns: u64,
+        channel: String,
+        active: bool,
+    },
+    /// A channel reads only its noise floor, or shows a signal again.
+    ChannelDead {
+        t_ns: u64,
+        channel: String,
+        active: bool,
+    },
+    /// A channel sits on its largest value for several samples (its sensor
+    /// or converter saturates), or has not for a while.
+    ChannelClipped {
+        t_ns: u64,
+        channel: String,
+        active: bool,
+    },
 }
 
 impl Fault {
@@ -41,8 +72,43 @@ impl Fault {
             | Fault::TimeBackwards { t_ns, .. }
             | Fault::LayoutChange { t_ns, .. }
             | Fault::BadBlock { t_ns, .. }
-            | Fault::NonFinite { t_ns, .. } => *t_ns,
+            | Fault::NonFinite { t_ns, .. }
+            | Fault::UnusableStream { t_ns, .. }
+            | Fault::ChannelStuck { t_ns, .. }
+            | Fault::ChannelDead { t_ns, .. }
+            | Fault::ChannelClipped { t_ns, .. } => *t_ns,
         }
+    }
+
+    /// The channel a fault is about, if it is about one.
+    pub fn channel(&self) -> Option<&str> {
+        match self {
+            Fault::NonFinite { channel, .. }
+            | Fault::ChannelStuck { channel, .. }
+            | Fault::ChannelDead { channel, .. }
+            | Fault::ChannelClipped { channel, .. } => Some(channel),
+            _ => None,
+        }
+    }
+
+    /// Whether the stream was cut here (nothing is spliced across it).
+    /// Channel health states do not cut: the samples are still processed.
+    pub fn cuts_stream(&self) -> bool {
+        !matches!(
+            self,
+            Fault::ChannelStuck { .. } | Fault::ChannelDead { .. } | Fault::ChannelClipped { .. }
+        )
+    }
+
+    /// The end of an earlier fault (a channel healthy again), not a fault
+    /// of its own: listed, but not counted.
+    pub fn is_recovery(&self) -> bool {
+        matches!(
+            self,
+            Fault::ChannelStuck { active: false, .. }
+                | Fault::ChannelDead { active: false, .. }
+                | Fault::ChannelClipped { active: false, .. }
+        )
     }
 
     /// Short description for a terminal table.
@@ -74,8 +140,32 @@ impl Fault {
             Fault::NonFinite {
                 channel, samples, ..
             } => format!("{samples} non-finite samples in {channel}"),
+            Fault::UnusableStream {
+                sample_rate_hz,
+                channels,
+                key,
+                reason,
+                ..
+            } => format!(
+                "blocks at {sample_rate_hz} Hz x {channels} channels skipped: {}{reason}",
+                key.as_ref().map(|k| format!("{k}: ")).unwrap_or_default()
+            ),
+            Fault::ChannelStuck {
+                channel, active, ..
+            } => health_text(channel, *active, "stuck"),
+            Fault::ChannelDead {
+                channel, active, ..
+            } => health_text(channel, *active, "dead"),
+            Fault::ChannelClipped {
+                channel, active, ..
+            } => health_text(channel, *active, "clipped"),
         }
     }
+}
+
+fn health_text(channel: &str, active: bool, state: &str) -> String {
+    let verb = if active { "is" } else { "is no longer" };
+    format!("channel {channel} {verb} {state}")
 }
 
 /// Rows `start..end` of a block, all finite; `fresh` says the segment is not
@@ -119,31 +209,13 @@ impl FaultChecker {
     pub fn check(&mut self, b: &AccelBlock, faults: &mut Vec<Fault>) -> Vec<Segment> {
         let t = b.first_sample_ns;
         let nch = b.n_channels();
-        if nch == 0
-            || !b.data.len().is_multiple_of(nch)
-            || !(b.sample_rate_hz > 0.0 && b.sample_rate_hz.is_finite())
-        {
+        if let Err(e) = super::bounds::check_block(b) {
             faults.push(Fault::BadBlock {
                 t_ns: t,
                 seq: b.seq,
-                reason: if nch == 0 {
-                    "no channels".into()
-                } else if !b.data.len().is_multiple_of(nch) {
-                    format!(
-                        "{} samples is not a multiple of {} channels",
-                        b.data.len(),
-                        nch
-                    )
-                } else {
-                    format!("sample rate {} Hz", b.sample_rate_hz)
-                },
+                reason: e.to_string(),
             });
-            // A dropped block breaks continuity like a lost one.
-            if let Some(p) = self.prev.as_mut() {
-                p.ended_clean = false;
-                p.after_drop = true;
-                p.seq = b.seq;
-            }
+            self.skip(b);
             return Vec::new();
         }
         let mut continuous = false;
@@ -171,12 +243,12 @@ impl FaultChecker {
                 });
             } else if p.after_drop {
                 continuous = true;
-            } else if t + self.tolerance_ns < p.end_ns {
+            } else if t.saturating_add(self.tolerance_ns) < p.end_ns {
                 faults.push(Fault::TimeBackwards {
                     t_ns: t,
                     previous_end_ns: p.end_ns,
                 });
-            } else if t > p.end_ns + self.tolerance_ns {
+            } else if t > p.end_ns.saturating_add(self.tolerance_ns) {
                 faults.push(Fault::TimeGap {
                     t_ns: t,
                     missing_ns: t - p.end_ns,
@@ -248,6 +320,16 @@ impl FaultChecker {
             after_drop: false,
         });
         segments
+    }
+
+    /// A block that is not processed (dropped as bad, or skipped with its
+    /// stream): it breaks continuity like a lost one, without a seq gap.
+    pub fn skip(&mut self, b: &AccelBlock) {
+        if let Some(p) = self.prev.as_mut() {
+            p.ended_clean = false;
+            p.after_drop = true;
+            p.seq = b.seq;
+        }
     }
 
     /// Reports non-finite runs still open at the end of the stream.

@@ -2,26 +2,35 @@
 //! events out.
 //!
 //! ```text
-//! block -> fault check -> segments -> SignalChain (band-pass, running RMS,
-//!          peak, MTVV | anti-alias + decimate) -> comfort trackers, crossings,
-//!          channel statistics, decimated rows (OMA, trial captures)
+//! block -> bounds -> fault check -> segments -> SignalChain (band-pass,
+//!          running RMS, peak, MTVV | anti-alias + decimate) -> comfort
+//!          trackers, crossings, channel statistics, decimated rows (OMA,
+//!          trial captures)
+//!       -> channel health (stuck, dead, clipped)
 //! ```
 //!
 //! Invariant: no stateful stage ever sees two samples that were not adjacent
 //! in time. A fault cuts the stream; the chain restarts on the next segment.
+//! Nothing a block declares can make the pipeline fail: a block outside the
+//! bounds or a stream the configuration cannot process is a fault and is
+//! skipped, and everything else goes on being processed.
 
+pub mod bounds;
 pub mod capture;
 pub mod crossings;
 pub mod faults;
+pub mod health;
 
 use crate::block::AccelBlock;
 use crate::campaign::Trial;
 use crate::comfort::{ClassChange, ComfortLimits, ComfortTracker, CrossingComfort};
-use crate::config::Config;
+use crate::config::{Config, ProcessingConfig};
 use crate::dsp::{ChainConfig, ChainOutput, SignalChain};
+use bounds::StreamError;
 use capture::{CaptureBuffer, TrialCapture};
 use crossings::{CrossingFigures, CrossingTracker, IntervalStats};
 use faults::{Fault, FaultChecker};
+use health::{ChannelHealth, HealthKind};
 use serde::Serialize;
 use std::sync::Arc;
 
@@ -96,12 +105,6 @@ impl Default for PipelineOptions {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum PipelineError {
-    #[error("signal chain: {0}")]
-    Dsp(#[from] crate::dsp::DspError),
-}
-
 struct Stream {
     channels: Arc<[String]>,
     rate: f64,
@@ -129,11 +132,19 @@ struct Stream {
 
 pub struct Pipeline {
     chain_template: ChainConfig,
+    processing: ProcessingConfig,
     limits: ComfortLimits,
     comfort_channel: String,
     opts: PipelineOptions,
     faults: FaultChecker,
+    health: Option<ChannelHealth>,
     stream: Option<Stream>,
+    /// The layout (rate, channels) whose blocks are being skipped: its
+    /// fault was reported when the run of them began.
+    skipping: Option<(f64, Arc<[String]>)>,
+    skipped_blocks: u64,
+    /// Samples that reached the signal chain, over all streams.
+    used_samples: u64,
     /// Streams that ended with a layout change, kept for the final report.
     finished: Vec<Vec<ChannelStats>>,
     /// Trials announced before the first block of their stream.
@@ -153,11 +164,16 @@ impl Pipeline {
         chain.decimation_factor = p.decimation;
         Pipeline {
             chain_template: chain,
+            processing: p.clone(),
             limits: ComfortLimits::from_config(&cfg.comfort),
             comfort_channel: cfg.sensors.comfort_channel.clone(),
             opts,
             faults: FaultChecker::new(),
+            health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
             stream: None,
+            skipping: None,
+            skipped_blocks: 0,
+            used_samples: 0,
             finished: Vec::new(),
             pending_trials: Vec::new(),
             fault_buf: Vec::new(),
@@ -166,6 +182,23 @@ impl Pipeline {
 
     pub fn comfort_limits(&self) -> &ComfortLimits {
         &self.limits
+    }
+
+    /// The channel health states active now (channel, state).
+    pub fn health_active(&self) -> Vec<(String, HealthKind)> {
+        self.health.as_ref().map_or_else(Vec::new, |h| h.active())
+    }
+
+    /// Blocks skipped because their stream could not be processed
+    /// (`Fault::UnusableStream`).
+    pub fn skipped_blocks(&self) -> u64 {
+        self.skipped_blocks
+    }
+
+    /// Samples (rows) that reached the signal chain: 0 means the input held
+    /// no usable data at all.
+    pub fn used_samples(&self) -> u64 {
+        self.used_samples
     }
 
     /// A walking trial starts (its `/campaign/trial` message arrived).
@@ -179,12 +212,40 @@ impl Pipeline {
         }
     }
 
-    /// Processes one block; events are appended to `events`.
-    pub fn push(
-        &mut self,
-        block: &AccelBlock,
-        events: &mut Vec<Event>,
-    ) -> Result<(), PipelineError> {
+    /// Processes one block; events are appended to `events`. Never fails:
+    /// what cannot be processed is reported as a fault and skipped.
+    pub fn push(&mut self, block: &AccelBlock, events: &mut Vec<Event>) {
+        let well_formed = bounds::check_block(block).is_ok();
+        let mut opened = None;
+        if well_formed && !self.stream.as_ref().is_some_and(|s| s.carries(block)) {
+            if self
+                .skipping
+                .as_ref()
+                .is_some_and(|(r, c)| *r == block.sample_rate_hz && c[..] == block.channels[..])
+            {
+                self.skip(block);
+                return;
+            }
+            match self.open_stream(block) {
+                Ok(s) => opened = Some(s),
+                Err(e) => {
+                    events.push(Event::Fault(Fault::UnusableStream {
+                        t_ns: block.first_sample_ns,
+                        seq: block.seq,
+                        sample_rate_hz: block.sample_rate_hz,
+                        channels: block.n_channels(),
+                        key: e.key().map(str::to_owned),
+                        reason: e.to_string(),
+                    }));
+                    self.skipping = Some((block.sample_rate_hz, block.channels.clone()));
+                    self.skip(block);
+                    return;
+                }
+            }
+        }
+        if well_formed {
+            self.skipping = None;
+        }
         self.fault_buf.clear();
         let segments = self.faults.check(block, &mut self.fault_buf);
         for f in self.fault_buf.drain(..) {
@@ -193,24 +254,28 @@ impl Pipeline {
             }
             events.push(Event::Fault(f));
         }
-        if segments.is_empty() {
-            return Ok(());
+        if !well_formed {
+            return;
         }
-        let same_layout = self.stream.as_ref().is_some_and(|s| {
-            s.rate == block.sample_rate_hz && s.channels[..] == block.channels[..]
-        });
-        if !same_layout {
+        if let Some(s) = opened {
             self.close_stream(events);
-            self.stream = Some(self.open_stream(block)?);
+            self.stream = Some(s);
             for t in std::mem::take(&mut self.pending_trials) {
                 self.trial(t);
             }
         }
-        let s = self.stream.as_mut().expect("stream opened above");
+        if let Some(h) = self.health.as_mut() {
+            h.push(block, &mut self.fault_buf);
+            events.extend(self.fault_buf.drain(..).map(Event::Fault));
+        }
+        let s = self
+            .stream
+            .as_mut()
+            .expect("opened above or carrying the block");
         for seg in segments {
             if seg.fresh {
                 s.chain.reset();
-                s.warm_until_ns = block.sample_time_ns(seg.start) + s.warm_ns;
+                s.warm_until_ns = block.sample_time_ns(seg.start).saturating_add(s.warm_ns);
                 s.interval_start_ns = None;
                 s.decim_fresh = true;
                 s.capture.interrupt();
@@ -218,10 +283,27 @@ impl Pipeline {
                     s.crossings.interrupt(block.sample_time_ns(seg.start));
                 }
             }
-            s.process(block, seg.start, seg.end, &self.opts, events)?;
+            if s.process(block, seg.start, seg.end, &self.opts, events)
+                .is_err()
+            {
+                // Unreachable after the bounds (the chain only refuses a
+                // ragged block); kept as a fault rather than a panic.
+                events.push(Event::Fault(Fault::BadBlock {
+                    t_ns: block.first_sample_ns,
+                    seq: block.seq,
+                    reason: "refused by the signal chain".into(),
+                }));
+                break;
+            }
+            self.used_samples += (seg.end - seg.start) as u64;
             s.emit_complete(&self.limits, events);
         }
-        Ok(())
+    }
+
+    /// A block that is not processed: counted, and continuity is broken.
+    fn skip(&mut self, block: &AccelBlock) {
+        self.skipped_blocks += 1;
+        self.faults.skip(block);
     }
 
     /// End of the stream: closes open trials and returns per-channel figures.
@@ -253,8 +335,19 @@ impl Pipeline {
         all
     }
 
-    fn open_stream(&self, block: &AccelBlock) -> Result<Stream, PipelineError> {
+    /// Builds the stages of a new stream, once its bounds are checked.
+    fn open_stream(&self, block: &AccelBlock) -> Result<Stream, StreamError> {
         let n = block.n_channels();
+        bounds::check_stream(
+            &self.processing,
+            block.sample_rate_hz,
+            n,
+            if self.opts.capture_trials {
+                self.opts.capture_before_s
+            } else {
+                0.0
+            },
+        )?;
         let mut cc = self.chain_template.clone();
         cc.n_channels = n;
         cc.sample_rate_hz = block.sample_rate_hz;
@@ -351,6 +444,11 @@ fn take_capture(caps: &mut Vec<TrialCapture>, trial: &Trial) -> Option<TrialCapt
 }
 
 impl Stream {
+    /// Whether `block` continues this stream's layout.
+    fn carries(&self, block: &AccelBlock) -> bool {
+        self.rate == block.sample_rate_hz && self.channels[..] == block.channels[..]
+    }
+
     fn process(
         &mut self,
         block: &AccelBlock,
@@ -358,7 +456,7 @@ impl Stream {
         end: usize,
         opts: &PipelineOptions,
         events: &mut Vec<Event>,
-    ) -> Result<(), PipelineError> {
+    ) -> Result<(), crate::dsp::DspError> {
         let n = self.channels.len();
         self.chain
             .process(&block.data[start * n..end * n], &mut self.out)?;
@@ -473,5 +571,225 @@ impl Stream {
             comfort,
             capture,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const FS: f64 = 5120.0;
+
+    fn config() -> Config {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
+        Config::load(&p).unwrap()
+    }
+
+    /// Block `k` of 256 rows x 3 channels of a 5 Hz sine (0.2 m/s^2; channel
+    /// `c` shifted by c rad), declaring `rate`.
+    fn block(k: u64, rate: f64) -> AccelBlock {
+        let data = (0..256)
+            .flat_map(|i| {
+                let t = (k as f64 * 256.0 + i as f64) / FS;
+                (0..3).map(move |c| {
+                    (0.2 * (2.0 * std::f64::consts::PI * 5.0 * t + c as f64).sin()) as f32
+                })
+            })
+            .collect();
+        AccelBlock {
+            first_sample_ns: (k as f64 * 256.0 * 1e9 / FS).round() as u64,
+            seq: k,
+            sample_rate_hz: rate,
+            channels: vec!["A".to_string(), "B".into(), "C".into()].into(),
+            data,
+        }
+    }
+
+    /// Faults and per-channel figures of `blocks` through one pipeline.
+    fn run(cfg: &Config, blocks: &[AccelBlock]) -> (Pipeline, Vec<Fault>, Vec<ChannelStats>) {
+        let mut p = Pipeline::new(cfg, PipelineOptions::default());
+        let mut ev = Vec::new();
+        for b in blocks {
+            p.push(b, &mut ev);
+        }
+        let stats = p.finish(&mut ev);
+        let faults = ev
+            .into_iter()
+            .filter_map(|e| match e {
+                Event::Fault(f) => Some(f),
+                _ => None,
+            })
+            .collect();
+        (p, faults, stats)
+    }
+
+    /// 200 blocks (10 s) with block 50 declaring `odd_rate` against the same
+    /// 200 blocks with block 50 lost: the odd block costs one fault and
+    /// itself, and every other block is processed as if it were lost.
+    fn one_odd_block(odd_rate: f64) -> Fault {
+        let cfg = config();
+        let odd: Vec<AccelBlock> = (0..200)
+            .map(|k| block(k, if k == 50 { odd_rate } else { FS }))
+            .collect();
+        let lost: Vec<AccelBlock> = (0..200)
+            .filter(|&k| k != 50)
+            .map(|k| block(k, FS))
+            .collect();
+        let (p, faults, stats) = run(&cfg, &odd);
+        let (q, lost_faults, want) = run(&cfg, &lost);
+        assert_eq!(faults.len(), 1, "{faults:?}");
+        assert!(
+            matches!(lost_faults[..], [Fault::SeqGap { .. }]),
+            "{lost_faults:?}"
+        );
+        assert_eq!(p.skipped_blocks(), 1);
+        assert_eq!(p.used_samples(), 199 * 256);
+        assert_eq!(p.used_samples(), q.used_samples());
+        for (s, w) in stats.iter().zip(&want) {
+            assert_eq!(s.id, w.id);
+            assert_eq!(s.rms_mps2, w.rms_mps2);
+            assert_eq!(s.peak_mps2, w.peak_mps2);
+            assert_eq!(s.mtvv_mps2, w.mtvv_mps2);
+        }
+        assert!(stats[0].rms_mps2 > 0.1, "{stats:?}");
+        faults.into_iter().next().unwrap()
+    }
+
+    #[test]
+    fn a_block_declaring_1e9_hz_costs_one_fault_and_itself_not_an_allocation() {
+        let f = one_odd_block(1e9);
+        let Fault::UnusableStream {
+            t_ns,
+            seq,
+            sample_rate_hz,
+            key,
+            reason,
+            ..
+        } = &f
+        else {
+            panic!("{f:?}")
+        };
+        assert_eq!((*seq, *sample_rate_hz), (50, 1e9));
+        assert_eq!(*t_ns, block(50, FS).first_sample_ns);
+        assert_eq!(*key, None);
+        assert!(reason.contains("100000"), "{reason}");
+    }
+
+    #[test]
+    fn a_block_at_16_hz_costs_one_fault_naming_the_band_key() {
+        let f = one_odd_block(16.0);
+        let Fault::UnusableStream { key, reason, .. } = &f else {
+            panic!("{f:?}")
+        };
+        assert_eq!(key.as_deref(), Some("processing.bandpass_high_hz"));
+        assert!(f.describe().contains("16 Hz"), "{}", f.describe());
+        assert!(reason.contains("16 Hz"), "{reason}");
+    }
+
+    #[test]
+    fn a_run_of_unusable_blocks_is_one_fault_and_each_new_run_another() {
+        let cfg = config();
+        let blocks: Vec<AccelBlock> = (0..60)
+            .map(|k| match k {
+                10..20 | 40..50 => block(k, 16.0),
+                _ => block(k, FS),
+            })
+            .collect();
+        let (p, faults, _) = run(&cfg, &blocks);
+        let unusable: Vec<u64> = faults
+            .iter()
+            .filter_map(|f| match f {
+                Fault::UnusableStream { seq, .. } => Some(*seq),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(unusable, vec![10, 40], "{faults:?}");
+        assert_eq!(faults.len(), 2, "nothing else: {faults:?}");
+        assert_eq!(p.skipped_blocks(), 20);
+        assert_eq!(p.used_samples(), 40 * 256);
+        // A recording entirely at 16 Hz: one fault, nothing used.
+        let all: Vec<AccelBlock> = (0..30).map(|k| block(k, 16.0)).collect();
+        let (p, faults, stats) = run(&cfg, &all);
+        assert_eq!(faults.len(), 1);
+        assert_eq!((p.skipped_blocks(), p.used_samples()), (30, 0));
+        assert!(stats.is_empty());
+    }
+
+    #[test]
+    fn malformed_blocks_are_bad_blocks_each_and_the_stream_goes_on() {
+        let cfg = config();
+        let mut blocks: Vec<AccelBlock> = (0..20).map(|k| block(k, FS)).collect();
+        blocks[5].data.pop();
+        blocks[6].channels = (0..2000)
+            .map(|c| format!("X{c}"))
+            .collect::<Vec<_>>()
+            .into();
+        blocks[7].sample_rate_hz = f64::NAN;
+        // Time near the end of u64 (a corrupt header) and a trial ending
+        // there: faults, not overflows.
+        blocks[12].first_sample_ns = u64::MAX - 5;
+        let mut p = Pipeline::new(&cfg, PipelineOptions::default());
+        let mut ev = Vec::new();
+        p.trial(crate::campaign::Trial {
+            exit_ns: u64::MAX,
+            ..crate::campaign::Trial::example(0.1, 0.2)
+        });
+        for b in &blocks {
+            p.push(b, &mut ev);
+        }
+        p.finish(&mut ev);
+        assert!(ev
+            .iter()
+            .any(|e| matches!(e, Event::Fault(Fault::TimeBackwards { .. }))));
+        blocks[12].first_sample_ns = block(12, FS).first_sample_ns;
+        let (p, faults, _) = run(&cfg, &blocks);
+        let bad: Vec<u64> = faults
+            .iter()
+            .filter_map(|f| match f {
+                Fault::BadBlock { seq, .. } => Some(*seq),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(bad, vec![5, 6, 7], "{faults:?}");
+        assert_eq!(p.used_samples(), 17 * 256);
+    }
+
+    #[test]
+    fn channel_health_is_a_pipeline_stage_and_follows_health_enabled() {
+        let mut cfg = config();
+        // Channel B frozen from block 20 (1 s) on, for 4 s.
+        let blocks: Vec<AccelBlock> = (0..120)
+            .map(|k| {
+                let mut b = block(k, FS);
+                if (20..100).contains(&k) {
+                    for r in 0..256 {
+                        b.data[r * 3 + 1] = 0.05;
+                    }
+                }
+                b
+            })
+            .collect();
+        let (p, faults, _) = run(&cfg, &blocks);
+        let health: Vec<(&str, bool)> = faults
+            .iter()
+            .filter_map(|f| match f {
+                Fault::ChannelStuck {
+                    channel, active, ..
+                } => Some((channel.as_str(), *active)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(health, vec![("B", true), ("B", false)], "{faults:?}");
+        assert!(faults.iter().all(|f| !f.cuts_stream()));
+        assert!(faults[1].is_recovery() && !faults[0].is_recovery());
+        assert!(p.health_active().is_empty(), "recovered by the end");
+        let (p, _, _) = run(&cfg, &blocks[..70]);
+        assert_eq!(
+            p.health_active(),
+            vec![("B".to_string(), HealthKind::Stuck)]
+        );
+        cfg.health.enabled = false;
+        let (_, faults, _) = run(&cfg, &blocks);
+        assert!(faults.is_empty(), "{faults:?}");
     }
 }

@@ -440,7 +440,7 @@ channels = [{ id = "A11", x_m = 4.85, y_m = 0.0 }]
         let mut ev = Vec::new();
         let mut found = Vec::new();
         for b in blocks {
-            p.push(b, &mut ev).unwrap();
+            p.push(b, &mut ev);
             for e in ev.drain(..) {
                 match e {
                     Event::Decimated {

@@ -337,11 +337,13 @@ mod tests {
                 t_ns: 1,
                 kind: "gap".into(),
                 description: "x".into(),
+                channel: None,
             });
             l.push_fault(FaultRow {
                 t_ns: 2,
                 kind: "gap".into(),
                 description: "y".into(),
+                channel: None,
             });
             l.hooks.entry("ops".into()).or_default().dropped = 3;
             l.latency.push(0.002);

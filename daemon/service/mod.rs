@@ -2,7 +2,6 @@
 //! recorder, alert hooks, HTTP status and metrics, systemd integration.
 pub mod compare;
 pub mod detect;
-pub mod health;
 pub mod hooks;
 pub mod http;
 pub mod live;

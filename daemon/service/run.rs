@@ -17,7 +17,6 @@
 
 use super::compare::{compare, CrossingInput};
 use super::detect::{CrossingDetector, DetectedCrossing, DetectorConfig};
-use super::health::{ChannelHealth, HealthChange};
 use super::hooks::AlertBus;
 use super::notify;
 use super::shift::ShiftWatch;
@@ -133,6 +132,10 @@ pub fn fault_kind(f: &Fault) -> &'static str {
         Fault::LayoutChange { .. } => "layout_change",
         Fault::BadBlock { .. } => "bad_block",
         Fault::NonFinite { .. } => "nan",
+        Fault::UnusableStream { .. } => "unusable_stream",
+        Fault::ChannelStuck { .. } => "stuck",
+        Fault::ChannelDead { .. } => "dead",
+        Fault::ChannelClipped { .. } => "clipped",
     }
 }
 
@@ -150,7 +153,6 @@ const OMA_FORCED_LEAD_NS: u64 = 5_000_000_000;
 struct Stages {
     cfg: Arc<Config>,
     pipeline: Pipeline,
-    health: Option<ChannelHealth>,
     detector: CrossingDetector,
     trials_seen: bool,
     window: Option<OmaWindow>,
@@ -160,7 +162,6 @@ struct Stages {
     comfort_col: Option<usize>,
     channels: Option<Arc<[String]>>,
     events: Vec<Event>,
-    hc: Vec<HealthChange>,
     rms_record_every_ns: u64,
     next_rms_record_ns: u64,
     recorder: Option<RecorderTx>,
@@ -184,6 +185,7 @@ impl Stages {
             t_ns,
             kind: kind.to_string(),
             description: description.clone(),
+            channel: channel.clone(),
         });
         if let Some(r) = &self.recorder {
             r.json(
@@ -240,48 +242,14 @@ impl Stages {
             l.rms = vec![f64::NAN; b.n_channels()];
             l.comfort_class = vec![1; b.n_channels()];
         }
-        if let Some(mut h) = self.health.take() {
-            h.push(&b, &mut self.hc);
-            let changes = std::mem::take(&mut self.hc);
-            for ch in &changes {
-                let verb = if ch.active { "is" } else { "is no longer" };
-                if ch.active {
-                    self.fault(
-                        ch.t_ns,
-                        ch.kind.as_str(),
-                        format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
-                        Some(ch.channel.clone()),
-                        json!({"active": true}),
-                    );
-                } else {
-                    self.alerts.raise(Alert {
-                        kind: "fault",
-                        subkind: ch.kind.as_str().to_string(),
-                        t_ns: ch.t_ns,
-                        channel: Some(ch.channel.clone()),
-                        message: format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
-                        detail: json!({"active": false}),
-                    });
-                }
-            }
-            let active: Vec<(String, String)> = h
-                .active()
-                .into_iter()
-                .map(|(c, k)| (c, k.as_str().to_string()))
-                .collect();
-            self.shared.live().health_active = active;
-            self.health = Some(h);
-        }
         let mut events = std::mem::take(&mut self.events);
-        if let Err(e) = self.pipeline.push(&b, &mut events) {
-            self.fault(
-                b.first_sample_ns,
-                "pipeline",
-                format!("block seq {}: {e}", b.seq),
-                None,
-                json!({}),
-            );
-        }
+        self.pipeline.push(&b, &mut events);
+        self.shared.live().health_active = self
+            .pipeline
+            .health_active()
+            .into_iter()
+            .map(|(c, k)| (c, k.as_str().to_string()))
+            .collect();
         for e in events.drain(..) {
             self.event(e);
         }
@@ -365,14 +333,25 @@ impl Stages {
                 });
             }
             Event::Fault(f) => {
-                self.detector.interrupt();
+                if f.cuts_stream() {
+                    self.detector.interrupt();
+                }
                 let kind = fault_kind(&f);
-                let channel = match &f {
-                    Fault::NonFinite { channel, .. } => Some(channel.clone()),
-                    _ => None,
-                };
+                let channel = f.channel().map(str::to_owned);
                 let detail = serde_json::to_value(&f).unwrap_or_default();
-                self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+                if f.is_recovery() {
+                    // Alerted, but not a fault of its own.
+                    self.alerts.raise(Alert {
+                        kind: "fault",
+                        subkind: kind.to_string(),
+                        t_ns: f.t_ns(),
+                        channel,
+                        message: f.describe(),
+                        detail,
+                    });
+                } else {
+                    self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+                }
             }
             Event::Crossing(c) => {
                 Counters::inc(&self.shared.counters.crossings);
@@ -635,6 +614,7 @@ fn predict_worker(
                     t_ns,
                     kind: "prediction".into(),
                     description: e.to_string(),
+                    channel: None,
                 });
             }
         }
@@ -1052,7 +1032,6 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
                     ..PipelineOptions::default()
                 },
             ),
-            health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
             detector: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             oma_gate: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             trials_seen: false,
@@ -1060,7 +1039,6 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             comfort_col: None,
             channels: None,
             events: Vec::new(),
-            hc: Vec::new(),
             rms_record_every_ns: (1e9 / cfg.recording.rms_hz) as u64,
             next_rms_record_ns: 0,
             recorder,

@@ -80,6 +80,8 @@ pub struct FaultRow {
     pub t_ns: u64,
     pub kind: String,
     pub description: String,
+    /// The channel a channel fault is about.
+    pub channel: Option<String>,
 }
 
 /// One alert as hooks receive it (JSON on stdin / POST body).
@@ -145,6 +147,7 @@ pub struct Live {
     pub crossings: VecDeque<Comparison>,
     pub faults: VecDeque<FaultRow>,
     pub faults_by_kind: BTreeMap<String, u64>,
+    /// Channel health states active now (channel, `stuck`/`dead`/`clipped`).
     pub health_active: Vec<(String, String)>,
     pub alerts: VecDeque<Alert>,
     pub hooks: BTreeMap<String, HookCounts>,

@@ -1,7 +1,10 @@
-//! Channel health on the raw samples: stuck, dead and clipped channels. A
-//! small pure stage beside the pipeline (the pipeline itself reports gaps and
-//! non-finite samples); it reports changes only, so a stuck channel gives one
-//! event when it sticks and one when it moves again.
+//! Channel health on the raw samples: stuck, dead and clipped channels, as
+//! `Fault::ChannelStuck` / `ChannelDead` / `ChannelClipped`. A stage of the
+//! pipeline, so that the daemon and `replay` report the same faults on the
+//! same data; it sees the blocks the pipeline accepts (bad blocks and
+//! skipped streams never reach it). It reports changes only: a stuck
+//! channel gives one fault (`active`) when it sticks and one recovery when
+//! it moves again.
 //!
 //! - **stuck**: every sample identical (bit for bit) for longer than `stuck_s`.
 //!   A converter that stopped updating repeats its last word exactly; real
@@ -18,6 +21,7 @@
 //! A time gap between blocks restarts the runs (nothing is judged across it);
 //! states already entered stay until the data show otherwise.
 
+use super::faults::Fault;
 use crate::block::AccelBlock;
 use crate::config::HealthConfig;
 use serde::Serialize;
@@ -39,15 +43,27 @@ impl HealthKind {
             HealthKind::Clipped => "clipped",
         }
     }
-}
 
-/// A channel entered (`active`) or left a health state at `t_ns`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct HealthChange {
-    pub channel: String,
-    pub kind: HealthKind,
-    pub active: bool,
-    pub t_ns: u64,
+    /// `channel` entered (`active`) or left this state at `t_ns`.
+    pub fn fault(self, channel: String, active: bool, t_ns: u64) -> Fault {
+        match self {
+            HealthKind::Stuck => Fault::ChannelStuck {
+                t_ns,
+                channel,
+                active,
+            },
+            HealthKind::Dead => Fault::ChannelDead {
+                t_ns,
+                channel,
+                active,
+            },
+            HealthKind::Clipped => Fault::ChannelClipped {
+                t_ns,
+                channel,
+                active,
+            },
+        }
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -102,7 +118,7 @@ impl ChannelHealth {
         v
     }
 
-    pub fn push(&mut self, b: &AccelBlock, out: &mut Vec<HealthChange>) {
+    pub fn push(&mut self, b: &AccelBlock, out: &mut Vec<Fault>) {
         let n = b.n_channels();
         let rows = b.n_samples();
         if n == 0 || rows == 0 || b.sample_rate_hz.is_nan() || b.sample_rate_hz <= 0.0 {
@@ -137,13 +153,8 @@ impl ChannelHealth {
         let stuck_samples = self.cfg.stuck_s * b.sample_rate_hz;
         let names = b.channels.clone();
         for (c, s) in self.ch.iter_mut().enumerate() {
-            let mut change = |kind, active, t_ns| {
-                out.push(HealthChange {
-                    channel: names[c].clone(),
-                    kind,
-                    active,
-                    t_ns,
-                })
+            let mut change = |kind: HealthKind, active, t_ns| {
+                out.push(kind.fault(names[c].clone(), active, t_ns))
             };
             let (mut sum, mut sum2, mut finite) = (0.0f64, 0.0f64, 0usize);
             let mut all_same = true;
@@ -191,7 +202,11 @@ impl ChannelHealth {
             }
             if s.last.is_some() && !s.stuck && end.saturating_sub(s.same_since_ns) > stuck_ns {
                 s.stuck = true;
-                change(HealthKind::Stuck, true, s.same_since_ns + stuck_ns);
+                change(
+                    HealthKind::Stuck,
+                    true,
+                    s.same_since_ns.saturating_add(stuck_ns),
+                );
             }
             if finite > 0 {
                 let mean = sum / finite as f64;
@@ -230,8 +245,17 @@ mod tests {
 
     const FS: f64 = 5120.0;
 
+    /// A health fault as (channel, kind, active, t_ns).
+    #[derive(Debug)]
+    struct Change {
+        channel: String,
+        kind: HealthKind,
+        active: bool,
+        t_ns: u64,
+    }
+
     /// `seconds` of 3-channel blocks of 256 rows from `f(channel, t)`.
-    fn run(seconds: f64, f: &mut dyn FnMut(usize, f64) -> f32) -> Vec<HealthChange> {
+    fn run(seconds: f64, f: &mut dyn FnMut(usize, f64) -> f32) -> Vec<Change> {
         let ch: Arc<[String]> = vec!["a".to_string(), "b".into(), "c".into()].into();
         let mut h = ChannelHealth::new(&HealthConfig::default());
         let mut out = Vec::new();
@@ -253,7 +277,29 @@ mod tests {
             };
             h.push(&b, &mut out);
         }
-        out
+        out.into_iter()
+            .map(|f| {
+                let t_ns = f.t_ns();
+                let (kind, channel, active) = match f {
+                    Fault::ChannelStuck {
+                        channel, active, ..
+                    } => (HealthKind::Stuck, channel, active),
+                    Fault::ChannelDead {
+                        channel, active, ..
+                    } => (HealthKind::Dead, channel, active),
+                    Fault::ChannelClipped {
+                        channel, active, ..
+                    } => (HealthKind::Clipped, channel, active),
+                    other => panic!("not a health fault: {other:?}"),
+                };
+                Change {
+                    t_ns,
+                    channel,
+                    kind,
+                    active,
+                }
+            })
+            .collect()
     }
 
     fn noise(rng: &mut ChaCha8Rng, amp: f64) -> f32 {
