@@ -224,10 +224,13 @@ fn default_block() -> usize {
 pub enum LayoutError {
     #[error("CAN layout: {0}")]
     Toml(String),
-    #[error("CAN layout: sample rate {0} Hz")]
+    #[error("CAN layout: sample rate {0} Hz (the pipeline accepts {min}..={max} Hz)", min = crate::pipeline::bounds::MIN_RATE_HZ, max = crate::pipeline::bounds::MAX_RATE_HZ)]
     BadRate(f64),
     #[error("CAN layout: block_samples must be at least 1")]
     BadBlock,
+    /// The assembler sizes each block from the layout before any frame.
+    #[error("CAN layout: {0} values per block (block_samples x channels), more than the {max} accepted", max = crate::pipeline::bounds::MAX_BLOCK_VALUES)]
+    BlockTooLarge(usize),
     #[error("CAN layout: no nodes")]
     NoNodes,
     #[error("CAN layout: node id {0} (1..=127)")]
@@ -255,7 +258,8 @@ impl CanLayout {
     }
 
     pub fn validate(&self) -> Result<(), LayoutError> {
-        if !(self.sample_rate_hz.is_finite() && self.sample_rate_hz > 0.0) {
+        use crate::pipeline::bounds::{MAX_BLOCK_VALUES, MAX_RATE_HZ, MIN_RATE_HZ};
+        if !(MIN_RATE_HZ..=MAX_RATE_HZ).contains(&self.sample_rate_hz) {
             return Err(LayoutError::BadRate(self.sample_rate_hz));
         }
         if self.block_samples == 0 {
@@ -297,6 +301,10 @@ impl CanLayout {
             if rows == 0 || rows as usize > n.format.max_rows(per) {
                 return Err(LayoutError::BadRows { node: n.node, rows });
             }
+        }
+        let values = self.block_samples.saturating_mul(ids.len());
+        if values > MAX_BLOCK_VALUES {
+            return Err(LayoutError::BlockTooLarge(values));
         }
         let t = &self.timing;
         for (name, v, min) in [
@@ -401,6 +409,17 @@ mod tests {
         assert_eq!(
             bad("[[nodes]]\nnode = 1\nchannels = [\"A\",\"B\",\"C\"]\nscale = 1.0\nrows = 6"),
             LayoutError::BadRows { node: 1, rows: 6 }
+        );
+        // The assembler sizes its blocks from these before any frame: they
+        // are held to the pipeline's bounds.
+        let node = "[[nodes]]\nnode = 1\nchannels = [\"A\"]\nscale = 1.0";
+        assert_eq!(
+            bad(&format!("sample_rate_hz = 1e9\n{node}")),
+            LayoutError::BadRate(1e9)
+        );
+        assert_eq!(
+            bad(&format!("block_samples = 10000000\n{node}")),
+            LayoutError::BlockTooLarge(10_000_000)
         );
     }
 
