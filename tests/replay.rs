@@ -131,7 +131,8 @@ fn gaps_and_nan_runs_are_reported_with_time_and_channel_and_not_spliced() {
         },
     );
     let out = spanwatch(&["replay", path.to_str().unwrap(), "--json"]);
-    assert!(out.status.success());
+    // Read to the end, output complete, data faults in it: exit 3.
+    assert_eq!(out.status.code(), Some(3));
     let v = json(&out);
     let faults = v["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 2, "{faults:?}");

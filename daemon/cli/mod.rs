@@ -18,6 +18,11 @@ pub use replay::replay;
 /// The configuration used when `--config` is not given.
 pub const DEFAULT_CONFIG: &str = "config/frp-footbridge.toml";
 
+/// `replay` read its input to the end and wrote its whole output, which
+/// lists data faults. Below the sysexits.h range (64..78, errors), and not
+/// 1 (any failure, e.g. a wrapper script's) or 2 (clap's usage error), so
+/// that a script can tell "faults found" from "replay failed".
+pub const EXIT_DATA_FAULTS: u8 = 3;
 /// sysexits.h codes used by the binary.
 pub const EXIT_USAGE: u8 = 64;
 pub const EXIT_DATAERR: u8 = 65;
@@ -32,9 +37,14 @@ pub enum CliError {
     Config(#[from] ConfigError),
     #[error("{path}: {reason}")]
     NoInput { path: PathBuf, reason: String },
-    /// The input was damaged or faulty; what could be used was used and reported.
+    /// The input was damaged or held no usable data; what could be used was
+    /// used and reported.
     #[error("{path}: {reason}")]
     Data { path: PathBuf, reason: String },
+    /// The input was read to the end and the output is complete, but it
+    /// holds data faults (gaps, NaN runs, channel faults, bad blocks).
+    #[error("{path}: {count} data fault(s) found (listed in the output)")]
+    DataFaults { path: PathBuf, count: usize },
     /// Arguments that cannot be acted on (out of a model's range, ...).
     #[error("{0}")]
     Usage(String),
@@ -54,6 +64,7 @@ impl CliError {
             CliError::Config(_) => EXIT_CONFIG as u8,
             CliError::NoInput { .. } => EXIT_NOINPUT,
             CliError::Data { .. } => EXIT_DATAERR,
+            CliError::DataFaults { .. } => EXIT_DATA_FAULTS,
             CliError::Usage(_) => EXIT_USAGE,
             CliError::Other(_) => EXIT_SOFTWARE,
             CliError::Unavailable(_) => EXIT_UNAVAILABLE,

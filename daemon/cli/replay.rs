@@ -18,6 +18,11 @@ pub struct ReplayReport {
     pub file: String,
     pub campaign: Option<CampaignInfo>,
     pub blocks: u64,
+    /// Blocks read but not processed: their stream could not be (see the
+    /// `unusable_stream` fault).
+    pub skipped_blocks: u64,
+    /// Samples that reached the signal chain; 0 = no usable data at all.
+    pub used_samples: u64,
     pub duration_s: f64,
     pub trials: Vec<TrialRow>,
     pub channels: Vec<ChannelStats>,
@@ -195,6 +200,21 @@ pub enum FaultDetail {
     },
 }
 
+impl FaultRow {
+    /// A recovery (a channel healthy again) ends a fault; it is listed but
+    /// not counted as one.
+    pub fn counts(&self) -> bool {
+        !matches!(&self.detail, FaultDetail::Stream(f) if f.is_recovery())
+    }
+}
+
+impl ReplayReport {
+    /// Data faults found (recoveries not counted).
+    pub fn fault_count(&self) -> usize {
+        self.faults.iter().filter(|f| f.counts()).count()
+    }
+}
+
 #[derive(Debug, Serialize)]
 pub struct DamageRow {
     pub byte_offset: u64,
@@ -231,6 +251,8 @@ pub fn process_recording_with(
         file: path.display().to_string(),
         campaign: reader.campaign(),
         blocks: 0,
+        skipped_blocks: 0,
+        used_samples: 0,
         duration_s: 0.0,
         trials: Vec::new(),
         channels: Vec::new(),
@@ -307,6 +329,8 @@ pub fn process_recording_with(
         }
     }
     report.channels = pipeline.finish(&mut events);
+    report.skipped_blocks = pipeline.skipped_blocks();
+    report.used_samples = pipeline.used_samples();
     drain(&mut events, &mut report, first_ns, tap);
     if let Some(bar) = bar {
         bar.finish_and_clear();
@@ -451,15 +475,42 @@ pub fn replay_with_report(
             eprintln!("report written to {}", path.display());
         }
     }
-    match &report.damage {
-        Some(d) => Err(CliError::Data {
-            path: file.clone(),
+    outcome(&report, &file)
+}
+
+/// The exit status of a replay whose output is written: damage or no usable
+/// data at all (65), data faults in complete output (3), or clean (0).
+fn outcome(report: &ReplayReport, file: &Path) -> Result<(), CliError> {
+    if let Some(d) = &report.damage {
+        return Err(CliError::Data {
+            path: file.to_path_buf(),
             reason: format!(
                 "damaged at byte {}: {} (everything before it was processed)",
                 d.byte_offset, d.reason
             ),
+        });
+    }
+    if report.used_samples == 0 {
+        return Err(CliError::Data {
+            path: file.to_path_buf(),
+            reason: format!(
+                "no usable data: {} block(s) read, {} skipped, none processed{}",
+                report.blocks,
+                report.skipped_blocks,
+                if report.faults.is_empty() {
+                    String::new()
+                } else {
+                    " (see the faults above)".to_string()
+                }
+            ),
+        });
+    }
+    match report.fault_count() {
+        0 => Ok(()),
+        n => Err(CliError::DataFaults {
+            path: file.to_path_buf(),
+            count: n,
         }),
-        None => Ok(()),
     }
 }
 
@@ -470,9 +521,17 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
     let synthetic = r.campaign.as_ref().is_some_and(|c| c.synthetic);
     let _ = writeln!(
         s,
-        "{}: {} blocks, {:.1} s{}",
+        "{}: {} blocks{}, {:.1} s{}",
         r.file,
         r.blocks,
+        if r.skipped_blocks > 0 {
+            format!(
+                " ({} skipped: stream not processed, see the faults)",
+                r.skipped_blocks
+            )
+        } else {
+            String::new()
+        },
         r.duration_s,
         if synthetic {
             " (synthetic recording)"
@@ -550,16 +609,33 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
         }
         s.push('\n');
     }
+    if r.used_samples == 0 {
+        let _ = writeln!(
+            s,
+            "no usable data: {} block(s) read, none processed",
+            r.blocks
+        );
+    }
     if r.faults.is_empty() && r.damage.is_none() {
         let _ = writeln!(s, "no data faults");
     } else {
-        let _ = writeln!(s, "{} data fault(s):", r.faults.len());
+        let recoveries = r.faults.len() - r.fault_count();
+        let _ = writeln!(
+            s,
+            "{} data fault(s){}:",
+            r.fault_count(),
+            if recoveries > 0 {
+                format!(", {recoveries} recovery(ies)")
+            } else {
+                String::new()
+            }
+        );
         for f in r.faults.iter().take(50) {
             let t = f.t_s.map_or("-".to_string(), |t| format!("{t:.3} s"));
             let _ = writeln!(s, "  {t:>12}  {}", f.description);
         }
         if r.faults.len() > 50 {
-            let _ = writeln!(s, "  ... {} more (see --json)", r.faults.len() - 50);
+            let _ = writeln!(s, "  ... {} more rows (see --json)", r.faults.len() - 50);
         }
         if let Some(d) = &r.damage {
             let _ = writeln!(s, "  file damaged at byte {}: {}", d.byte_offset, d.reason);

@@ -285,14 +285,16 @@ pub fn replay_page(r: &ReplayReport, cfg: &Config) -> Result<String, ReportError
         p.paragraph("No data faults: every block arrived complete and in order.");
     } else {
         p.paragraph(format!(
-            "{} data fault(s) were found (gaps, repeated or damaged messages, stuck or clipped sensors). \
-             Data around a fault is not used for comfort figures; trials touched by one are marked interrupted.",
-            r.faults.len()
+            "{} data fault(s) were found (gaps, repeated or damaged messages, stuck, dead or clipped sensors, \
+             streams that could not be processed). Data around a gap, a bad block or a non-finite run is not \
+             used for comfort figures; trials touched by one are marked interrupted. A sensor fault is listed \
+             again when it ends.",
+            r.fault_count()
         ));
         const MAX: usize = 200;
         let mut t = Table::new(
             if r.faults.len() > MAX {
-                format!("First {MAX} of {} faults", r.faults.len())
+                format!("First {MAX} of {} rows", r.faults.len())
             } else {
                 "Faults".to_string()
             },
@@ -1085,6 +1087,8 @@ mod tests {
             file: "walking <test>.mcap".into(),
             campaign: None,
             blocks: 1234,
+            skipped_blocks: 0,
+            used_samples: 1234 * 256,
             duration_s: 321.5,
             trials,
             channels: vec![ChannelStats {
