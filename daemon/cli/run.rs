@@ -3,7 +3,8 @@
 //! Exit codes: 0 after SIGTERM/SIGINT (or a replay's end with
 //! `source.at_end = "exit"`); 78 for a bad configuration, including an
 //! unreadable or invalid `source.can_layout` file; 66 when the replay input is
-//! missing or unreadable; 69 (EX_UNAVAILABLE) when something outside the
+//! missing or unreadable; 65 when a replay with `at_end = "exit"` held no
+//! usable data at all; 69 (EX_UNAVAILABLE) when something outside the
 //! configuration is missing: no CAN support in the kernel (AF_CAN), no such
 //! CAN interface, the HTTP address taken, or a live source that stopped, so
 //! that systemd's Restart=on-failure retries; 73 when the recording
@@ -20,6 +21,7 @@ pub fn run(config: &Path) -> Result<(), CliError> {
             CliError::Config(crate::config::ConfigError::Read { file, reason })
         }
         RunError::NoInput { path, reason } => CliError::NoInput { path, reason },
+        RunError::Data { path, reason } => CliError::Data { path, reason },
         RunError::Unavailable(m) => CliError::Unavailable(m),
         RunError::CantCreate(m) => CliError::CantCreate(m),
         RunError::Internal(m) => CliError::Other(m),

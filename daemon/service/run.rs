@@ -56,6 +56,9 @@ pub enum RunError {
     ConfigFile { file: PathBuf, reason: String },
     #[error("{path}: {reason}")]
     NoInput { path: PathBuf, reason: String },
+    /// A replay (`at_end = "exit"`) that held no usable data.
+    #[error("{path}: {reason}")]
+    Data { path: PathBuf, reason: String },
     /// What the daemon needs is not there (no CAN in the kernel, no such
     /// interface, the HTTP port taken): EX_UNAVAILABLE, systemd retries.
     #[error("{0}")]
@@ -162,6 +165,8 @@ struct Stages {
     comfort_col: Option<usize>,
     channels: Option<Arc<[String]>>,
     events: Vec<Event>,
+    /// Faults raised (source and pipeline), for the summary line.
+    faults: u64,
     rms_record_every_ns: u64,
     next_rms_record_ns: u64,
     recorder: Option<RecorderTx>,
@@ -174,13 +179,14 @@ struct Stages {
 
 impl Stages {
     fn fault(
-        &self,
+        &mut self,
         t_ns: u64,
         kind: &str,
         description: String,
         channel: Option<String>,
         detail: serde_json::Value,
     ) {
+        self.faults += 1;
         self.shared.live().push_fault(FaultRow {
             t_ns,
             kind: kind.to_string(),
@@ -471,7 +477,9 @@ impl Stages {
         }
     }
 
-    fn finish(&mut self) {
+    /// The source ended with `end`: flushes the pipeline and completes the
+    /// source's summary line with every fault raised (source and pipeline).
+    fn finish(&mut self, end: Result<String, String>) -> Result<String, String> {
         let mut events = Vec::new();
         self.pipeline.finish(&mut events);
         for e in events {
@@ -482,6 +490,19 @@ impl Stages {
                 self.detected(d);
             }
         }
+        if self.pipeline.used_samples() == 0 {
+            let msg = format!(
+                "no usable data: {} block(s) read, none processed",
+                Counters::get(&self.shared.counters.blocks)
+            );
+            eprintln!("spanwatch: {msg}");
+            let now_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64);
+            self.fault(now_ns, "no_usable_data", msg, None, json!({}));
+            self.shared.live().no_usable_data = true;
+        }
+        end.map(|m| format!("{m}, {} faults", self.faults))
     }
 }
 
@@ -754,8 +775,8 @@ fn open_source(
             let f: SourceFn = Box::new(move |sink, stop| {
                 let st = s.run(sink, stop);
                 Ok(format!(
-                    "replay ended: {} blocks, {} trials, {} faults",
-                    st.blocks, st.trials, st.faults
+                    "replay ended: {} blocks, {} trials",
+                    st.blocks, st.trials
                 ))
             });
             Ok((f, info, sensors, true))
@@ -771,12 +792,7 @@ fn open_source(
             let speed = src.speed;
             let f: SourceFn = Box::new(move |sink, stop| {
                 crate::ingest::candump_source::run_candump(&path, &layout, speed, sink, stop)
-                    .map(|st| {
-                        format!(
-                            "candump replay ended: {} blocks, {} faults",
-                            st.blocks, st.faults
-                        )
-                    })
+                    .map(|st| format!("candump replay ended: {} blocks", st.blocks))
                     .map_err(|e| format!("{}: {e}", path.display()))
             });
             Ok((f, live_info, default_sensors, true))
@@ -1039,6 +1055,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
             comfort_col: None,
             channels: None,
             events: Vec::new(),
+            faults: 0,
             rms_record_every_ns: (1e9 / cfg.recording.rms_hz) as u64,
             next_rms_record_ns: 0,
             recorder,
@@ -1059,7 +1076,7 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
                     match irx.recv_timeout(Duration::from_millis(500)) {
                         Ok(Ingest::Item(item, t)) => stages.item(item, t),
                         Ok(Ingest::End(r)) => {
-                            stages.finish();
+                            let r = stages.finish(r);
                             sh.live().source_done = true;
                             let _ = done_tx.blocking_send(r);
                         }
@@ -1141,6 +1158,10 @@ async fn main(cfg: Arc<Config>, src: SourceConfig) -> Result<(), RunError> {
     }
     match failure {
         Some(f) => Err(RunError::Unavailable(f)),
+        None if src.at_end == "exit" && shared.live().no_usable_data => Err(RunError::Data {
+            path: src.path.clone().unwrap_or_default(),
+            reason: "no usable data (see the faults)".into(),
+        }),
         None => Ok(()),
     }
 }

@@ -149,6 +149,8 @@ pub struct Live {
     pub faults_by_kind: BTreeMap<String, u64>,
     /// Channel health states active now (channel, `stuck`/`dead`/`clipped`).
     pub health_active: Vec<(String, String)>,
+    /// The source ended without a single usable sample.
+    pub no_usable_data: bool,
     pub alerts: VecDeque<Alert>,
     pub hooks: BTreeMap<String, HookCounts>,
     pub latency: Latency,
