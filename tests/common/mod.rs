@@ -42,7 +42,47 @@ pub fn trial(name: &str, enter_s: f64, exit_s: f64) -> Trial {
     }
 }
 
+/// Sensor faults and odd blocks on top of a recipe (times in s from the start).
+#[derive(Default)]
+pub struct Damage {
+    /// (channel, from_s, to_s): the channel repeats its value at from_s.
+    pub stuck: Vec<(usize, f64, f64)>,
+    /// (channel, from_s, to_s, level): the signal is clamped to +-level.
+    pub clipped: Vec<(usize, f64, f64, f64)>,
+    /// (channel, from_s, to_s): the channel reads a 0.01 m/s^2 offset with
+    /// 1e-7 of dither, as an unpowered sensor does.
+    pub dead: Vec<(usize, f64, f64)>,
+    /// (block index, rate): that block declares another sample rate.
+    pub odd_rate: Vec<(u64, f64)>,
+}
+
+impl Damage {
+    fn apply(&self, c: usize, t: f64, k: usize, v: f64, frozen: &mut [Option<f64>]) -> f64 {
+        let mut v = v;
+        for &(ch, a, b, level) in &self.clipped {
+            if ch == c && t >= a && t < b {
+                v = v.clamp(-level, level);
+            }
+        }
+        for &(ch, a, b) in &self.dead {
+            if ch == c && t >= a && t < b {
+                v = 0.01 + 1e-7 * ((k * 7919 % 13) as f64 / 6.0 - 1.0);
+            }
+        }
+        for (i, &(ch, a, b)) in self.stuck.iter().enumerate() {
+            if ch == c && t >= a && t < b {
+                v = *frozen[i].get_or_insert(v);
+            }
+        }
+        v
+    }
+}
+
 pub fn write(path: &Path, r: &Recipe) {
+    write_with(path, r, &Damage::default());
+}
+
+pub fn write_with(path: &Path, r: &Recipe, damage: &Damage) {
     let sensors = reference_layout(9.7);
     let channels: Arc<[String]> = sensors
         .iter()
@@ -63,6 +103,7 @@ pub fn write(path: &Path, r: &Recipe) {
     let mut trials = r.trials.clone();
     trials.sort_by_key(|t| t.enter_ns);
     let mut next_trial = 0;
+    let mut frozen = vec![None; damage.stuck.len()];
     for k in 0..blocks {
         let first_ns = T0_NS + (k as f64 * rows as f64 * 1e9 / FS).round() as u64;
         while next_trial < trials.len() && trials[next_trial].enter_ns <= first_ns {
@@ -74,7 +115,8 @@ pub fn write(path: &Path, r: &Recipe) {
         }
         let mut data = Vec::with_capacity(rows * n);
         for i in 0..rows {
-            let t = (k as usize * rows + i) as f64 / FS;
+            let sample = k as usize * rows + i;
+            let t = sample as f64 / FS;
             for c in 0..n {
                 let nan = r
                     .nan_runs
@@ -83,14 +125,18 @@ pub fn write(path: &Path, r: &Recipe) {
                 data.push(if nan {
                     f32::NAN
                 } else {
-                    (r.signal)(c, t) as f32
+                    damage.apply(c, t, sample, (r.signal)(c, t), &mut frozen) as f32
                 });
             }
         }
         w.write_block(&AccelBlock {
             first_sample_ns: first_ns,
             seq: k,
-            sample_rate_hz: FS,
+            sample_rate_hz: damage
+                .odd_rate
+                .iter()
+                .find(|(b, _)| *b == k)
+                .map_or(FS, |(_, r)| *r),
             channels: channels.clone(),
             data,
         })
