@@ -17,7 +17,6 @@
 
 use super::compare::{compare, CrossingInput};
 use super::detect::{CrossingDetector, DetectedCrossing, DetectorConfig};
-use super::health::{ChannelHealth, HealthChange};
 use super::hooks::AlertBus;
 use super::liveness::Part;
 use super::notify;
@@ -59,6 +58,9 @@ pub enum RunError {
     ConfigFile { file: PathBuf, reason: String },
     #[error("{path}: {reason}")]
     NoInput { path: PathBuf, reason: String },
+    /// A replay (`at_end = "exit"`) that held no usable data.
+    #[error("{path}: {reason}")]
+    Data { path: PathBuf, reason: String },
     /// What the daemon needs is not there (no CAN in the kernel, no such
     /// interface, the HTTP port taken): EX_UNAVAILABLE, systemd retries.
     #[error("{0}")]
@@ -137,6 +139,10 @@ pub fn fault_kind(f: &Fault) -> &'static str {
         Fault::LayoutChange { .. } => "layout_change",
         Fault::BadBlock { .. } => "bad_block",
         Fault::NonFinite { .. } => "nan",
+        Fault::UnusableStream { .. } => "unusable_stream",
+        Fault::ChannelStuck { .. } => "stuck",
+        Fault::ChannelDead { .. } => "dead",
+        Fault::ChannelClipped { .. } => "clipped",
     }
 }
 
@@ -164,7 +170,6 @@ struct Stages {
     generation: u64,
     cfg: Arc<Config>,
     pipeline: Pipeline,
-    health: Option<ChannelHealth>,
     detector: CrossingDetector,
     trials_seen: bool,
     window: Option<OmaWindow>,
@@ -174,7 +179,8 @@ struct Stages {
     comfort_col: Option<usize>,
     channels: Option<Arc<[String]>>,
     events: Vec<Event>,
-    hc: Vec<HealthChange>,
+    /// Faults raised (source and pipeline), for the summary line.
+    faults: u64,
     rms_record_every_ns: u64,
     next_rms_record_ns: u64,
     recorder: Option<RecorderTx>,
@@ -190,13 +196,14 @@ struct Stages {
 
 impl Stages {
     fn fault(
-        &self,
+        &mut self,
         t_ns: u64,
         kind: &str,
         description: String,
         channel: Option<String>,
         detail: serde_json::Value,
     ) {
+        self.faults += 1;
         super::log::events().write(
             "fault",
             super::log::Level::Warning,
@@ -206,6 +213,7 @@ impl Stages {
             t_ns,
             kind: kind.to_string(),
             description: description.clone(),
+            channel: channel.clone(),
         });
         if let Some(r) = &self.recorder {
             r.json(
@@ -286,48 +294,14 @@ impl Stages {
             l.rms = vec![f64::NAN; b.n_channels()];
             l.comfort_class = vec![1; b.n_channels()];
         }
-        if let Some(mut h) = self.health.take() {
-            h.push(&b, &mut self.hc);
-            let changes = std::mem::take(&mut self.hc);
-            for ch in &changes {
-                let verb = if ch.active { "is" } else { "is no longer" };
-                if ch.active {
-                    self.fault(
-                        ch.t_ns,
-                        ch.kind.as_str(),
-                        format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
-                        Some(ch.channel.clone()),
-                        json!({"active": true}),
-                    );
-                } else {
-                    self.alerts.raise(Alert {
-                        kind: "fault",
-                        subkind: ch.kind.as_str().to_string(),
-                        t_ns: ch.t_ns,
-                        channel: Some(ch.channel.clone()),
-                        message: format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
-                        detail: json!({"active": false}),
-                    });
-                }
-            }
-            let active: Vec<(String, String)> = h
-                .active()
-                .into_iter()
-                .map(|(c, k)| (c, k.as_str().to_string()))
-                .collect();
-            self.shared.live().health_active = active;
-            self.health = Some(h);
-        }
         let mut events = std::mem::take(&mut self.events);
-        if let Err(e) = self.pipeline.push(&b, &mut events) {
-            self.fault(
-                b.first_sample_ns,
-                "pipeline",
-                format!("block seq {}: {e}", b.seq),
-                None,
-                json!({}),
-            );
-        }
+        self.pipeline.push(&b, &mut events);
+        self.shared.live().health_active = self
+            .pipeline
+            .health_active()
+            .into_iter()
+            .map(|(c, k)| (c, k.as_str().to_string()))
+            .collect();
         for e in events.drain(..) {
             self.event(e);
         }
@@ -409,14 +383,25 @@ impl Stages {
                 });
             }
             Event::Fault(f) => {
-                self.detector.interrupt();
+                if f.cuts_stream() {
+                    self.detector.interrupt();
+                }
                 let kind = fault_kind(&f);
-                let channel = match &f {
-                    Fault::NonFinite { channel, .. } => Some(channel.clone()),
-                    _ => None,
-                };
+                let channel = f.channel().map(str::to_owned);
                 let detail = serde_json::to_value(&f).unwrap_or_default();
-                self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+                if f.is_recovery() {
+                    // Alerted, but not a fault of its own.
+                    self.alerts.raise(Alert {
+                        kind: "fault",
+                        subkind: kind.to_string(),
+                        t_ns: f.t_ns(),
+                        channel,
+                        message: f.describe(),
+                        detail,
+                    });
+                } else {
+                    self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+                }
             }
             Event::Crossing(c) => {
                 Counters::inc(&self.shared.counters.crossings);
@@ -563,7 +548,9 @@ impl Stages {
         }
     }
 
-    fn finish(&mut self) {
+    /// The source ended with `end`: flushes the pipeline and completes the
+    /// source's summary line with every fault raised (source and pipeline).
+    fn finish(&mut self, end: Result<String, String>) -> Result<String, String> {
         let mut events = Vec::new();
         self.pipeline.finish(&mut events);
         for e in events {
@@ -574,6 +561,19 @@ impl Stages {
                 self.detected(d);
             }
         }
+        if self.pipeline.used_samples() == 0 {
+            let msg = format!(
+                "no usable data: {} block(s) read, none processed",
+                Counters::get(&self.shared.counters.blocks)
+            );
+            eprintln!("spanwatch: {msg}");
+            let now_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64);
+            self.fault(now_ns, "no_usable_data", msg, None, json!({}));
+            self.shared.live().no_usable_data = true;
+        }
+        end.map(|m| format!("{m}, {} faults", self.faults))
     }
 }
 
@@ -727,6 +727,7 @@ fn predict_worker(
                     t_ns,
                     kind: "prediction".into(),
                     description: e.to_string(),
+                    channel: None,
                 });
             }
         }
@@ -761,6 +762,7 @@ fn recorder_event(e: RecorderEvent, shared: &Shared, bus: &LateBus) {
                 t_ns: wall_ns(),
                 kind: "recording".into(),
                 description: message.clone(),
+                channel: None,
             });
         }
         if let Some(b) = bus.get().and_then(|w| w.upgrade()) {
@@ -993,8 +995,8 @@ fn open_source(
             let f: SourceFn = Box::new(move |sink, stop| {
                 let st = s.run(sink, stop);
                 Ok(format!(
-                    "replay ended: {} blocks, {} trials, {} faults",
-                    st.blocks, st.trials, st.faults
+                    "replay ended: {} blocks, {} trials",
+                    st.blocks, st.trials
                 ))
             });
             Ok((f, info, sensors, true))
@@ -1010,12 +1012,7 @@ fn open_source(
             let speed = src.speed;
             let f: SourceFn = Box::new(move |sink, stop| {
                 crate::ingest::candump_source::run_candump(&path, &layout, speed, sink, stop)
-                    .map(|st| {
-                        format!(
-                            "candump replay ended: {} blocks, {} faults",
-                            st.blocks, st.faults
-                        )
-                    })
+                    .map(|st| format!("candump replay ended: {} blocks", st.blocks))
                     .map_err(|e| format!("{}: {e}", path.display()))
             });
             Ok((f, live_info, default_sensors, true))
@@ -1349,7 +1346,6 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                     ..PipelineOptions::default()
                 },
             ),
-            health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
             detector: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             oma_gate: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             trials_seen: false,
@@ -1357,7 +1353,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             comfort_col: None,
             channels: None,
             events: Vec::new(),
-            hc: Vec::new(),
+            faults: 0,
             rms_record_every_ns: (1e9 / cfg.recording.rms_hz) as u64,
             next_rms_record_ns: 0,
             recorder,
@@ -1382,7 +1378,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                     match irx.recv_timeout(Duration::from_millis(500)) {
                         Ok(Ingest::Item(item, t)) => stages.item(item, t),
                         Ok(Ingest::End(r)) => {
-                            stages.finish();
+                            let r = stages.finish(r);
                             sh.live().source_done = true;
                             let _ = done_tx.blocking_send(r);
                         }
@@ -1496,6 +1492,10 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     );
     match failure {
         Some(f) => Err(f),
+        None if src.at_end == "exit" && shared.live().no_usable_data => Err(RunError::Data {
+            path: src.path.clone().unwrap_or_default(),
+            reason: "no usable data (see the faults)".into(),
+        }),
         None => Ok(()),
     }
 }
