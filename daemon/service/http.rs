@@ -12,7 +12,8 @@ use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream};
 
-const MAX_HEAD: usize = 8192;
+/// Longest request head (request line and headers) read before answering 431.
+pub const MAX_HEAD: usize = 8192;
 /// `/health` reports the pipeline stalled once its thread has not turned for this long.
 pub const STALL_S: f64 = 10.0;
 
@@ -27,6 +28,50 @@ pub async fn serve(listener: TcpListener, shared: Arc<Shared>) {
         tokio::spawn(async move {
             let _ = tokio::time::timeout(Duration::from_secs(10), handle(stream, sh)).await;
         });
+    }
+}
+
+/// The request line of a complete request head.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RequestHead {
+    pub method: String,
+    /// As sent, query string included ([`route`] strips it).
+    pub path: String,
+}
+
+/// Why a request head is refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum HeadError {
+    /// No blank line within [`MAX_HEAD`] bytes: 431.
+    #[error("request head larger than {MAX_HEAD} bytes")]
+    TooLarge,
+    /// Not `METHOD PATH HTTP/1.x`: 400.
+    #[error("bad request line")]
+    BadRequestLine,
+}
+
+/// Parses what has arrived of a request so far: `Ok(None)` while the head
+/// (up to the blank line) is incomplete and still within [`MAX_HEAD`] bytes.
+/// Pure so that it can be tested and fuzzed without a socket; `handle` calls
+/// it after every read. The limit is checked only when no terminator is in
+/// `buf`, so a head that ends within the last read is still served even when
+/// that read took `buf` a little past `MAX_HEAD` (reads are 1 KiB).
+pub fn parse_request_head(buf: &[u8]) -> Result<Option<RequestHead>, HeadError> {
+    let Some(end) = buf.windows(4).position(|w| w == b"\r\n\r\n") else {
+        return if buf.len() > MAX_HEAD {
+            Err(HeadError::TooLarge)
+        } else {
+            Ok(None)
+        };
+    };
+    let head = String::from_utf8_lossy(&buf[..end]);
+    let mut parts = head.lines().next().unwrap_or("").split_whitespace();
+    match (parts.next(), parts.next(), parts.next()) {
+        (Some(m), Some(p), Some(v)) if v.starts_with("HTTP/1.") => Ok(Some(RequestHead {
+            method: m.to_string(),
+            path: p.to_string(),
+        })),
+        _ => Err(HeadError::BadRequestLine),
     }
 }
 
@@ -140,12 +185,11 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
 async fn handle(mut s: TcpStream, shared: Arc<Shared>) {
     let mut buf = Vec::with_capacity(1024);
     let mut chunk = [0u8; 1024];
-    let head_end = loop {
-        if let Some(i) = buf.windows(4).position(|w| w == b"\r\n\r\n") {
-            break Some(i);
-        }
-        if buf.len() > MAX_HEAD {
-            break None;
+    let head = loop {
+        match parse_request_head(&buf) {
+            Ok(Some(h)) => break Ok(h),
+            Err(e) => break Err(e),
+            Ok(None) => {}
         }
         match tokio::time::timeout(Duration::from_secs(5), s.read(&mut chunk)).await {
             Ok(Ok(n)) if n > 0 => buf.extend_from_slice(&chunk[..n]),
@@ -153,32 +197,26 @@ async fn handle(mut s: TcpStream, shared: Arc<Shared>) {
         }
     };
     Counters::inc(&shared.counters.http_requests);
-    let resp = match head_end {
-        None => Response {
+    let resp = match head {
+        Err(HeadError::TooLarge) => Response {
             status: "431 Request Header Fields Too Large",
             content_type: "text/plain; charset=utf-8",
             body: "request head too large\n".into(),
         },
-        Some(i) => {
-            let head = String::from_utf8_lossy(&buf[..i]);
-            let mut parts = head.lines().next().unwrap_or("").split_whitespace();
-            match (parts.next(), parts.next(), parts.next()) {
-                (Some(m), Some(p), Some(v)) if v.starts_with("HTTP/1.") => {
-                    let mut r = route(m, p, &shared);
-                    if m == "HEAD" {
-                        let len = r.body.len();
-                        r.body = String::new();
-                        write(&mut s, &r, len).await;
-                        return;
-                    }
-                    r
-                }
-                _ => Response {
-                    status: "400 Bad Request",
-                    content_type: "text/plain; charset=utf-8",
-                    body: "bad request line\n".into(),
-                },
+        Err(HeadError::BadRequestLine) => Response {
+            status: "400 Bad Request",
+            content_type: "text/plain; charset=utf-8",
+            body: "bad request line\n".into(),
+        },
+        Ok(h) => {
+            let mut r = route(&h.method, &h.path, &shared);
+            if h.method == "HEAD" {
+                let len = r.body.len();
+                r.body = String::new();
+                write(&mut s, &r, len).await;
+                return;
             }
+            r
         }
     };
     let len = resp.body.len();
@@ -287,6 +325,73 @@ mod tests {
         assert_eq!(h["bucket_s"], json!(0.5));
         assert_eq!(h["t_ns"], json!([1_100_000_000u64, 1_600_000_000u64]));
         assert_eq!(h["rms_mps2"], json!([0.75, 0.5]));
+    }
+
+    #[test]
+    fn request_heads_parse_and_wait_for_the_blank_line() {
+        let h = |b: &[u8]| parse_request_head(b);
+        assert_eq!(
+            h(b"GET /status?x=1 HTTP/1.1\r\nHost: a\r\n\r\nbody"),
+            Ok(Some(RequestHead {
+                method: "GET".into(),
+                path: "/status?x=1".into()
+            }))
+        );
+        // Incomplete heads wait, whatever they hold so far.
+        assert_eq!(h(b""), Ok(None));
+        assert_eq!(h(b"GET / HTTP/1.1\r\nHost: a\r\n"), Ok(None));
+        assert_eq!(h(b"garbage\r\n"), Ok(None));
+        // Complete but not `METHOD PATH HTTP/1.x`.
+        assert_eq!(h(b"garbage\r\n\r\n"), Err(HeadError::BadRequestLine));
+        assert_eq!(h(b"GET / HTTP/2\r\n\r\n"), Err(HeadError::BadRequestLine));
+        assert_eq!(h(b"\r\n\r\n"), Err(HeadError::BadRequestLine));
+        // Not UTF-8: replaced, not refused (the path then matches no route).
+        assert_eq!(
+            h(b"GET /\xff HTTP/1.0\r\n\r\n").unwrap().unwrap().path,
+            "/\u{fffd}"
+        );
+    }
+
+    #[test]
+    fn request_head_limit_is_checked_only_without_a_terminator() {
+        let mut big = b"GET / HTTP/1.1\r\nX: ".to_vec();
+        big.resize(MAX_HEAD, b'a');
+        assert_eq!(parse_request_head(&big), Ok(None));
+        big.push(b'a');
+        assert_eq!(parse_request_head(&big), Err(HeadError::TooLarge));
+        // The read that crossed the limit also brought the end of the head:
+        // served, as before the parser was factored out of `handle`.
+        big.extend_from_slice(b"\r\n\r\n");
+        assert_eq!(parse_request_head(&big).unwrap().unwrap().path, "/");
+    }
+
+    #[tokio::test]
+    async fn oversized_and_head_requests_over_a_socket() {
+        let l = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = l.local_addr().unwrap();
+        let shared = Arc::new(Shared::new());
+        shared.beat();
+        tokio::spawn(serve(l, shared.clone()));
+        let mut s = TcpStream::connect(addr).await.unwrap();
+        let mut big = b"GET / HTTP/1.1\r\nX: ".to_vec();
+        // One byte over: the server reads it all before answering, so closing
+        // leaves nothing unread (which would reset the connection).
+        big.resize(MAX_HEAD + 1, b'a');
+        s.write_all(&big).await.unwrap();
+        let mut b = Vec::new();
+        s.read_to_end(&mut b).await.unwrap();
+        assert!(
+            b.starts_with(b"HTTP/1.1 431"),
+            "{}",
+            String::from_utf8_lossy(&b)
+        );
+        let mut s = TcpStream::connect(addr).await.unwrap();
+        s.write_all(b"HEAD /health HTTP/1.1\r\n\r\n").await.unwrap();
+        let mut b = String::new();
+        s.read_to_string(&mut b).await.unwrap();
+        assert!(b.starts_with("HTTP/1.1 200") && b.contains("Content-Length: 3\r\n"));
+        assert!(b.ends_with("\r\n\r\n"), "HEAD has no body: {b:?}");
+        assert_eq!(Counters::get(&shared.counters.http_requests), 2);
     }
 
     #[test]
