@@ -10,6 +10,9 @@ pub mod cli;
 pub mod comfort;
 pub mod config;
 pub mod dsp;
+/// Entry points shared by the fuzz targets (`fuzz/`) and `tests/fuzz_regressions.rs`.
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod identify;
 pub mod ingest;
 pub mod model;
