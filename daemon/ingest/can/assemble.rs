@@ -379,7 +379,23 @@ impl Assembler {
         if clock.seen < timing.lock_frames {
             return;
         }
-        let aligned = clock.host(d.node_time_ns) - timing.latency_us as i128 * 1000;
+        // `jumped` checked this frame against the fit before it was added;
+        // adding it may complete a bucket and move the line. Two buckets a
+        // few ns of node time apart give a slope that, extrapolated to a node
+        // time far from them (which the old line accepted), put the frame
+        // ~1e27 ns from its receive time: an absurd sample index, and an i64
+        // overflow placing its rows (fuzz finding, candump/clock-slope.log).
+        // The new fit must agree with the receive time as the old one did.
+        let host = clock.host(d.node_time_ns);
+        if (rx_ns as i128 - host - (d.rows as f64 * period) as i128).abs()
+            > timing.restart_us as i128 * 1000
+        {
+            n.clock = None;
+            n.last_seq = None;
+            out.push(Output::Fault(Fault::ClockJump { node: d.node }));
+            return;
+        }
+        let aligned = host - timing.latency_us as i128 * 1000;
         let t0 = *self.t0.get_or_insert(aligned);
         let x = (aligned - t0) as f64 / period;
         let idx = x.round();
@@ -1038,6 +1054,69 @@ mod tests {
         a.push(4, &d, &mut out);
         a.push(5, &d, &mut out);
         assert_eq!(out, vec![Output::Fault(Fault::UnknownNode { node: 0x19 })]);
+    }
+
+    /// Fuzz finding (tests/fuzz-regressions/candump/clock-slope.log): with
+    /// 2-frame buckets, frames 3-4 set a slope of -1 (node clock running, receive
+    /// time still), frame 5 is 1 ns of node time after frame 3 and 90 ms early
+    /// (within the restart tolerance), frame 6 is 1e19 ns of node time before
+    /// them and on the old line. The new line through frames 3 and 5 has a
+    /// slope of -9e7 and put frame 6 at ~9e26 ns: `first + k` overflowed
+    /// (a panic in debug builds, rows at i64::MIN in release ones).
+    #[test]
+    fn a_fit_that_puts_a_frame_far_from_its_receive_time_is_a_clock_jump() {
+        let mut l = CanLayout::reference(SCALE);
+        l.timing.lock_frames = 2;
+        l.timing.bucket_frames = 2;
+        l.timing.buckets = 2;
+        let (rx0, t_ref) = (T_START, 15_000_000_000_000_000_000u64);
+        let xy: [(i128, i128); 6] = [
+            (0, 0),
+            (50_000_000, -50_000_000),
+            (100_000_000, -100_000_000),
+            (100_000_000, -50_000_000),
+            (100_000_001, -100_000_001 - 90_000_000),
+            (
+                100_000_001 - 10_000_000_000_000_000_000,
+                10_000_000_000_000_000_000 - 100_000_001,
+            ),
+        ];
+        let frames: Vec<TimedFrame> = xy
+            .iter()
+            .enumerate()
+            .map(|(k, &(x, y))| TimedFrame {
+                rx_ns: (rx0 as i128 + x + y) as u64,
+                frame: DataFrame {
+                    node: 1,
+                    seq: k as u16,
+                    node_time_ns: (t_ref as i128 + x) as u64,
+                    format: SampleFormat::I24,
+                    channel_offset: 0,
+                    channel_count: 3,
+                    rows: 5,
+                    samples: vec![k as i32; 15],
+                }
+                .encode()
+                .unwrap(),
+            })
+            .collect();
+        let mut a = Assembler::new(&l);
+        let mut out = Vec::new();
+        for f in &frames[..5] {
+            a.push(f.rx_ns, &f.frame, &mut out);
+        }
+        assert!(!out
+            .iter()
+            .any(|o| matches!(o, Output::Fault(Fault::ClockJump { .. }))));
+        out.clear();
+        a.push(frames[5].rx_ns, &frames[5].frame, &mut out);
+        assert_eq!(out, vec![Output::Fault(Fault::ClockJump { node: 1 })]);
+        a.finish(&mut out);
+        for o in &out {
+            if let Output::Block(b) = o {
+                assert!(b.first_sample_ns.abs_diff(rx0) < 1_000_000_000, "{b:?}");
+            }
+        }
     }
 
     /// Writes a candump log of synthetic frames to `$SPANWATCH_CANDUMP_OUT`
