@@ -111,15 +111,24 @@ impl Clock {
                 self.buckets.pop_front();
             }
         }
-        self.fit();
+        self.fit(buckets);
     }
 
-    fn fit(&mut self) {
+    fn fit(&mut self, buckets: u32) {
         // The running minimum of a partial bucket is biased high by the few
         // frames it has seen, and close in time to the last bucket: it would
         // make the slope noise. It serves only until the first bucket is full.
-        if self.buckets.is_empty() {
-            self.a = self.cur.map_or(0.0, |c| c.1);
+        // Two bucket minima can lie as close as two frames (the first's at
+        // its end, the second's at its start): their slope is noise too,
+        // hundreds of ppm, off the grid within a bucket (seen at lock-in with
+        // 300 us of latency jitter). Three span at least a bucket. Until then
+        // the offset is the latest minimum, the least extrapolated.
+        if self.buckets.len() < buckets.min(3) as usize {
+            self.a = self
+                .buckets
+                .back()
+                .or(self.cur.as_ref())
+                .map_or(0.0, |c| c.1);
             self.b = 0.0;
             return;
         }
@@ -863,6 +872,30 @@ mod tests {
             "worst {worst}, scale {SCALE}"
         );
         assert!(worst > SCALE * 0.3, "the perturbation should show: {worst}");
+    }
+
+    /// Lock-in with 0-300 us of latency jitter stays on the grid, whatever
+    /// the draw: with two buckets the slope came from two minima that may lie
+    /// a few frames apart (seed 21 put node 4 360 ppm off, 3 blocks dropped).
+    #[test]
+    fn lock_in_with_jitter_stays_on_the_grid() {
+        for seed in 0..24 {
+            let inp = blocks(12, 100 + seed);
+            let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+            jitter(&mut frames, seed);
+            let (out, faults) = run(&layout(), &frames);
+            assert!(
+                faults.is_empty(),
+                "seed {seed}: {:?}",
+                &faults[..faults.len().min(3)]
+            );
+            assert!(out.len() >= 8);
+            check_rows_exact(&inp, &out);
+        }
+        let inp = blocks(24, 21);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 22);
+        assert!(run(&layout(), &frames).1.is_empty());
     }
 
     #[test]
