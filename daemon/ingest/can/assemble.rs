@@ -1,12 +1,14 @@
 //! Frames -> [`AccelBlock`]s: per-node clock alignment, placement of samples on
-//! the host grid, bounded waiting, gaps (see the module root for the rules); and
-//! the reverse, blocks -> frames, for synthetic candump logs and tests.
+//! the host grid, bounded waiting, gaps, receive-time outliers and host clock
+//! steps (see the module root for the rules, "Clocks that jump" in particular);
+//! and the reverse, blocks -> frames, for synthetic candump logs and tests.
 
 use super::frame::{self, AnnounceFrame, CanFrame, DataFrame, FrameError, Message, SampleFormat};
 use super::CanLayout;
 use crate::block::AccelBlock;
 use std::collections::{BTreeMap, HashSet, VecDeque};
 use std::sync::Arc;
+use std::time::Instant;
 
 /// A frame and the host time it was received.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -14,6 +16,28 @@ pub struct TimedFrame {
     pub rx_ns: u64,
     pub frame: CanFrame,
 }
+
+/// Frames in a row that must agree before a shift of their receive times is
+/// taken for a host clock step, or a shift of one node's times for a node
+/// clock jump (module root, "Clocks that jump"). A few edited, corrupted or
+/// mis-stamped frames are outliers, not a step.
+pub const CONFIRM_FRAMES: u32 = 16;
+/// ... and the data time (node time) those frames must span: a burst of bad
+/// frames in a fraction of a millisecond is not a step either. 20 ms is a
+/// fifth of the default `window_us`, so blocks still complete while a step
+/// is being confirmed.
+pub const CONFIRM_SPAN_NS: i128 = 20_000_000;
+
+/// How far before its clock's expectation (the lower envelope of the
+/// latency) a frame may be received and still count as on time, once the
+/// clock has a full bucket. A frame cannot arrive before it is sent, so
+/// only the fit's error puts one below the line, and an error beyond the
+/// 50 us grid tolerance already shows as off-grid frames: 1 ms leaves the
+/// fit room to correct itself while keeping any earlier frame (an outlier,
+/// or a backward host step of more than 1 ms) out of the fit, where one
+/// such frame would pull the line down for `buckets` x `bucket_frames`
+/// frames (4 s) and put the node off the grid meanwhile.
+pub const EARLY_NS: i128 = 1_000_000;
 
 /// What the assembler reports besides blocks.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,6 +71,34 @@ pub enum Fault {
     ClockJump {
         node: u8,
     },
+    /// `frames` frames of `node` in a row, the first received at `rx_ns`,
+    /// disagreed with the node's clock by `offset_ns` (receive time minus the
+    /// expected one) and the disagreement did not last: neither the host
+    /// clock nor the node clock stepped. The assembler's clock did not move.
+    /// The frames whose node time agreed with the assembler's clock were
+    /// placed by it (their receive time was the outlier); `dropped` did not
+    /// (their node time was the outlier, or both were).
+    TimeOutlier {
+        node: u8,
+        rx_ns: u64,
+        offset_ns: i128,
+        frames: u32,
+        dropped: u32,
+    },
+    /// The host clock stepped by `step_ns` (every node's frames shifted alike
+    /// from receive time `rx_ns` on, in the new host time): the receive times
+    /// are mapped back by it, nothing is lost, and the blocks from the next
+    /// one emitted on are stamped in the new host time (a time jump of
+    /// `step_ns` between two blocks of contiguous `seq`).
+    HostClockStep {
+        rx_ns: u64,
+        step_ns: i128,
+    },
+    /// A frame whose samples lie beyond the blocks the assembler holds
+    /// ([`Assembler::max_pending_rows`]); dropped.
+    TooEarly {
+        node: u8,
+    },
     /// The seq counter skipped `count` frames.
     FramesLost {
         node: u8,
@@ -56,9 +108,12 @@ pub enum Fault {
     Late {
         node: u8,
     },
-    /// A block given up because these nodes had not delivered all of it in time.
+    /// `blocks` blocks from `first_sample_ns` on given up because these
+    /// nodes had not delivered all of them in time (`blocks` > 1 only for a
+    /// run of blocks no node delivered anything of).
     BlockDropped {
         first_sample_ns: u64,
+        blocks: u64,
         missing: Vec<u8>,
     },
 }
@@ -148,6 +203,41 @@ impl Clock {
     }
 }
 
+/// A run of one node's frames that disagree with its clock (module root,
+/// "Clocks that jump"): an outlier if it ends, a node clock jump if it lasts.
+#[derive(Debug, Clone)]
+struct JumpRun {
+    /// First frame's receive time (as received) and its offset from the clock.
+    rx_ns: u64,
+    offset_ns: i128,
+    /// The node's offset `rx - node_time - rows/fs` the run agrees on
+    /// (continuous host time), its lowest.
+    dt: i128,
+    node_from: u64,
+    node_to: u64,
+    frames: u32,
+    dropped: u32,
+    /// Some frame's node time disagreed with the assembler's clock too.
+    off_host: bool,
+    /// [`Assembler::on_time`] when the run began: a frame of another node on
+    /// time since then shows the host clock is fine, so the node's is not.
+    on_time_at: u64,
+}
+
+/// A run of frames, of any nodes, whose receive times are shifted alike while
+/// their node times agree with the assembler's clock: a host clock step
+/// once it lasts (any frame on time ends it).
+#[derive(Debug, Clone)]
+struct StepRun {
+    rx_ns: u64,
+    /// The lowest shift seen: the step plus the least latency, as the
+    /// clocks' envelope measures it.
+    shift: i128,
+    from: i128,
+    to: i128,
+    frames: u32,
+}
+
 #[derive(Debug)]
 struct Node {
     id: u8,
@@ -159,13 +249,34 @@ struct Node {
     clock: Option<Clock>,
     last_seq: Option<u16>,
     boot: Option<u32>,
+    jump: Option<JumpRun>,
     /// Sample index -> (row values, mask of channels present).
     rows: BTreeMap<i64, ([f32; 16], u32)>,
     /// Block index -> rows of it that are complete.
     complete: BTreeMap<i64, usize>,
 }
 
-/// Pure assembler: time comes only from the frames' receive times and `tick`.
+/// What to do with a data frame, by how its times agree with its node's
+/// clock and with the assembler's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    /// No clock yet (first frame, or after a restart): it starts one.
+    Fresh,
+    /// Receive time as the clock expects: fitted, moves the assembler's clock.
+    OnTime,
+    /// Receive time off, node time consistent: placed, not fitted.
+    Place,
+    /// Node time off: dropped.
+    Drop,
+}
+
+/// Pure assembler: time comes only from the frames' receive times, `tick`
+/// and `idle`.
+///
+/// Time is kept on a *continuous* host timeline: receive times less `epoch`,
+/// the sum of the host clock steps recognised so far. Clock fits, the grid
+/// and `now` live on it, so a step changes nothing of them; only the stamps
+/// of the blocks (continuous + `epoch`) jump.
 pub struct Assembler {
     layout: CanLayout,
     channels: Arc<[String]>,
@@ -174,7 +285,18 @@ pub struct Assembler {
     t0: Option<i128>,
     next_block: i64,
     first_block: Option<i64>,
-    now: u64,
+    /// The latest continuous host time seen to pass: receive times of frames
+    /// on time (never an outlier's), `tick`, `idle`. None before the first.
+    now: Option<i128>,
+    /// `now` after the last `push`: what `idle` counts silence from.
+    now_at_push: Option<i128>,
+    /// Host clock steps recognised so far: host time = continuous + epoch.
+    epoch: i128,
+    step: Option<StepRun>,
+    /// Frames on time so far (see [`JumpRun::on_time_at`]).
+    on_time: u64,
+    /// Blocks from `next_block` on that may hold rows (the bound on memory).
+    horizon: i64,
 }
 
 impl Assembler {
@@ -195,6 +317,7 @@ impl Assembler {
                     clock: None,
                     last_seq: None,
                     boot: None,
+                    jump: None,
                     rows: BTreeMap::new(),
                     complete: BTreeMap::new(),
                 };
@@ -202,6 +325,15 @@ impl Assembler {
                 node
             })
             .collect();
+        // A frame is placed only if its receive time is within `restart_us`
+        // of its clock's expectation, or its node time within `restart_us`
+        // ahead of `now`; `next_block` is never more than `window_us` and a
+        // block behind `now`. So rows lie within (window + restart) of the
+        // block being waited for, plus the block itself and one for rounding.
+        let t = &layout.timing;
+        let block_ns = layout.block_samples as f64 * 1e9 / layout.sample_rate_hz;
+        let reach_ns = (t.window_us as f64 + t.restart_us as f64) * 1e3;
+        let horizon = ((reach_ns / block_ns).ceil() + 2.0).min(1e6) as i64;
         Assembler {
             layout: layout.clone(),
             channels: layout.channels(),
@@ -210,7 +342,12 @@ impl Assembler {
             t0: None,
             next_block: 0,
             first_block: None,
-            now: 0,
+            now: None,
+            now_at_push: None,
+            epoch: 0,
+            step: None,
+            on_time: 0,
+            horizon,
         }
     }
 
@@ -218,14 +355,52 @@ impl Assembler {
         1e9 / self.layout.sample_rate_hz
     }
 
+    /// Continuous host time of the start of block `b`.
     fn block_start_ns(&self, b: i64) -> i128 {
         let t0 = self.t0.unwrap_or(0);
         t0 + (b as f64 * self.layout.block_samples as f64 * self.period_ns()).round() as i128
     }
 
+    /// Host time (the stamp) of continuous time `t`, in the current epoch.
+    fn stamp(&self, t: i128) -> u64 {
+        (t + self.epoch).clamp(0, u64::MAX as i128) as u64
+    }
+
+    /// Rows per node the assembler holds at most, whatever the input: the
+    /// bound on its memory (`rows` of 16 samples per node, one `complete`
+    /// entry per block of them).
+    pub fn max_pending_rows(&self) -> usize {
+        self.horizon as usize * self.layout.block_samples
+    }
+
+    /// Rows the fullest node holds now.
+    pub fn pending_rows(&self) -> usize {
+        self.nodes.iter().map(|n| n.rows.len()).max().unwrap_or(0)
+    }
+
+    /// The host time the assembler has seen pass, in the current host time
+    /// (outliers do not move it; a step does, as it moves the host clock).
+    pub fn now_ns(&self) -> Option<u64> {
+        self.now.map(|t| self.stamp(t))
+    }
+
+    /// The same on the continuous timeline, which neither outliers nor host
+    /// clock steps move: the clock to pace a replay by.
+    pub fn elapsed_ns(&self) -> Option<u64> {
+        self.now.map(|t| t.clamp(0, u64::MAX as i128) as u64)
+    }
+
+    /// Host clock steps recognised so far, ns.
+    pub fn host_steps_ns(&self) -> i128 {
+        self.epoch
+    }
+
+    fn pass(&mut self, t: i128) {
+        self.now = Some(self.now.map_or(t, |n| n.max(t)));
+    }
+
     /// Feeds one frame received at host time `rx_ns`.
     pub fn push(&mut self, rx_ns: u64, f: &CanFrame, out: &mut Vec<Output>) {
-        self.now = self.now.max(rx_ns);
         match frame::decode(f) {
             Err(error) => out.push(Output::Fault(Fault::Malformed { rx_ns, error })),
             Ok(Message::Sync(_)) => {}
@@ -233,20 +408,40 @@ impl Assembler {
             Ok(Message::Data(d)) => self.data(rx_ns, &d, out),
         }
         self.advance(out);
+        self.now_at_push = self.now;
     }
 
-    /// Lets host time pass without frames (a silent bus still gives up blocks).
+    /// Lets host time pass without frames (a silent bus still gives up
+    /// blocks). `now_ns` is on the clock of the receive times; a clock that
+    /// may step (the wall clock of a live host) should use [`Assembler::idle`]:
+    /// a forward step here gives up the blocks pending at once (O(pending)
+    /// work) and makes the frames of the step's size late.
     pub fn tick(&mut self, now_ns: u64, out: &mut Vec<Output>) {
-        self.now = self.now.max(now_ns);
+        self.pass(now_ns as i128 - self.epoch);
+        self.advance(out);
+    }
+
+    /// Lets time pass by a monotonic measure: no frame for `silent_ns` since
+    /// the last [`Assembler::push`]. Immune to steps of the host's wall clock.
+    pub fn idle(&mut self, silent_ns: u64, out: &mut Vec<Output>) {
+        if let Some(t) = self.now_at_push {
+            self.pass(t + silent_ns as i128);
+        }
         self.advance(out);
     }
 
     /// The input has ended (a log's end, a source stopping): emits the part of
     /// the pending block that every node has delivered, a shorter block, so
     /// the last good samples are not lost. Whatever follows a hole in it is
-    /// reported as dropped.
+    /// reported as dropped; runs of off-time frames still open are reported.
     pub fn finish(&mut self, out: &mut Vec<Output>) {
         self.advance(out);
+        self.step = None;
+        for n in &mut self.nodes {
+            if let Some(j) = n.jump.take() {
+                out.push(Output::Fault(outlier(n.id, &j)));
+            }
+        }
         if self.t0.is_none() || self.nodes.iter().all(|n| n.rows.is_empty()) {
             return;
         }
@@ -263,7 +458,7 @@ impl Assembler {
         {
             rows += 1;
         }
-        let start = self.block_start_ns(b).max(0) as u64;
+        let start = self.stamp(self.block_start_ns(b));
         if rows > 0 {
             let w = self.channels.len();
             let mut data = vec![0f32; rows * w];
@@ -289,10 +484,10 @@ impl Assembler {
             .map(|n| n.id)
             .collect();
         if !missing.is_empty() && self.first_block.is_some() {
+            let t = self.t0.unwrap_or(0) + (rest as f64 * self.period_ns()).round() as i128;
             out.push(Output::Fault(Fault::BlockDropped {
-                first_sample_ns: (self.t0.unwrap_or(0)
-                    + (rest as f64 * self.period_ns()).round() as i128)
-                    .max(0) as u64,
+                first_sample_ns: self.stamp(t),
+                blocks: 1,
                 missing,
             }));
         }
@@ -328,16 +523,135 @@ impl Assembler {
         if n.boot.is_some_and(|b| b != a.boot_count) {
             n.clock = None;
             n.last_seq = None;
+            n.jump = None;
             out.push(Output::Fault(Fault::ClockJump { node: a.node }));
         }
         n.boot = Some(a.boot_count);
+    }
+
+    /// Sorts a data frame of node `i` by how its receive time and node time
+    /// agree with the node's clock and the assembler's (module root, "Clocks
+    /// that jump"); tracks the runs of frames that do not, and recognises a
+    /// host clock step (changing `epoch`) or a node clock jump (dropping the
+    /// node's clock) when one lasts.
+    fn judge(&mut self, i: usize, rx_ns: u64, d: &DataFrame, out: &mut Vec<Output>) -> Verdict {
+        let restart = self.layout.timing.restart_us as i128 * 1000;
+        let window = self.layout.timing.window_us as i128 * 1000;
+        let rows_ns = (d.rows as f64 * self.period_ns()).round() as i128;
+        let rx_c = rx_ns as i128 - self.epoch;
+        let nt = d.node_time_ns;
+        let Some(clock) = &self.nodes[i].clock else {
+            return Verdict::Fresh;
+        };
+        // The frame cannot leave before its last row is sampled: the clock
+        // expects it at `pred` at the earliest (the least latency).
+        let pred = clock.host(nt) + rows_ns;
+        let offset = rx_c - pred;
+        // Received before it was sent, by more than the envelope's error:
+        // impossible, once the envelope has a full bucket (before, its
+        // running minimum may sit high by the latency spread).
+        let early = if clock.buckets.is_empty() {
+            restart
+        } else {
+            EARLY_NS.min(restart)
+        };
+        if (-early..=restart).contains(&offset) {
+            self.on_time += 1;
+            // Any frame on time ends a step run: a step shifts every frame.
+            self.step = None;
+            if let Some(j) = self.nodes[i].jump.take() {
+                out.push(Output::Fault(outlier(self.nodes[i].id, &j)));
+            }
+            return Verdict::OnTime;
+        }
+        // Does the node time agree with the assembler's clock? Frames come up
+        // to `window` late; `restart` ahead covers a step being confirmed.
+        let host_ok = self
+            .now
+            .is_some_and(|now| (-(restart + window)..=restart).contains(&(pred - now)));
+        if host_ok {
+            let mut s = match self.step.take() {
+                Some(s) if (offset - s.shift).abs() <= restart => s,
+                _ => StepRun {
+                    rx_ns,
+                    shift: offset,
+                    from: pred,
+                    to: pred,
+                    frames: 0,
+                },
+            };
+            s.shift = s.shift.min(offset);
+            s.from = s.from.min(pred);
+            s.to = s.to.max(pred);
+            s.frames += 1;
+            if s.frames >= CONFIRM_FRAMES && s.to - s.from >= CONFIRM_SPAN_NS {
+                self.epoch += s.shift;
+                out.push(Output::Fault(Fault::HostClockStep {
+                    rx_ns: s.rx_ns,
+                    step_ns: s.shift,
+                }));
+                // The nodes' runs were this step, not their clocks.
+                for n in &mut self.nodes {
+                    n.jump = None;
+                }
+                self.on_time += 1;
+                return Verdict::OnTime;
+            }
+            self.step = Some(s);
+        }
+        let dt = rx_c - nt as i128 - rows_ns;
+        let on_time = self.on_time;
+        let n = &mut self.nodes[i];
+        let mut j = match n.jump.take() {
+            Some(j) if (dt - j.dt).abs() <= restart => j,
+            other => {
+                if let Some(o) = other {
+                    out.push(Output::Fault(outlier(n.id, &o)));
+                }
+                JumpRun {
+                    rx_ns,
+                    offset_ns: offset,
+                    dt,
+                    node_from: nt,
+                    node_to: nt,
+                    frames: 0,
+                    dropped: 0,
+                    off_host: false,
+                    on_time_at: on_time,
+                }
+            }
+        };
+        j.dt = j.dt.min(dt);
+        j.node_from = j.node_from.min(nt);
+        j.node_to = j.node_to.max(nt);
+        j.frames += 1;
+        j.off_host |= !host_ok;
+        // A node clock jump: the node's frames disagree alike for long enough,
+        // and either their node times disagree with the assembler's clock or
+        // other nodes' frames were on time meanwhile (the host clock is fine).
+        if j.frames >= CONFIRM_FRAMES
+            && (j.node_to - j.node_from) as i128 >= CONFIRM_SPAN_NS
+            && (j.off_host || self.on_time > j.on_time_at)
+        {
+            n.clock = None;
+            n.last_seq = Some(d.seq);
+            out.push(Output::Fault(Fault::ClockJump { node: n.id }));
+            return Verdict::Fresh;
+        }
+        if host_ok {
+            n.jump = Some(j);
+            Verdict::Place
+        } else {
+            j.dropped += 1;
+            n.jump = Some(j);
+            Verdict::Drop
+        }
     }
 
     fn data(&mut self, rx_ns: u64, d: &DataFrame, out: &mut Vec<Output>) {
         let Some(i) = self.node_index(d.node, out) else {
             return;
         };
-        let timing = self.layout.timing.clone();
         let period = self.period_ns();
         let n = &mut self.nodes[i];
         if d.format != n.format {
@@ -355,18 +669,6 @@ impl Assembler {
             }));
             return;
         }
-        // The frame cannot leave before its last row is sampled: what is left
-        // of rx - node_time is transport latency plus the clock offset.
-        let dt = rx_ns as i128 - d.node_time_ns as i128 - (d.rows as f64 * period).round() as i128;
-        let jumped = n.clock.as_ref().is_some_and(|c| {
-            (rx_ns as i128 - c.host(d.node_time_ns) - (d.rows as f64 * period) as i128).abs()
-                > timing.restart_us as i128 * 1000
-        });
-        if jumped {
-            n.clock = None;
-            n.last_seq = None;
-            out.push(Output::Fault(Fault::ClockJump { node: d.node }));
-        }
         if let Some(last) = n.last_seq {
             let step = d.seq.wrapping_sub(last);
             if (1..0x8000).contains(&step) {
@@ -381,19 +683,46 @@ impl Assembler {
         } else {
             n.last_seq = Some(d.seq);
         }
-        let clock = n
-            .clock
-            .get_or_insert_with(|| Clock::new(d.node_time_ns, dt));
-        clock.add(d.node_time_ns, dt, timing.bucket_frames, timing.buckets);
-        if clock.seen < timing.lock_frames {
+        let verdict = self.judge(i, rx_ns, d, out);
+        // `judge` may have recognised a host clock step: times from here on
+        // are on the continuous timeline of the new epoch.
+        let rx_c = rx_ns as i128 - self.epoch;
+        let timing = &self.layout.timing;
+        let (lock_frames, bucket_frames, buckets) =
+            (timing.lock_frames, timing.bucket_frames, timing.buckets);
+        let latency = timing.latency_us as i128 * 1000;
+        // The frame cannot leave before its last row is sampled: what is left
+        // of rx - node_time is transport latency plus the clock offset.
+        let dt = rx_c - d.node_time_ns as i128 - (d.rows as f64 * period).round() as i128;
+        match verdict {
+            Verdict::Drop => return,
+            Verdict::Place => {}
+            Verdict::OnTime => {
+                self.pass(rx_c);
+                // Give up what this time expires before placing the frame, so
+                // that it lands within the horizon after a legitimate silence.
+                self.advance(out);
+            }
+            Verdict::Fresh => {}
+        }
+        let n = &mut self.nodes[i];
+        if matches!(verdict, Verdict::OnTime | Verdict::Fresh) {
+            n.clock
+                .get_or_insert_with(|| Clock::new(d.node_time_ns, dt))
+                .add(d.node_time_ns, dt, bucket_frames, buckets);
+        }
+        let Some(clock) = n.clock.as_ref() else {
+            return;
+        };
+        if clock.seen < lock_frames {
             return;
         }
-        let aligned = clock.host(d.node_time_ns) - timing.latency_us as i128 * 1000;
+        let aligned = clock.host(d.node_time_ns) - latency;
         let t0 = *self.t0.get_or_insert(aligned);
         let x = (aligned - t0) as f64 / period;
         let idx = x.round();
         let off_ns = ((x - idx) * period).round() as i64;
-        if off_ns.unsigned_abs() > timing.grid_tolerance_us * 1000 {
+        if off_ns.unsigned_abs() > self.layout.timing.grid_tolerance_us * 1000 {
             out.push(Output::Fault(Fault::OffGrid {
                 node: d.node,
                 off_ns,
@@ -404,6 +733,10 @@ impl Assembler {
         let bs = self.layout.block_samples as i64;
         if first < self.next_block * bs {
             out.push(Output::Fault(Fault::Late { node: d.node }));
+            return;
+        }
+        if first.saturating_add(d.rows as i64) > (self.next_block + self.horizon) * bs {
+            out.push(Output::Fault(Fault::TooEarly { node: d.node }));
             return;
         }
         let c = d.channel_count as usize;
@@ -424,29 +757,74 @@ impl Assembler {
         }
     }
 
+    fn expired(&self, b: i64) -> bool {
+        let window = self.layout.timing.window_us as i128 * 1000;
+        self.now
+            .is_some_and(|now| now > self.block_start_ns(b + 1) + window)
+    }
+
+    /// Emits the blocks that are complete or expired, in order. Work is
+    /// O(blocks holding rows) whatever `now` is: a run of blocks nobody
+    /// delivered anything of is given up in one step.
     fn advance(&mut self, out: &mut Vec<Output>) {
         if self.t0.is_none() {
             return;
         }
         let bs = self.layout.block_samples;
+        let bsi = bs as i64;
         loop {
             let b = self.next_block;
             let ready = self
                 .nodes
                 .iter()
                 .all(|n| n.complete.get(&b).copied().unwrap_or(0) == bs);
-            let end = self.block_start_ns(b + 1);
-            let expired = self.now as i128 > end + self.layout.timing.window_us as i128 * 1000;
-            if !ready && !expired {
+            if !ready && !self.expired(b) {
                 return;
             }
-            let start = self.block_start_ns(b).max(0) as u64;
+            let start = self.stamp(self.block_start_ns(b));
+            let empty = self
+                .nodes
+                .iter()
+                .all(|n| n.rows.range(b * bsi..(b + 1) * bsi).next().is_none());
+            if !ready && empty {
+                // Skip to the first block that holds rows or is not expired.
+                let with_rows = self
+                    .nodes
+                    .iter()
+                    .filter_map(|n| {
+                        n.rows
+                            .range(b * bsi..)
+                            .next()
+                            .map(|(s, _)| s.div_euclid(bsi))
+                    })
+                    .min()
+                    .unwrap_or(i64::MAX);
+                let now = self.now.unwrap_or(i128::MIN);
+                let window = self.layout.timing.window_us as i128 * 1000;
+                let block_ns = bs as f64 * self.period_ns();
+                let guess = ((now - window - self.t0.unwrap_or(0)) as f64 / block_ns).floor();
+                let mut live = (guess.clamp(-9e15, 9e15) as i64 - 1).max(b + 1);
+                while live < with_rows && self.expired(live) {
+                    live += 1;
+                }
+                let to = live.min(with_rows);
+                if self.first_block.is_some() {
+                    out.push(Output::Fault(Fault::BlockDropped {
+                        first_sample_ns: start,
+                        blocks: (to - b) as u64,
+                        missing: self.nodes.iter().map(|n| n.id).collect(),
+                    }));
+                }
+                for n in &mut self.nodes {
+                    n.complete = n.complete.split_off(&to);
+                }
+                self.next_block = to;
+                continue;
+            }
             if ready {
                 let mut data = vec![0f32; bs * self.channels.len()];
                 for n in &self.nodes {
-                    for (k, (_, (row, _))) in
-                        n.rows.range(b * bs as i64..(b + 1) * bs as i64).enumerate()
-                    {
+                    for (k, (_, (row, _))) in n.rows.range(b * bsi..(b + 1) * bsi).enumerate() {
                         let at = k * self.channels.len() + n.col;
                         data[at..at + n.n_ch].copy_from_slice(&row[..n.n_ch]);
                     }
@@ -468,16 +846,57 @@ impl Assembler {
                     .collect();
                 out.push(Output::Fault(Fault::BlockDropped {
                     first_sample_ns: start,
+                    blocks: 1,
                     missing,
                 }));
             }
-            let keep_from = (b + 1) * bs as i64;
+            let keep_from = (b + 1) * bsi;
             for n in &mut self.nodes {
                 n.rows = n.rows.split_off(&keep_from);
                 n.complete.remove(&b);
             }
             self.next_block = b + 1;
         }
+    }
+}
+
+/// The fault of a run of off-time frames that ended without being a jump.
+fn outlier(node: u8, j: &JumpRun) -> Fault {
+    Fault::TimeOutlier {
+        node,
+        rx_ns: j.rx_ns,
+        offset_ns: j.offset_ns,
+        frames: j.frames,
+        dropped: j.dropped,
+    }
+}
+
+/// [`Assembler`] for a live bus: silence is measured on the monotonic clock
+/// ([`Assembler::idle`]), so a step of the host's wall clock (NTP's first
+/// sync on a box without RTC, an operator's `date -s`) never gives up blocks
+/// or makes frames late; receive times (kernel, wall clock) only stamp.
+pub struct LiveAssembler {
+    pub asm: Assembler,
+    last_push: Instant,
+}
+
+impl LiveAssembler {
+    pub fn new(layout: &CanLayout) -> LiveAssembler {
+        LiveAssembler {
+            asm: Assembler::new(layout),
+            last_push: Instant::now(),
+        }
+    }
+
+    pub fn push(&mut self, rx_ns: u64, f: &CanFrame, out: &mut Vec<Output>) {
+        self.asm.push(rx_ns, f, out);
+        self.last_push = Instant::now();
+    }
+
+    /// No frame lately: lets the time since the last frame pass.
+    pub fn idle(&mut self, out: &mut Vec<Output>) {
+        let silent = self.last_push.elapsed().as_nanos().min(u64::MAX as u128) as u64;
+        self.asm.idle(silent, out);
     }
 }
 
@@ -726,12 +1145,27 @@ mod tests {
         l
     }
 
+    /// Runs the frames through an assembler, checking after every one that
+    /// its memory stays within its stated bound and that one frame yields
+    /// at most a few faults and the blocks it completes or expires.
     fn run(l: &CanLayout, frames: &[TimedFrame]) -> (Vec<AccelBlock>, Vec<Fault>) {
         let mut a = Assembler::new(l);
         let mut out = Vec::new();
+        let horizon = a.max_pending_rows() / l.block_samples;
         for f in frames {
+            let before = out.len();
             a.push(f.rx_ns, &f.frame, &mut out);
+            assert!(
+                out.len() - before <= horizon + 3,
+                "{} outputs for one frame",
+                out.len() - before
+            );
+            assert!(a.pending_rows() <= a.max_pending_rows());
         }
+        split(out)
+    }
+
+    fn split(out: Vec<Output>) -> (Vec<AccelBlock>, Vec<Fault>) {
         let (mut bl, mut fa) = (Vec::new(), Vec::new());
         for o in out {
             match o {
@@ -1071,6 +1505,328 @@ mod tests {
         a.push(4, &d, &mut out);
         a.push(5, &d, &mut out);
         assert_eq!(out, vec![Output::Fault(Fault::UnknownNode { node: 0x19 })]);
+    }
+
+    /// A node's data frames (by index into `frames`) with their node time
+    /// moved by `by` ns.
+    fn shift_node_time(
+        frames: &mut [TimedFrame],
+        which: impl Fn(usize, &TimedFrame) -> bool,
+        by: i128,
+    ) {
+        for (i, f) in frames.iter_mut().enumerate() {
+            if !which(i, f) {
+                continue;
+            }
+            let Ok(Message::Data(mut d)) = frame::decode(&f.frame) else {
+                continue;
+            };
+            d.node_time_ns = (d.node_time_ns as i128 + by).clamp(0, u64::MAX as i128) as u64;
+            f.frame = d.encode().unwrap();
+        }
+    }
+
+    fn node_of(f: &TimedFrame) -> u8 {
+        (f.frame.id & 0x7F) as u8
+    }
+
+    /// One frame received far off, ahead or behind (10 s, an hour, the year
+    /// 2096, u64::MAX, the epoch, or only 50 ms early): it moves no clock.
+    /// Its samples are placed by its node time, the blocks are the clean
+    /// run's to the bit (stamps too), and it is one fault. Before, the first
+    /// two dropped every block up to the outlier's time and every later frame
+    /// as late; the third spun for hours (issue 11).
+    #[test]
+    fn one_frame_received_far_off_moves_no_clock() {
+        let inp = blocks(24, 21);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 22);
+        let (clean, faults) = run(&layout(), &frames);
+        assert!(faults.is_empty(), "{faults:?}");
+        assert!(clean.len() >= 20);
+        let at = frames.len() / 2;
+        let t = frames[at].rx_ns;
+        let node = node_of(&frames[at]);
+        for rx in [
+            t + 10_000_000_000,
+            t + 3_600_000_000_000,
+            4_000_000_000_000_000_000,
+            u64::MAX,
+            t - 10_000_000_000,
+            t - 3_600_000_000_000,
+            0,
+            t - 50_000_000,
+        ] {
+            let mut bad = frames.clone();
+            bad[at].rx_ns = rx;
+            let (out, faults) = run(&layout(), &bad);
+            assert!(
+                out == clean,
+                "rx {rx}: {} blocks, not the clean {}",
+                out.len(),
+                clean.len()
+            );
+            match &faults[..] {
+                [Fault::TimeOutlier {
+                    node: n,
+                    rx_ns,
+                    offset_ns,
+                    frames: 1,
+                    dropped: 0,
+                }] => {
+                    assert_eq!((*n, *rx_ns), (node, rx));
+                    // The receive time's error, less the latency jitter.
+                    let err = rx as i128 - t as i128;
+                    assert!((offset_ns - err).abs() < 1_000_000, "{offset_ns} vs {err}");
+                }
+                other => panic!("rx {rx}: {other:?}"),
+            }
+        }
+    }
+
+    /// A host clock step (every frame from one on received `step` later, as
+    /// after NTP's first sync, or earlier): recognised once, after
+    /// CONFIRM_FRAMES frames over CONFIRM_SPAN_NS; nothing lost: the same
+    /// samples in the same blocks with contiguous seq, and the stamps from
+    /// the first block emitted after the confirmation on moved by the step.
+    #[test]
+    fn a_host_clock_step_is_recognised_once_and_loses_nothing() {
+        let inp = blocks(24, 23);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 24);
+        let (clean, _) = run(&layout(), &frames);
+        let from = frames.len() / 2;
+        let t_step = frames[from].rx_ns;
+        for step in [
+            10_000_000_000i128,
+            -5_000_000_000,
+            3_600_000_000_000,
+            -3_600_000_000_000,
+            150_000_000,
+            -150_000_000,
+            -2_000_000,
+            2_300_000_000_000_000_000,
+        ] {
+            let mut stepped = frames.clone();
+            for f in &mut stepped[from..] {
+                f.rx_ns = (f.rx_ns as i128 + step) as u64;
+            }
+            let (out, faults) = run(&layout(), &stepped);
+            let got = match &faults[..] {
+                [Fault::HostClockStep { rx_ns, step_ns }] => {
+                    assert_eq!(*rx_ns, stepped[from].rx_ns);
+                    *step_ns
+                }
+                other => panic!("step {step}: {other:?}"),
+            };
+            // The step as the envelope sees it: within the latency jitter.
+            assert!((got - step).abs() < 300_000, "{got} vs {step}");
+            assert_eq!(out.len(), clean.len(), "step {step}");
+            let k = out
+                .iter()
+                .zip(&clean)
+                .position(|(a, b)| a.first_sample_ns != b.first_sample_ns)
+                .expect("the stamps move");
+            for (i, (a, b)) in out.iter().zip(&clean).enumerate() {
+                assert!(a.seq == b.seq && a.data == b.data, "step {step}: block {i}");
+                let moved = a.first_sample_ns as i128 - b.first_sample_ns as i128;
+                assert_eq!(moved, if i < k { 0 } else { got }, "step {step}: block {i}");
+            }
+            // The switch comes with the confirmation, 20 ms into the step.
+            let switch = clean[k].end_ns() as i128 - t_step as i128;
+            assert!(
+                (CONFIRM_SPAN_NS..CONFIRM_SPAN_NS + 60_000_000).contains(&switch),
+                "step {step}: the first block stamped anew ends {switch} ns after it"
+            );
+        }
+    }
+
+    /// One frame whose node time is off (an hour either way, 0, the end of
+    /// u64, or 150 ms: ahead of the host clock or behind it): dropped and
+    /// counted; the node's clock is kept, so only the block(s) holding that
+    /// frame's rows are lost. Before, each such frame restarted the node's
+    /// alignment twice (out, and back), losing the lock-in's 2.5 blocks more.
+    #[test]
+    fn one_frame_with_its_node_time_off_costs_its_block_only() {
+        let inp = blocks(24, 27);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 28);
+        let (clean, _) = run(&layout(), &frames);
+        let at = frames.len() / 2;
+        let node = node_of(&frames[at]);
+        let Ok(Message::Data(d)) = frame::decode(&frames[at].frame) else {
+            unreachable!()
+        };
+        let rows = (d.node_time_ns, d.node_time_ns + 5 * 195_313);
+        for by in [
+            3_600_000_000_000i128,
+            -3_600_000_000_000,
+            -(d.node_time_ns as i128),
+            u64::MAX as i128,
+            150_000_000,
+            -150_000_000,
+        ] {
+            let mut bad = frames.clone();
+            shift_node_time(&mut bad, |i, _| i == at, by);
+            let (out, faults) = run(&layout(), &bad);
+            let outliers: Vec<_> = faults
+                .iter()
+                .filter(|f| matches!(f, Fault::TimeOutlier { .. }))
+                .collect();
+            assert!(
+                matches!(outliers[..], [Fault::TimeOutlier { node: n, frames: 1, .. }] if *n == node),
+                "node time {by:+}: {faults:?}"
+            );
+            assert!(
+                faults.iter().all(|f| matches!(
+                    f,
+                    Fault::TimeOutlier { .. } | Fault::Late { .. } | Fault::BlockDropped { .. }
+                )),
+                "node time {by:+}: {faults:?}"
+            );
+            // Every clean block the frame has no row in is there, as it was
+            // (node time is host time in this log).
+            for b in &clean {
+                let touched = b.first_sample_ns < rows.1 && b.end_ns() > rows.0;
+                assert_eq!(
+                    out.contains(b),
+                    !touched,
+                    "node time {by:+}: block {}",
+                    b.seq
+                );
+            }
+        }
+    }
+
+    /// A node's clock jumps (its node time steps by 150 ms back, or an hour
+    /// ahead) while the others stay on time: that node restarts its
+    /// alignment (one ClockJump), the host clock is not taken to have
+    /// stepped, and the data go on after its lock-in, placed exactly.
+    #[test]
+    fn a_node_clock_jump_restarts_that_node_only() {
+        let inp = blocks(24, 29);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 30);
+        let from = frames.len() / 3;
+        for by in [-150_000_000i128, 3_600_000_000_000] {
+            let mut bad = frames.clone();
+            shift_node_time(&mut bad, |i, f| i >= from && node_of(f) == 2, by);
+            let (out, faults) = run(&layout(), &bad);
+            let jumps: Vec<_> = faults
+                .iter()
+                .filter(|f| matches!(f, Fault::ClockJump { .. } | Fault::HostClockStep { .. }))
+                .collect();
+            assert_eq!(jumps, vec![&Fault::ClockJump { node: 2 }], "{by:+}");
+            check_rows_exact(&inp, &out);
+            let gaps = out.windows(2).filter(|w| w[1].seq != w[0].seq + 1).count();
+            assert_eq!(gaps, 1, "{by:+}");
+            assert!(
+                out.last().unwrap().end_ns() > inp.last().unwrap().first_sample_ns - 100_000_000
+            );
+        }
+    }
+
+    /// `tick` with a time far ahead (a wall clock stepped by an hour, or to
+    /// the end of u64) gives up the pending blocks one by one and the rest
+    /// of time as one fault: O(1), where it walked every block up to it.
+    #[test]
+    fn any_time_jump_costs_constant_work() {
+        let inp = blocks(12, 25);
+        let frames = blocks_to_frames(&inp, &layout()).unwrap();
+        let half = frames.len() / 2;
+        for ahead in [3_600_000_000_000u64, u64::MAX - frames[half].rx_ns] {
+            let mut a = Assembler::new(&layout());
+            let horizon = a.max_pending_rows() / 256;
+            let mut out = Vec::new();
+            for f in &frames[..half] {
+                a.push(f.rx_ns, &f.frame, &mut out);
+            }
+            out.clear();
+            let t = std::time::Instant::now();
+            a.tick(frames[half].rx_ns + ahead, &mut out);
+            assert!(t.elapsed().as_millis() < 100, "{:?}", t.elapsed());
+            assert!(out.len() <= horizon + 1, "{} outputs", out.len());
+            let (blocks, faults) = split(out);
+            assert!(blocks.is_empty());
+            let skipped: u64 = faults
+                .iter()
+                .map(|f| match f {
+                    Fault::BlockDropped { blocks, .. } => *blocks,
+                    other => panic!("{other:?}"),
+                })
+                .sum();
+            assert!(
+                skipped as f64 > ahead as f64 / 50e6 * 0.99,
+                "{skipped} blocks"
+            );
+            // What follows is late (tick's clock is the receive times'), and
+            // holds no memory.
+            let mut out = Vec::new();
+            for f in &frames[half..] {
+                a.push(f.rx_ns, &f.frame, &mut out);
+                assert_eq!(a.pending_rows(), 0);
+            }
+            assert!(out
+                .iter()
+                .all(|o| matches!(o, Output::Fault(Fault::Late { .. }))));
+        }
+    }
+
+    /// Silence as `idle` measures it (monotonic time since the last push)
+    /// gives up the pending block once the window has passed, as the
+    /// receive times would.
+    #[test]
+    fn idle_gives_up_blocks_by_the_time_since_the_last_frame() {
+        let inp = blocks(12, 31);
+        let frames = blocks_to_frames(&inp, &layout()).unwrap();
+        let mut a = Assembler::new(&layout());
+        let mut out = Vec::new();
+        for f in &frames[..frames.len() - 40] {
+            a.push(f.rx_ns, &f.frame, &mut out);
+        }
+        let pending = a.pending_rows();
+        assert!(pending > 0);
+        out.clear();
+        a.idle(50_000_000, &mut out);
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(a.pending_rows(), pending);
+        a.idle(200_000_000, &mut out);
+        assert!(matches!(
+            out.first(),
+            Some(Output::Fault(Fault::BlockDropped { blocks: 1, .. }))
+        ));
+        assert!(out
+            .iter()
+            .all(|o| matches!(o, Output::Fault(Fault::BlockDropped { .. }))));
+        assert_eq!(a.pending_rows(), 0);
+    }
+
+    /// A stretch of garbage times (random receive times, random node times)
+    /// in the middle of a stream: memory and output per frame stay bounded
+    /// (checked frame by frame in `run`), nothing is placed wrong, and the
+    /// blocks come back after it.
+    #[test]
+    fn garbage_times_stay_bounded_and_the_stream_recovers() {
+        let inp = blocks(40, 33);
+        let mut frames = blocks_to_frames(&inp, &layout()).unwrap();
+        jitter(&mut frames, 34);
+        let mut rng = ChaCha8Rng::seed_from_u64(35);
+        let from = frames.len() / 3;
+        for i in from..from + 600 {
+            if rng.random_range(0..2) == 0 {
+                frames[i].rx_ns = rng.random();
+            } else {
+                let by = rng.random_range(-(1i128 << 62)..(1i128 << 62));
+                shift_node_time(&mut frames[i..i + 1], |_, _| true, by);
+            }
+        }
+        let (out, faults) = run(&layout(), &frames);
+        check_rows_exact(&inp, &out);
+        assert!(faults.len() < 2000, "{} faults", faults.len());
+        assert!(out.last().unwrap().end_ns() > inp.last().unwrap().first_sample_ns - 100_000_000);
+        assert!(!faults
+            .iter()
+            .any(|f| matches!(f, Fault::HostClockStep { .. })));
     }
 
     /// Writes a candump log of synthetic frames to `$SPANWATCH_CANDUMP_OUT`
