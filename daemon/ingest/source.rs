@@ -49,8 +49,13 @@ impl Pacer {
             return Duration::ZERO;
         }
         let (w0, d0) = *self.start.get_or_insert((now, t_ns));
-        let due = w0 + Duration::from_secs_f64(t_ns.saturating_sub(d0) as f64 * 1e-9 / self.speed);
-        due.saturating_duration_since(now)
+        // Data time years ahead must not panic (Duration or Instant
+        // overflow): it is due "never", and `wait` still sees `stop`.
+        let after = t_ns.saturating_sub(d0) as f64 * 1e-9 / self.speed;
+        Duration::try_from_secs_f64(after)
+            .ok()
+            .and_then(|d| w0.checked_add(d))
+            .map_or(Duration::MAX, |due| due.saturating_duration_since(now))
     }
 
     /// Sleeps until `t_ns` is due, in slices so that `stop` is seen within
@@ -95,5 +100,11 @@ mod tests {
         assert_eq!(fast.delay(u64::MAX, t0), Duration::ZERO);
         let stop = AtomicBool::new(true);
         assert!(!Pacer::new(1.0).wait(5, &stop));
+        // Data time beyond what a Duration or an Instant holds: never due,
+        // no panic (it was a Duration overflow).
+        let mut slow = Pacer::new(1e-10);
+        slow.delay(0, t0);
+        assert_eq!(slow.delay(u64::MAX, t0), Duration::MAX);
+        assert!(!slow.wait(u64::MAX, &stop));
     }
 }
