@@ -828,13 +828,13 @@ fn live_can(
     stop: &AtomicBool,
     _shared: &Arc<Shared>,
 ) -> Result<String, String> {
-    use crate::ingest::can::assemble::Assembler;
+    use crate::ingest::can::assemble::LiveAssembler;
     use crate::ingest::can::frame::SyncFrame;
     let (tx, rx) = sync_channel(4096);
     let stop_reader = Arc::new(AtomicBool::new(false));
     let reader = crate::ingest::can::socket::spawn_reader(source, tx, stop_reader.clone())
         .map_err(|e| e.to_string())?;
-    let mut asm = Assembler::new(layout);
+    let mut asm = LiveAssembler::new(layout);
     let mut out = Vec::new();
     let mut st = crate::ingest::mcap_source::ReplayStats::default();
     let now_ns = || {
@@ -859,7 +859,8 @@ fn live_can(
         }
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(r) => asm.push(r.rx_ns, &r.frame, &mut out),
-            Err(RecvTimeoutError::Timeout) => asm.tick(now_ns(), &mut out),
+            // Silence by the monotonic clock: a wall-clock step gives up nothing.
+            Err(RecvTimeoutError::Timeout) => asm.idle(&mut out),
             Err(RecvTimeoutError::Disconnected) => break Err("CAN reader stopped".to_string()),
         }
         if !crate::ingest::candump_source::forward(&mut out, sink, &mut st, now_ns()) {
