@@ -120,7 +120,7 @@ fn assemble(p: &Path) -> Assembled {
         let before = out.len();
         asm.push(line.time_ns, &line.frame, &mut out);
         assert!(
-            out.len() - before <= horizon + 3,
+            out.len() - before <= 2 * horizon + 4,
             "{} outputs for one line",
             out.len() - before
         );

@@ -1156,7 +1156,7 @@ mod tests {
             let before = out.len();
             a.push(f.rx_ns, &f.frame, &mut out);
             assert!(
-                out.len() - before <= horizon + 3,
+                out.len() - before <= 2 * horizon + 4,
                 "{} outputs for one frame",
                 out.len() - before
             );

@@ -106,24 +106,109 @@
 //! from the pairs (receive time, node time): receive latency is positive and
 //! jittery, so it keeps the minimum of `rx - node_time` over buckets of
 //! `bucket_frames` frames and fits a line through the last `buckets` bucket
-//! minima (lower envelope; offset and drift). A node's frames are used only once
+//! minima (lower envelope; offset and drift). The drift needs three minima:
+//! two may lie a few frames apart, and their slope is noise; until then the
+//! latest minimum gives the offset. A node's frames are used only once
 //! `lock_frames` frames have been seen since its (re)start. Its samples go to
 //! sample index `n = round((aligned - T0) * fs)` of the host grid (T0: the first
 //! aligned frame of the source). A frame whose aligned time is more than
 //! `grid_tolerance_us` off that grid is a fault and is dropped. A frame whose
-//! aligned time is more than `restart_us` from its receive time (the node clock
-//! jumped: reboot, or a clock step) restarts that node's alignment, as does an
-//! announce with a new boot count. `first_sample_ns` of the blocks is that host
-//! grid, late by the minimum transport latency unless `latency_us` says it.
+//! receive time disagrees with its node's clock is judged as below ("Clocks
+//! that jump"); an announce with a new boot count restarts the node's
+//! alignment at once. `first_sample_ns` of the blocks is that host grid, late
+//! by the minimum transport latency unless `latency_us` says it.
 //!
 //! ## Gaps, never splices
 //!
 //! A block of `block_samples` rows is emitted when every node has delivered every
-//! sample of it. If the host time (the latest receive time, or [`assemble::Assembler::tick`])
+//! sample of it. If the assembler's clock (`now`: the latest receive time of a
+//! frame on time, or [`assemble::Assembler::tick`] / [`assemble::Assembler::idle`])
 //! passes the block's end by more than `window_us`, the block is dropped whole and
-//! the next emitted block's `seq` jumps. Frames that arrive out of order within the
-//! window are placed by their node time, so reordering costs nothing; beyond it they
-//! are late and dropped. Duplicates are ignored.
+//! the next emitted block's `seq` jumps (a run of blocks nothing was delivered of
+//! is one `BlockDropped` fault with their count). Frames that arrive out of order
+//! within the window are placed by their node time, so reordering costs nothing;
+//! beyond it they are late and dropped. Duplicates are ignored.
+//!
+//! ## Clocks that jump
+//!
+//! Three clocks meet here: each node's, the host's (the receive times: the
+//! kernel's wall clock, or a log's stamps) and the assembler's own, `now`. For
+//! every data frame of a node that has a clock, the offset `rx - expected`
+//! (expected: the fit's host time of the frame's last row, at the least
+//! latency) says whether receive time and node time agree:
+//!
+//! - **On time**: offset within `[-EARLY_NS, +restart_us]` (1 ms, 100 ms).
+//!   Latency is positive and may be large, so up to `restart_us` late is
+//!   latency; a frame cannot arrive before it is sent, so one more than 1 ms
+//!   early is not genuine (the fit's own error shows as off-grid frames
+//!   beyond 50 us). Before the clock's first full bucket the early bound is
+//!   `restart_us` too: a running minimum of a few frames sits high by the
+//!   latency spread. Only frames on time are fitted and only they move `now`.
+//! - **Off**: the rest. The frame's node time is then held against `now`: if
+//!   its expected time is within `[-(window_us + restart_us), +restart_us]` of
+//!   `now`, the node time agrees with the assembler's clock and the receive
+//!   time is the suspect: the samples are placed by node time through the
+//!   node's fit, as on-time ones are. Otherwise (the node time is the suspect,
+//!   or both are) the frame is dropped.
+//!
+//! A run of off frames is judged when it ends or once it has lasted, never by
+//! one frame:
+//!
+//! - **Outlier**: a node's run ends (a frame of it on time again, or off by a
+//!   different amount). One `TimeOutlier` fault per run, with how many frames
+//!   were placed and dropped; no clock moves, later frames are not late.
+//! - **Host clock step**: [`assemble::CONFIRM_FRAMES`] (16) frames in a row, of
+//!   any nodes, off by the same shift (within `restart_us`), their node times
+//!   agreeing with `now`, spanning [`assemble::CONFIRM_SPAN_NS`] (20 ms) of
+//!   data, and no frame on time among them (a step shifts every frame).
+//!   Reported once (`HostClockStep`; the step is the run's lowest offset: step
+//!   plus the least latency, as the envelope measures it) and added to the
+//!   assembler's `epoch`. Node clocks, the grid and `now` live on a continuous
+//!   timeline (receive times less `epoch`): a host step changes the mapping of
+//!   host time, not the node clocks, so none of them moves, and the run's
+//!   samples were already placed: nothing is lost. The stamps (continuous +
+//!   `epoch`) jump by the step from the first block emitted after the
+//!   confirmation on: downstream a time gap (forward) or time going backwards
+//!   (backward) between blocks of contiguous `seq`, which the pipeline reports
+//!   and does not splice across (a fresh segment).
+//! - **Node clock jump**: 16 off frames in a row of one node, over 20 ms of its
+//!   node time, agreeing on a new offset, while their node times disagree with
+//!   `now` or frames of other nodes were on time meanwhile (so the host clock
+//!   is fine): `ClockJump`, the node's alignment restarts (its lock-in again,
+//!   a gap). With a single node, a node clock jump within `window_us +
+//!   restart_us` of `now` cannot be told from a host step and is taken for one.
+//!
+//! Why these numbers. One edited line, a corrupted frame or a short burst of
+//! them is not a step, a step persists: 16 frames and 20 ms (16-20 frames of
+//! one i24 node, 120 of six). 20 ms is a fifth of `window_us`, so blocks still
+//! complete while a step is being confirmed (`now` does not move meanwhile and
+//! the run's frames are placed). `restart_us` (100 ms) is beyond any latency of
+//! the bus and the receive path, and below the 128 ms from which NTP steps the
+//! clock instead of slewing it (a slew is a drift the fit follows). A forward
+//! host step smaller than `restart_us` looks like latency: the fit absorbs it
+//! as its old buckets leave (up to `buckets` x `bucket_frames` frames, 4 s),
+//! with off-grid frames meanwhile. A backward one of more than 1 ms is a step.
+//!
+//! The live source measures silence on the monotonic clock
+//! ([`assemble::LiveAssembler`], `idle`): a step of the host's wall clock never
+//! gives up blocks or makes frames late, wall time only stamps. `tick(now)`
+//! takes host time on the receive times' clock (replays, tests): a forward
+//! jump there gives up what is pending and makes the next frames late.
+//!
+//! ## Bounds
+//!
+//! Whatever the times: per frame, `tick` or `idle`, O(blocks held + nodes)
+//! work and output: at most three faults of its own (a seq skip, the end of a
+//! run or a step, a placement fault) and the blocks it completes or gives up,
+//! each held block once and each run of empty ones as one fault (at most
+//! 2 x horizon + 1 items). A node
+//! holds rows only within `horizon = ceil((window_us + restart_us) / block) + 2`
+//! blocks from the block waited for ([`assemble::Assembler::max_pending_rows`]:
+//! 6 blocks, 1536 rows of 16 samples for the reference layout), and one
+//! `complete` entry per such block; a frame beyond is dropped (`TooEarly`), one
+//! before is `Late`. Besides: one run of off frames per node, one step run. A
+//! candump replay paces by the assembler's continuous clock, so neither an
+//! outlier's stamp nor a step is slept for.
 //!
 //! ## Channel mapping
 //!
@@ -188,7 +273,9 @@ pub struct Timing {
     pub window_us: u64,
     /// How far off the sample grid an aligned frame may be.
     pub grid_tolerance_us: u64,
-    /// A node clock this far from the receive time has jumped.
+    /// Receive times this far from a node clock's expectation are off (a
+    /// receive-time outlier, a host clock step or a node clock jump: module
+    /// doc, "Clocks that jump"); also the tolerance a run of them agrees to.
     pub restart_us: u64,
     /// Frames seen before a node's samples are used.
     pub lock_frames: u32,
