@@ -1801,6 +1801,33 @@ mod tests {
         assert_eq!(a.pending_rows(), 0);
     }
 
+    /// The live loop's idle ticks do not read the wall clock: frames stamped
+    /// by a clock two years behind this machine's (as a host without RTC
+    /// before NTP) keep their pending block through an idle tick, which
+    /// `tick(SystemTime::now())`, the loop's call before, gave up.
+    #[test]
+    fn live_idle_ignores_the_wall_clock() {
+        let inp = blocks(12, 37);
+        let frames = blocks_to_frames(&inp, &layout()).unwrap();
+        let mut live = LiveAssembler::new(&layout());
+        let mut out = Vec::new();
+        for f in &frames[..frames.len() - 40] {
+            live.push(f.rx_ns, &f.frame, &mut out);
+        }
+        let pending = live.asm.pending_rows();
+        assert!(pending > 0);
+        out.clear();
+        live.idle(&mut out);
+        assert!(out.is_empty(), "{out:?}");
+        assert_eq!(live.asm.pending_rows(), pending);
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        live.asm.tick(wall, &mut out);
+        assert_eq!(live.asm.pending_rows(), 0, "the wall clock gives them up");
+    }
+
     /// A stretch of garbage times (random receive times, random node times)
     /// in the middle of a stream: memory and output per frame stay bounded
     /// (checked frame by frame in `run`), nothing is placed wrong, and the
