@@ -117,14 +117,6 @@ fn reference_channels() -> std::sync::Arc<[String]> {
     CanLayout::reference(1.0).channels()
 }
 
-/// Widest span of receive times the `candump` target hands to the
-/// assembler. Until the lead's fix of `Assembler::advance` lands, one line
-/// stamped far after the others makes it walk every block in between
-/// (100 % CPU, memory growing ~300 MB/s): a known bug, reported, not a
-/// finding of this target. Six hours is 432,000 blocks of 50 ms, a fraction
-/// of a second of that walk, so everything a real log does is still fuzzed.
-pub const CANDUMP_MAX_SPAN_NS: u64 = 6 * 3600 * 1_000_000_000;
-
 /// `candump` target: a log (any bytes, lines of any text) through the line
 /// reader, each parsed line back through `format_line`/`parse_line`, and the
 /// frames with their receive times through an [`Assembler`] for the reference
@@ -141,12 +133,6 @@ pub fn candump(data: &[u8]) {
         assert_eq!(back.iface, l.iface);
         assert_eq!(back.time_ns, l.time_ns / 1000 * 1000);
         lines.push(l);
-    }
-    let (lo, hi) = lines.iter().fold((u64::MAX, 0), |(lo, hi), l| {
-        (lo.min(l.time_ns), hi.max(l.time_ns))
-    });
-    if hi.saturating_sub(lo) > CANDUMP_MAX_SPAN_NS {
-        return;
     }
     let reference = CanLayout::reference(1.0 / (1 << 20) as f64);
     // The reference timing locks a node's clock after 128 frames (~100 KB

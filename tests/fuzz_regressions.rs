@@ -106,13 +106,13 @@ fn config_entry_point_accepts_the_bundled_configuration() {
 
 /// `candump/future-timestamp.log`: three frames of node 1 (enough for the
 /// fuzz target's fast-locking layout to set the block grid) and one line
-/// stamped `(4000000000.000000)`. Fed to an `Assembler` it makes `advance`
-/// walk every 50 ms block up to year 2096 (the known bug the lead is fixing
-/// in assemble.rs). The fuzz target holds it off with its span bound; this
-/// checks that the bound is what does it, so the input stays meaningful once
-/// the bound can go.
+/// stamped `(4000000000.000000)`. It once made `Assembler::advance` walk
+/// every 50 ms block up to year 2096 (100 % CPU, memory growing); the fuzz
+/// target held it off with a bound on the span of stamps. The assembler now
+/// bounds its work whatever the times, the bound is gone, and the whole
+/// target runs on this input in well under a second.
 #[test]
-fn far_future_candump_line_exceeds_the_targets_span_bound() {
+fn far_future_candump_line_is_cheap_for_the_assembler() {
     let log =
         std::fs::read_to_string(root().join("tests/fuzz-regressions/candump/future-timestamp.log"))
             .unwrap();
@@ -125,10 +125,10 @@ fn far_future_candump_line_exceeds_the_targets_span_bound() {
         })
         .collect();
     let span = times.iter().max().unwrap() - times.iter().min().unwrap();
-    assert!(span > fuzzing::CANDUMP_MAX_SPAN_NS, "{span}");
+    assert!(span > 50 * 365 * 86_400 * 1_000_000_000, "{span}");
     let t = Instant::now();
     fuzzing::candump(log.as_bytes());
-    assert!(t.elapsed() < Duration::from_secs(1));
+    assert!(t.elapsed() < Duration::from_secs(1), "{:?}", t.elapsed());
 }
 
 // ---- seed corpora ---------------------------------------------------------
