@@ -44,6 +44,30 @@ pub const MATRIX: &[(&str, &str, &str, &str)] = &[
         "time_backwards",
     ),
     (
+        "stuck, dead and clipped channels",
+        "faults `stuck`, `dead`, `clipped` naming the channel (the same as `replay` reports), cleared when the channel recovers",
+        "every block processed and recorded",
+        "stuck_dead_and_clipped_channels",
+    ),
+    (
+        "one block declaring 1e9 Hz",
+        "fault `unusable_stream` naming the rate; the block skipped, no allocation from its rate",
+        "every other block processed; all recorded as received",
+        "absurd_block_rate",
+    ),
+    (
+        "a candump line stamped in 2096",
+        "`can` fault `TimeOutlier`; memory flat, SIGTERM obeyed",
+        "every block",
+        "the_daemon_replays_a_log_with_a_line_in_2096_and_stops_on_sigterm (tests/can_clock.rs)",
+    ),
+    (
+        "host clock steps +10 s and -5 s (candump replay)",
+        "`can` fault `HostClockStep`, the clock re-anchored, stamps move by the step",
+        "every block, same samples, contiguous seq",
+        "a_host_clock_step_in_the_log_is_recognised_and_loses_nothing (tests/can_clock.rs)",
+    ),
+    (
         "lost CAN frames (candump log)",
         "`can` faults (`FramesLost`)",
         "the blocks every node delivered",
@@ -325,6 +349,92 @@ fn time_backwards() {
     assert_eq!(status(d.addr)["blocks"], n);
     sigterm(d);
     assert_eq!(recorded(&dir.join("rec")).0.len() as u64, n);
+}
+
+/// A02 frozen 1-5 s, A15 reading an unpowered sensor's offset 0.5-6 s
+/// (`dead_s` lowered to 2 s), A11's burst clipped at 0.5 m/s^2.
+#[test]
+fn stuck_dead_and_clipped_channels() {
+    let dir = fresh_dir("fm-health");
+    let rec = dir.join("in.mcap");
+    write_with(
+        &rec,
+        &recipe(6.0, vec![], vec![]),
+        &common::Damage {
+            stuck: vec![(1, 1.0, 5.0)],
+            clipped: vec![(10, 3.5, 4.5, 0.5)],
+            dead: vec![(14, 0.5, 6.0)],
+            odd_rate: vec![],
+        },
+    );
+    let d = replay_through(&dir, &rec, 0.0, "[health]\ndead_s = 2.0\n");
+    let st = status(d.addr);
+    assert_eq!(st["blocks"], blocks_of(6.0));
+    let f = st["faults"].as_array().unwrap();
+    let named = |kind: &str, ch: &str| {
+        f.iter()
+            .filter(|x| x["kind"] == kind && x["channel"] == ch)
+            .count()
+    };
+    assert_eq!(
+        (
+            named("stuck", "A02"),
+            named("dead", "A15"),
+            named("clipped", "A11")
+        ),
+        (1, 1, 1),
+        "{f:?}"
+    );
+    assert_eq!(f.len(), 3, "{f:?}");
+    // A02 moves again at 5 s: no longer active at the end; A15 still dead.
+    let active = st["health"].to_string();
+    assert!(
+        active.contains("A15") && !active.contains("A02"),
+        "{active}"
+    );
+    let mt = metrics(&d);
+    for k in ["stuck", "dead", "clipped"] {
+        assert_eq!(
+            m(&mt, &format!("spanwatch_faults_total{{kind=\"{k}\"}}")),
+            1.0
+        );
+    }
+    sigterm(d);
+    assert_eq!(recorded(&dir.join("rec")).0.len() as u64, blocks_of(6.0));
+}
+
+/// Block 40 declares 1e9 Hz (it would need a 144 GB buffer).
+#[test]
+fn absurd_block_rate() {
+    let dir = fresh_dir("fm-rate");
+    let rec = dir.join("in.mcap");
+    write_with(
+        &rec,
+        &recipe(4.0, vec![], vec![]),
+        &common::Damage {
+            odd_rate: vec![(40, 1e9)],
+            ..common::Damage::default()
+        },
+    );
+    let d = replay_through(&dir, &rec, 0.0, "");
+    let st = status(d.addr);
+    let f = st["faults"].as_array().unwrap();
+    assert_eq!(f.len(), 1, "{f:?}");
+    assert_eq!(f[0]["kind"], "unusable_stream");
+    assert!(
+        f[0]["description"].as_str().unwrap().contains("1000000000"),
+        "{f:?}"
+    );
+    // Received = processed + skipped.
+    assert_eq!(st["blocks"], blocks_of(4.0), "{st}");
+    assert_eq!(st["skipped_blocks"], 1, "{st}");
+    assert_eq!(st["samples"], (blocks_of(4.0) - 1) * 256, "{st}");
+    assert_eq!(m(&metrics(&d), "spanwatch_skipped_blocks_total"), 1.0);
+    let log = sigterm(d);
+    assert!(!log.contains("memory allocation"), "{log}");
+    let (seqs, damage) = recorded(&dir.join("rec"));
+    assert_eq!(seqs, (0..blocks_of(4.0)).collect::<Vec<_>>());
+    assert!(damage.iter().all(Option::is_none), "{damage:?}");
 }
 
 #[test]

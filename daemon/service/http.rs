@@ -192,6 +192,7 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "uptime_s": shared.started.elapsed().as_secs_f64(),
         "heartbeat_age_s": shared.heartbeat_age_s(),
         "blocks": Counters::get(&c.blocks),
+        "skipped_blocks": Counters::get(&c.skipped_blocks),
         "samples": Counters::get(&c.samples),
         "ingest_dropped_blocks": Counters::get(&c.ingest_dropped),
         "rms_t_ns": l.rms_t_ns,

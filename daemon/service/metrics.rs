@@ -32,11 +32,16 @@ fn num(v: f64) -> String {
 pub fn render(s: &Shared) -> String {
     let c = &s.counters;
     let mut out = String::with_capacity(8192);
-    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 24] = [
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 25] = [
         (
             "spanwatch_blocks_total",
             &c.blocks,
-            "Blocks processed by the pipeline.",
+            "Blocks that reached the pipeline (processed or skipped).",
+        ),
+        (
+            "spanwatch_skipped_blocks_total",
+            &c.skipped_blocks,
+            "Blocks the pipeline could not process (unusable stream: rate, band, bounds).",
         ),
         (
             "spanwatch_samples_total",

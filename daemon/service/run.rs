@@ -278,7 +278,6 @@ impl Stages {
     fn block(&mut self, b: AccelBlock, arrived: Instant) {
         let c = &self.shared.counters;
         Counters::inc(&c.blocks);
-        Counters::add(&c.samples, b.n_samples() as u64);
         if self
             .channels
             .as_ref()
@@ -295,7 +294,13 @@ impl Stages {
             l.comfort_class = vec![1; b.n_channels()];
         }
         let mut events = std::mem::take(&mut self.events);
+        let skipped = self.pipeline.skipped_blocks();
         self.pipeline.push(&b, &mut events);
+        if self.pipeline.skipped_blocks() > skipped {
+            Counters::inc(&c.skipped_blocks);
+        } else {
+            Counters::add(&c.samples, b.n_samples() as u64);
+        }
         self.shared.live().health_active = self
             .pipeline
             .health_active()

@@ -16,6 +16,9 @@ pub struct Counters {
     pub samples: AtomicU64,
     /// Blocks a live source could not hand over (pipeline busy): dropped.
     pub ingest_dropped: AtomicU64,
+    /// Blocks that reached the pipeline but could not be processed
+    /// (`Fault::UnusableStream`): counted in `blocks`, not in `samples`.
+    pub skipped_blocks: AtomicU64,
     pub rms_events: AtomicU64,
     pub comfort_changes: AtomicU64,
     pub crossings: AtomicU64,
