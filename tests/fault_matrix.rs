@@ -953,8 +953,12 @@ fn disk_fills_and_space_returns() {
     let rec = dir.join("in.mcap");
     write(&rec, &recipe(24.0, vec![], vec![]));
     let cfg = config(&dir, &rec, 3.0, "");
-    // 6 MB of tmpfs, 5 MB of it taken: about 2 s of data fit.
-    let b = start_boxed(&dir, &cfg, &ns, "size=6m", 5_000_000);
+    // 12 MB of tmpfs, 11 MB of it taken: about 1 s of data fit. Once the
+    // filler goes, the 12 MB hold all 8.8 MB of the recording, so the disk
+    // fills once however long the test takes to notice (with 6 MB, a slow
+    // machine saw the resumed file fill it a second and third time: the
+    // daemon was right, the expectation of one fault was not).
+    let b = start_boxed(&dir, &cfg, &ns, "size=12m", 11_000_000);
     wait_for("the disk to fill", 30.0, || {
         !status(b.d.addr)["recorder_down"].is_null()
     });

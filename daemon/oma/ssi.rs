@@ -120,10 +120,21 @@ pub fn ssi_data_with_timings(
     ))
 }
 
+/// Largest block-row count x channel count analysed: the correlation blocks
+/// take 16 (i l)^2 bytes (67 MB here; the reference 20 x 18 takes 2 MB), so
+/// a stream of many channels cannot make one analysis take the machine.
+pub const MAX_HANKEL_ROWS: usize = 2048;
+
 fn check_config(cfg: &SsiConfig, l: usize, r: usize) -> Result<(), OmaError> {
     let i = cfg.block_rows;
     if i < 2 {
         return Err(OmaError::BadConfig("block_rows must be at least 2".into()));
+    }
+    if i.saturating_mul(l) > MAX_HANKEL_ROWS {
+        return Err(OmaError::BadConfig(format!(
+            "block_rows {i} x {l} channels exceeds {MAX_HANKEL_ROWS} (the correlations would take {} MB); lower oma.ssi.block_rows",
+            16 * (i as u64 * l as u64).pow(2) / 1_000_000
+        )));
     }
     if cfg.order_step == 0 || cfg.min_order == 0 || cfg.min_order > cfg.max_order {
         return Err(OmaError::BadConfig(
@@ -444,6 +455,31 @@ mod tests {
         let scale = b.norm_max();
         let err = (&a - &b).norm_max() / scale;
         assert!(err < 1e-9, "relative difference {err}");
+    }
+
+    /// 1024 channels at block_rows 20 would need 6.7 GB of correlations:
+    /// refused before any is allocated, naming the key to change.
+    #[test]
+    fn hankel_dimensions_are_bounded_before_allocation() {
+        let l = 1024;
+        let rec = Record::new(80.0, (0..l).map(|c| format!("c{c}")).collect()).unwrap();
+        let cfg = SsiConfig {
+            block_rows: 20,
+            ..SsiConfig::default()
+        };
+        let e = ssi_data(&rec, &cfg).unwrap_err().to_string();
+        assert!(
+            e.contains("oma.ssi.block_rows") && e.contains("6710 MB"),
+            "{e}"
+        );
+        let cfg = SsiConfig {
+            block_rows: 2,
+            max_order: 4,
+            ..SsiConfig::default()
+        };
+        // 2 x 1024 is within the bound: refused later for lack of data only.
+        let e = ssi_data(&rec, &cfg).unwrap_err().to_string();
+        assert!(!e.contains("block_rows"), "{e}");
     }
 
     #[test]

@@ -98,6 +98,11 @@ impl ChannelHealth {
         }
     }
 
+    /// New thresholds; every channel keeps its state.
+    pub fn set_config(&mut self, cfg: &HealthConfig) {
+        self.cfg = cfg.clone();
+    }
+
     /// Which states each channel is in now (for `/status`).
     pub fn active(&self) -> Vec<(String, HealthKind)> {
         let Some(names) = &self.channels else {

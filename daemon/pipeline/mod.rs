@@ -196,6 +196,18 @@ impl Pipeline {
         self.limits = limits;
     }
 
+    /// New `[health]` settings (a configuration reload): thresholds change
+    /// for the running stream, each channel keeps its state (a channel
+    /// stuck stays stuck without a second fault); disabling drops the
+    /// checks and their states, enabling starts them afresh.
+    pub fn set_health(&mut self, cfg: &crate::config::HealthConfig) {
+        match (&mut self.health, cfg.enabled) {
+            (Some(h), true) => h.set_config(cfg),
+            (None, true) => self.health = Some(ChannelHealth::new(cfg)),
+            (_, false) => self.health = None,
+        }
+    }
+
     /// The channel health states active now (channel, state).
     pub fn health_active(&self) -> Vec<(String, HealthKind)> {
         self.health.as_ref().map_or_else(Vec::new, |h| h.active())
@@ -803,5 +815,56 @@ mod tests {
         cfg.health.enabled = false;
         let (_, faults, _) = run(&cfg, &blocks);
         assert!(faults.is_empty(), "{faults:?}");
+    }
+
+    /// A reload that raises `stuck_s` past the freeze keeps B's stuck state
+    /// (no second fault) and still reports its recovery; one that disables
+    /// the checks drops them.
+    #[test]
+    fn health_settings_change_live_and_keep_each_channels_state() {
+        let cfg = config();
+        let blocks: Vec<AccelBlock> = (0..120)
+            .map(|k| {
+                let mut b = block(k, FS);
+                if (20..100).contains(&k) {
+                    for r in 0..256 {
+                        b.data[r * 3 + 1] = 0.05;
+                    }
+                }
+                b
+            })
+            .collect();
+        let mut p = Pipeline::new(&cfg, PipelineOptions::default());
+        let mut ev = Vec::new();
+        for b in &blocks[..70] {
+            p.push(b, &mut ev);
+        }
+        let mut slower = cfg.health.clone();
+        slower.stuck_s = 60.0;
+        p.set_health(&slower);
+        assert_eq!(p.health_active(), vec![("B".into(), HealthKind::Stuck)]);
+        for b in &blocks[70..] {
+            p.push(b, &mut ev);
+        }
+        let stuck: Vec<bool> = ev
+            .iter()
+            .filter_map(|e| match e {
+                Event::Fault(Fault::ChannelStuck { active, .. }) => Some(*active),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(stuck, vec![true, false]);
+        // A freeze of 4 s is not stuck under the new 60 s threshold.
+        let mut ev = Vec::new();
+        let mut q = Pipeline::new(&cfg, PipelineOptions::default());
+        q.set_health(&slower);
+        for b in &blocks {
+            q.push(b, &mut ev);
+        }
+        assert!(!ev.iter().any(|e| matches!(e, Event::Fault(_))));
+        let mut off = cfg.health.clone();
+        off.enabled = false;
+        p.set_health(&off);
+        assert!(p.health_active().is_empty());
     }
 }

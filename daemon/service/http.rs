@@ -195,6 +195,15 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "skipped_blocks": Counters::get(&c.skipped_blocks),
         "samples": Counters::get(&c.samples),
         "ingest_dropped_blocks": Counters::get(&c.ingest_dropped),
+        "queues": shared
+            .queues
+            .each()
+            .iter()
+            .map(|(name, q)| {
+                let (depth, max) = q.get();
+                (name.to_string(), json!({"depth": depth, "max": max}))
+            })
+            .collect::<serde_json::Map<_, _>>(),
         "rms_t_ns": l.rms_t_ns,
         "channels": channels,
         "modes": l.modes,

@@ -332,6 +332,32 @@ pub fn render(s: &Shared) -> String {
     }
     head(
         &mut out,
+        "spanwatch_queue_depth",
+        "gauge",
+        "Messages waiting in each bounded queue between the daemon's threads.",
+    );
+    for (name, q) in s.queues.each() {
+        let _ = writeln!(
+            out,
+            "spanwatch_queue_depth{{queue=\"{name}\"}} {}",
+            q.get().0
+        );
+    }
+    head(
+        &mut out,
+        "spanwatch_queue_depth_max",
+        "gauge",
+        "Most messages ever waiting in each queue since the start.",
+    );
+    for (name, q) in s.queues.each() {
+        let _ = writeln!(
+            out,
+            "spanwatch_queue_depth_max{{queue=\"{name}\"}} {}",
+            q.get().1
+        );
+    }
+    head(
+        &mut out,
         "spanwatch_recording_up",
         "gauge",
         "0 while recording is down (storage failed), else 1.",

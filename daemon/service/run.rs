@@ -22,7 +22,7 @@ use super::liveness::Part;
 use super::notify;
 use super::reload::ConfigCell;
 use super::shift::ShiftWatch;
-use super::state::{Alert, Counters, FaultRow, ModeRow, Shared};
+use super::state::{Alert, Counters, FaultRow, ModeRow, QueueDepth, Shared};
 use crate::block::AccelBlock;
 use crate::campaign::{CampaignInfo, Sensor, Trial};
 use crate::comfort::ComfortClass;
@@ -106,7 +106,9 @@ impl RecorderTx {
         } else {
             self.tx.try_send(m).is_ok()
         };
-        if !ok {
+        if ok {
+            self.shared.queues.recorder.sent();
+        } else {
             Counters::inc(&self.shared.counters.recorder_dropped);
         }
         ok
@@ -124,6 +126,8 @@ impl RecorderTx {
             .is_err()
         {
             Counters::inc(&self.shared.counters.recorder_dropped);
+        } else {
+            self.shared.queues.recorder.sent();
         }
     }
 }
@@ -246,6 +250,7 @@ impl Stages {
             .set_comfort_limits(crate::comfort::ComfortLimits::from_config(
                 &self.cfg.comfort,
             ));
+        self.pipeline.set_health(&self.cfg.health);
         self.detector
             .set_config(DetectorConfig::from_config(&self.cfg));
         self.oma_gate
@@ -498,17 +503,20 @@ impl Stages {
             {
                 self.oma_busy.store(false, Ordering::Release);
                 Counters::inc(&self.shared.counters.oma_skipped);
-            } else if self.oma_wait {
-                // The analysis belongs to this point of the data: finish it
-                // before the data go on (crossings after it see its modes).
-                self.shared.liveness.waiting(Part::Pipeline, true);
-                while self.oma_busy.load(Ordering::Acquire)
-                    && !self.shared.liveness.panicked().contains(&Part::Oma)
-                {
-                    std::thread::sleep(Duration::from_millis(1));
+            } else {
+                self.shared.queues.oma.sent();
+                if self.oma_wait {
+                    // The analysis belongs to this point of the data: finish it
+                    // before the data go on (crossings after it see its modes).
                     self.shared.liveness.waiting(Part::Pipeline, true);
+                    while self.oma_busy.load(Ordering::Acquire)
+                        && !self.shared.liveness.panicked().contains(&Part::Oma)
+                    {
+                        std::thread::sleep(Duration::from_millis(1));
+                        self.shared.liveness.waiting(Part::Pipeline, true);
+                    }
+                    self.shared.liveness.waiting(Part::Pipeline, false);
                 }
-                self.shared.liveness.waiting(Part::Pipeline, false);
             }
         }
     }
@@ -548,7 +556,9 @@ impl Stages {
         } else {
             self.predict_tx.try_send(job).is_ok()
         };
-        if !sent {
+        if sent {
+            self.shared.queues.predict.sent();
+        } else {
             Counters::inc(&self.shared.counters.predictions_dropped);
         }
     }
@@ -584,11 +594,12 @@ impl Stages {
 
 /// Receives the next job, beating as a thread that waits on purpose; `None`
 /// once the queue is closed.
-fn next_job<T>(rx: &Receiver<T>, shared: &Shared, part: Part) -> Option<T> {
+fn next_job<T>(rx: &Receiver<T>, shared: &Shared, part: Part, depth: &QueueDepth) -> Option<T> {
     loop {
         shared.liveness.waiting(part, true);
         match rx.recv_timeout(Duration::from_millis(500)) {
             Ok(job) => {
+                depth.taken();
                 shared.liveness.waiting(part, false);
                 return Some(job);
             }
@@ -614,7 +625,7 @@ fn oma_worker(
         cfg.live.tracked_mode_rel,
         cfg.live.modal_shift_rel,
     );
-    while let Some(job) = next_job(&rx, &shared, Part::Oma) {
+    while let Some(job) = next_job(&rx, &shared, Part::Oma, &shared.queues.oma) {
         let cfg = cell.get();
         watch.set_thresholds(cfg.live.tracked_mode_rel, cfg.live.modal_shift_rel);
         let r = crate::oma::run_oma(&job.record, &cfg.oma.analysis());
@@ -693,7 +704,9 @@ fn predict_worker(
     alerts: Arc<AlertBus>,
 ) {
     let _alive = shared.liveness.enter(Part::Predict);
-    while let Some(PredictJob { input, tracked }) = next_job(&rx, &shared, Part::Predict) {
+    while let Some(PredictJob { input, tracked }) =
+        next_job(&rx, &shared, Part::Predict, &shared.queues.predict)
+    {
         let cfg = cell.get();
         let t_ns = input.t_ns;
         match compare(&cfg, input, &tracked) {
@@ -874,7 +887,11 @@ fn recorder_thread(
     loop {
         shared.liveness.beat(Part::Recorder);
         let now = Instant::now();
-        let res = match rx.recv_timeout(turn) {
+        let got = rx.recv_timeout(turn);
+        if got.is_ok() {
+            shared.queues.recorder.taken();
+        }
+        let res = match got {
             Ok(RecMsg::Block(b)) => r.write_block(&b, now).map(|_| ()),
             Ok(RecMsg::Trial(t)) => r.write_trial(&t, now).map(|_| ()),
             Ok(RecMsg::Json {
@@ -1335,7 +1352,9 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                     };
                     source_fn(&mut sink, &stop)
                 };
-                let _ = itx.send(Ingest::End(r));
+                if itx.send(Ingest::End(r)).is_ok() {
+                    sh.queues.ingest.sent();
+                }
             })
             .map_err(|e| RunError::Internal(e.to_string()))?;
     }
@@ -1381,7 +1400,11 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                 let _alive = sh.liveness.enter(Part::Pipeline);
                 loop {
                     sh.beat();
-                    match irx.recv_timeout(Duration::from_millis(500)) {
+                    let got = irx.recv_timeout(Duration::from_millis(500));
+                    if got.is_ok() {
+                        sh.queues.ingest.taken();
+                    }
+                    match got {
                         Ok(Ingest::Item(item, t)) => stages.item(item, t),
                         Ok(Ingest::End(r)) => {
                             let r = stages.finish(r);
@@ -1528,10 +1551,16 @@ impl Sink for DaemonSink {
             self.shared.liveness.waiting(Part::Source, true);
             let ok = self.tx.send(m).is_ok();
             self.shared.liveness.waiting(Part::Source, false);
+            if ok {
+                self.shared.queues.ingest.sent();
+            }
             ok
         } else {
             match self.tx.try_send(m) {
-                Ok(()) => true,
+                Ok(()) => {
+                    self.shared.queues.ingest.sent();
+                    true
+                }
                 Err(TrySendError::Full(_)) => {
                     Counters::inc(&self.shared.counters.ingest_dropped);
                     true

@@ -323,8 +323,59 @@ impl Live {
     }
 }
 
+/// Depth of one bounded queue: raised by the sender once a message is in,
+/// lowered by the receiver once it has one (the two may pass each other, so
+/// the value read can be off by the messages in flight, never below 0).
+#[derive(Debug, Default)]
+pub struct QueueDepth {
+    now: std::sync::atomic::AtomicI64,
+    max: std::sync::atomic::AtomicI64,
+}
+
+impl QueueDepth {
+    pub fn sent(&self) {
+        let n = self.now.fetch_add(1, Ordering::Relaxed) + 1;
+        self.max.fetch_max(n, Ordering::Relaxed);
+    }
+    pub fn taken(&self) {
+        self.now.fetch_sub(1, Ordering::Relaxed);
+    }
+    /// (messages queued now, most ever queued).
+    pub fn get(&self) -> (u64, u64) {
+        let n = self.now.load(Ordering::Relaxed).max(0) as u64;
+        (n, self.max.load(Ordering::Relaxed).max(0) as u64)
+    }
+}
+
+/// The bounded queues between the daemon's threads (capacities in
+/// `service::run`, README "Bounds").
+#[derive(Debug, Default)]
+pub struct Queues {
+    /// Source -> pipeline.
+    pub ingest: QueueDepth,
+    /// Pipeline -> recorder.
+    pub recorder: QueueDepth,
+    /// Pipeline -> OMA worker.
+    pub oma: QueueDepth,
+    /// Pipeline -> prediction worker.
+    pub predict: QueueDepth,
+}
+
+impl Queues {
+    pub fn each(&self) -> [(&'static str, &QueueDepth); 4] {
+        [
+            ("ingest", &self.ingest),
+            ("recorder", &self.recorder),
+            ("oma", &self.oma),
+            ("predict", &self.predict),
+        ]
+    }
+}
+
 pub struct Shared {
     pub counters: Counters,
+    /// How full the daemon's bounded queues are.
+    pub queues: Queues,
     /// Which threads are alive (see `service::liveness`).
     pub liveness: super::liveness::Liveness,
     live: Mutex<Live>,
@@ -345,6 +396,7 @@ impl Shared {
     pub fn started_at(started: Instant) -> Shared {
         Shared {
             counters: Counters::default(),
+            queues: Queues::default(),
             liveness: super::liveness::Liveness::new(started),
             live: Mutex::new(Live::default()),
             started,

@@ -36,6 +36,10 @@ pub enum LineError {
     Unsupported(&'static str),
     #[error("unexpected text after the frame")]
     TrailingText,
+    #[error("line longer than {MAX_LINE} bytes (skipped to its end)")]
+    TooLong,
+    #[error("line is not text (UTF-8)")]
+    NotText,
     #[error(transparent)]
     Frame(#[from] FrameError),
 }
@@ -155,13 +159,18 @@ pub fn write_log<'a, W: Write>(
     Ok(())
 }
 
+/// Longest line read: a CAN FD line is under 200 bytes; anything longer is
+/// not candump's, and reading it whole would let one newline-free file take
+/// all memory.
+pub const MAX_LINE: usize = 4096;
+
 /// Reads a log line by line. A bad line is an `Err` carrying its (1-based)
 /// number; the iterator goes on after it, so the caller chooses to skip or stop.
 /// Blank lines are skipped.
 pub struct Reader<R> {
     inner: R,
     line: usize,
-    buf: String,
+    buf: Vec<u8>,
 }
 
 impl<R: BufRead> Reader<R> {
@@ -169,7 +178,7 @@ impl<R: BufRead> Reader<R> {
         Reader {
             inner,
             line: 0,
-            buf: String::new(),
+            buf: Vec::new(),
         }
     }
 }
@@ -180,13 +189,29 @@ impl<R: BufRead> Iterator for Reader<R> {
     fn next(&mut self) -> Option<Self::Item> {
         loop {
             self.buf.clear();
-            match self.inner.read_line(&mut self.buf) {
+            let mut limited = io::Read::take(&mut self.inner, MAX_LINE as u64 + 1);
+            match limited.read_until(b'\n', &mut self.buf) {
                 Ok(0) => return None,
                 Ok(_) => {}
                 Err(e) => return Some(Err(e.into())),
             }
             self.line += 1;
-            let t = self.buf.trim();
+            let bad = |kind| {
+                Some(Err(CandumpError::Line {
+                    line: self.line,
+                    kind,
+                }))
+            };
+            if self.buf.len() > MAX_LINE && self.buf.last() != Some(&b'\n') {
+                if let Err(e) = skip_line(&mut self.inner) {
+                    return Some(Err(e.into()));
+                }
+                return bad(LineError::TooLong);
+            }
+            let Ok(t) = std::str::from_utf8(&self.buf) else {
+                return bad(LineError::NotText);
+            };
+            let t = t.trim();
             if t.is_empty() {
                 continue;
             }
@@ -198,9 +223,73 @@ impl<R: BufRead> Iterator for Reader<R> {
     }
 }
 
+/// Consumes the rest of a line (up to and with its newline) without keeping it.
+fn skip_line<R: BufRead>(r: &mut R) -> io::Result<()> {
+    loop {
+        let buf = r.fill_buf()?;
+        if buf.is_empty() {
+            return Ok(());
+        }
+        if let Some(i) = buf.iter().position(|&b| b == b'\n') {
+            r.consume(i + 1);
+            return Ok(());
+        }
+        let n = buf.len();
+        r.consume(n);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A line of 10 MB without a newline costs one error and at most
+    /// MAX_LINE of memory; non-UTF-8 is one bad line; the lines after both
+    /// are read.
+    #[test]
+    fn long_and_binary_lines_are_bad_lines_and_reading_goes_on() {
+        let good = "(1700000000.000001) can0 123#DEADBEEF\n";
+        let mut log = good.as_bytes().to_vec();
+        log.extend(std::iter::repeat_n(b'x', 10 << 20));
+        log.push(b'\n');
+        log.extend_from_slice(b"(17\xff\xfe) can0 123#00\n");
+        log.extend_from_slice(good.as_bytes());
+        let mut r = Reader::new(&log[..]);
+        assert!(r.next().unwrap().is_ok());
+        assert!(r.buf.capacity() <= 2 * MAX_LINE);
+        let e = r.next().unwrap().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CandumpError::Line {
+                    line: 2,
+                    kind: LineError::TooLong
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            r.buf.capacity() <= 2 * MAX_LINE + 64,
+            "{}",
+            r.buf.capacity()
+        );
+        let e = r.next().unwrap().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                CandumpError::Line {
+                    line: 3,
+                    kind: LineError::NotText
+                }
+            ),
+            "{e}"
+        );
+        assert_eq!(
+            r.next().unwrap().unwrap().time_ns,
+            1_700_000_000_000_001_000
+        );
+        assert!(r.next().is_none());
+    }
 
     #[test]
     fn parses_hand_written_lines() {
