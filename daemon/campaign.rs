@@ -5,6 +5,47 @@
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
+/// One environmental reading, as `/environment` carries it
+/// (shared/replay-format.md): it holds until the next of the same sensor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvReading {
+    pub time_ns: u64,
+    pub sensor: String,
+    pub temperature_c: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub humidity_pct: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wind_mps: Option<f64>,
+}
+
+impl EnvReading {
+    /// What a reading must be to be used: a named sensor, a temperature a
+    /// bridge can have, humidity a percentage, wind a speed. A reading that
+    /// fails is a bad message (reported, not used), never a stop.
+    pub fn check(&self) -> Result<(), String> {
+        if self.sensor.is_empty() || self.sensor.len() > 64 {
+            return Err("sensor id empty or longer than 64 bytes".into());
+        }
+        if !(-80.0..=100.0).contains(&self.temperature_c) {
+            return Err(format!(
+                "temperature_c {} outside -80..100 degC",
+                self.temperature_c
+            ));
+        }
+        if let Some(h) = self.humidity_pct {
+            if !(0.0..=100.0).contains(&h) {
+                return Err(format!("humidity_pct {h} outside 0..100"));
+            }
+        }
+        if let Some(w) = self.wind_mps {
+            if !(0.0..=150.0).contains(&w) {
+                return Err(format!("wind_mps {w} outside 0..150"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One crossing of the span by a walker, as `/campaign/trial` carries it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Trial {

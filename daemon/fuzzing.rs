@@ -218,6 +218,7 @@ pub fn can_frame(data: &[u8]) {
         Message::Sync(s) => s.encode(),
         Message::Data(d) => d.encode().expect("a decoded data frame encodes"),
         Message::Announce(a) => a.encode().expect("a decoded announce frame encodes"),
+        Message::Environment(e) => e.encode().expect("a decoded environment frame encodes"),
     };
     assert_eq!(back.id, f.id);
     assert_eq!(back.data(), f.data(), "{m:?} encodes to other bytes");

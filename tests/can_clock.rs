@@ -158,7 +158,7 @@ fn replay(p: &Path) -> (Vec<AccelBlock>, Vec<String>, Duration) {
                 match i {
                     SourceItem::Block(b) => blocks.push(b),
                     SourceItem::Fault { description, .. } => faults.push(description),
-                    SourceItem::Trial(_) => {}
+                    SourceItem::Trial(_) | SourceItem::Environment(_) => {}
                 }
                 true
             },

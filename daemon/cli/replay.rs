@@ -30,6 +30,10 @@ pub struct ReplayReport {
     pub faults: Vec<FaultRow>,
     /// Set when the file is damaged: what was read before it was used.
     pub damage: Option<DamageRow>,
+    /// Each environmental sensor of `/environment`: readings, temperature
+    /// range, the latest reading (empty without the topic).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub environment: Vec<crate::pipeline::environment::SensorState>,
     #[serde(skip)]
     pub crossings: Vec<CrossingResult>,
     /// First sample of the recording (ns), the origin of every time above.
@@ -259,6 +263,7 @@ pub fn process_recording_with(
         comfort_changes: 0,
         faults: Vec::new(),
         damage: None,
+        environment: Vec::new(),
         crossings: Vec::new(),
         start_ns: None,
         comfort_rms: Vec::new(),
@@ -279,6 +284,7 @@ pub fn process_recording_with(
                 pipeline.push(&b, &mut events);
             }
             Item::Trial(t) => pipeline.trial(t),
+            Item::Environment(r) => pipeline.environment_reading(r, &mut events),
             Item::BadMessage {
                 byte_offset,
                 log_time,
@@ -331,6 +337,7 @@ pub fn process_recording_with(
     report.channels = pipeline.finish(&mut events);
     report.skipped_blocks = pipeline.skipped_blocks();
     report.used_samples = pipeline.used_samples();
+    report.environment = pipeline.environment().sensors().values().cloned().collect();
     drain(&mut events, &mut report, first_ns, tap);
     if let Some(bar) = bar {
         bar.finish_and_clear();
@@ -607,6 +614,21 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
                 c.id, c.rms_mps2, c.peak_mps2, c.mtvv_mps2
             );
         }
+        s.push('\n');
+    }
+    for e in &r.environment {
+        let _ = writeln!(
+            s,
+            "environment {}: {} reading(s), {:.1}..{:.1} degC, last {:.1} degC{}",
+            e.latest.sensor,
+            e.readings,
+            e.min_temperature_c,
+            e.max_temperature_c,
+            e.latest.temperature_c,
+            if e.stale { " (stale at the end)" } else { "" }
+        );
+    }
+    if !r.environment.is_empty() {
         s.push('\n');
     }
     if r.used_samples == 0 {

@@ -12,6 +12,7 @@ mod alerts;
 mod bridge;
 pub mod check;
 mod comfort;
+mod environment;
 mod health;
 mod http;
 mod live;
@@ -25,6 +26,7 @@ mod walker;
 pub use alerts::{parse_url, AlertsConfig, HookConfig, ALERT_KINDS};
 pub use bridge::{BridgeConfig, SensorEntry, SensorsConfig};
 pub use comfort::ComfortConfig;
+pub use environment::EnvironmentConfig;
 pub use health::HealthConfig;
 pub use http::HttpConfig;
 pub use live::LiveConfig;
@@ -98,6 +100,9 @@ pub struct Config {
     /// stage, so the daemon and `replay` both apply them.
     #[serde(default)]
     pub health: HealthConfig,
+    /// Environmental readings (`/environment`): when a sensor is stale.
+    #[serde(default)]
+    pub environment: EnvironmentConfig,
     /// The daemon's live crossing comparison, OMA and modal-shift alerts.
     #[serde(default)]
     pub live: LiveConfig,
@@ -215,6 +220,7 @@ impl Config {
         self.recording.check()?;
         self.http.check()?;
         self.health.check()?;
+        self.environment.check()?;
         self.live.check()
     }
 }
@@ -346,6 +352,7 @@ shape = { kind = "bending", half_waves = 1 }
         for (extra, key) in [
             ("[http]\nlisten = \"localhost\"\n", "http.listen"),
             ("[health]\nclip_run = 1\n", "health.clip_run"),
+            ("[environment]\nstale_s = 0.0\n", "environment.stale_s"),
             (
                 "[live]\ndetect_on_mps2 = 0.1\ndetect_off_mps2 = 0.2\n",
                 "live.detect_off_mps2",

@@ -33,6 +33,17 @@ pub fn forward(
                     description: format!("CAN: {f:?}"),
                 }
             }
+            Output::Environment(r) => match r.check() {
+                Ok(()) => SourceItem::Environment(r),
+                Err(e) => {
+                    st.faults += 1;
+                    SourceItem::Fault {
+                        t_ns: r.time_ns,
+                        kind: "bad_input",
+                        description: format!("environmental frame of {}: {e}", r.sensor),
+                    }
+                }
+            },
         };
         if !sink.put(item) {
             st.stopped = true;
@@ -206,6 +217,74 @@ mod tests {
             })
             .collect();
         (lines, layout)
+    }
+
+    /// Environmental frames of node 9 interleaved with a node log: each
+    /// becomes one `/environment` reading at its receive time, the blocks
+    /// are as without them, and an impossible temperature is a bad input.
+    #[test]
+    fn environmental_frames_in_a_log_become_readings() {
+        use crate::ingest::can::frame::EnvFrame;
+        let (mut lines, layout) = lines_of(20);
+        let (clean, _, _, _) = replay(
+            &write("env-clean.log", &lines),
+            &layout,
+            0.0,
+            std::time::Duration::from_secs(20),
+        );
+        let t0 = lines[0].time_ns;
+        let env = |k: u64, centi: i16| LogLine {
+            time_ns: t0 + k * 100_000_000,
+            iface: "can0".into(),
+            frame: EnvFrame {
+                node: 9,
+                sensor: 0,
+                temperature_centi_c: centi,
+                humidity_permille: Some(650),
+                wind_cm_s: Some(340),
+            }
+            .encode()
+            .unwrap(),
+        };
+        for (k, centi) in [(1u64, 512i16), (3, 530), (5, 20_000)] {
+            lines.push(env(k, centi));
+        }
+        lines.sort_by_key(|l| l.time_ns);
+        let p = write("env.log", &lines);
+        let mut readings = Vec::new();
+        let mut faults = Vec::new();
+        let mut blocks = 0;
+        run_candump(
+            &p,
+            &layout,
+            0.0,
+            &mut |i: SourceItem| {
+                match i {
+                    SourceItem::Environment(r) => readings.push(r),
+                    SourceItem::Fault { description, .. } => faults.push(description),
+                    SourceItem::Block(_) => blocks += 1,
+                    SourceItem::Trial(_) => {}
+                }
+                true
+            },
+            &AtomicBool::new(false),
+        )
+        .unwrap();
+        assert_eq!(blocks, clean.blocks);
+        let got: Vec<(u64, f64, Option<f64>, Option<f64>)> = readings
+            .iter()
+            .map(|r| (r.time_ns - t0, r.temperature_c, r.humidity_pct, r.wind_mps))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                (100_000_000, 5.12, Some(65.0), Some(3.4)),
+                (300_000_000, 5.3, Some(65.0), Some(3.4))
+            ]
+        );
+        assert!(readings.iter().all(|r| r.sensor == "N09-E0"));
+        assert_eq!(faults.len(), 1, "{faults:?}");
+        assert!(faults[0].contains("temperature_c 200"), "{faults:?}");
     }
 
     fn write(name: &str, lines: &[LogLine]) -> std::path::PathBuf {

@@ -78,6 +78,7 @@ impl McapSource {
                     st.trials += 1;
                     put(sink, SourceItem::Trial(t), &mut st)
                 }
+                Item::Environment(r) => put(sink, SourceItem::Environment(r), &mut st),
                 Item::BadMessage {
                     byte_offset,
                     log_time,

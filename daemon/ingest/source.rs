@@ -3,7 +3,7 @@
 //! to a sink and stop when the sink refuses (the daemon is stopping).
 
 use crate::block::AccelBlock;
-use crate::campaign::Trial;
+use crate::campaign::{EnvReading, Trial};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -11,6 +11,8 @@ use std::time::{Duration, Instant};
 pub enum SourceItem {
     Block(AccelBlock),
     Trial(Trial),
+    /// An environmental reading (checked).
+    Environment(EnvReading),
     /// Something wrong in the input that is not a stream fault of the
     /// pipeline (a bad message, a malformed CAN frame, a damaged file).
     Fault {

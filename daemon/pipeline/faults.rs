@@ -62,6 +62,13 @@ pub enum Fault {
         channel: String,
         active: bool,
     },
+    /// An environmental sensor silent for `environment.stale_s` of data
+    /// time (`active`), or reporting again (`!active`).
+    EnvironmentStale {
+        t_ns: u64,
+        sensor: String,
+        active: bool,
+    },
 }
 
 impl Fault {
@@ -76,7 +83,8 @@ impl Fault {
             | Fault::UnusableStream { t_ns, .. }
             | Fault::ChannelStuck { t_ns, .. }
             | Fault::ChannelDead { t_ns, .. }
-            | Fault::ChannelClipped { t_ns, .. } => *t_ns,
+            | Fault::ChannelClipped { t_ns, .. }
+            | Fault::EnvironmentStale { t_ns, .. } => *t_ns,
         }
     }
 
@@ -87,6 +95,7 @@ impl Fault {
             | Fault::ChannelStuck { channel, .. }
             | Fault::ChannelDead { channel, .. }
             | Fault::ChannelClipped { channel, .. } => Some(channel),
+            Fault::EnvironmentStale { sensor, .. } => Some(sensor),
             _ => None,
         }
     }
@@ -96,7 +105,10 @@ impl Fault {
     pub fn cuts_stream(&self) -> bool {
         !matches!(
             self,
-            Fault::ChannelStuck { .. } | Fault::ChannelDead { .. } | Fault::ChannelClipped { .. }
+            Fault::ChannelStuck { .. }
+                | Fault::ChannelDead { .. }
+                | Fault::ChannelClipped { .. }
+                | Fault::EnvironmentStale { .. }
         )
     }
 
@@ -108,6 +120,7 @@ impl Fault {
             Fault::ChannelStuck { active: false, .. }
                 | Fault::ChannelDead { active: false, .. }
                 | Fault::ChannelClipped { active: false, .. }
+                | Fault::EnvironmentStale { active: false, .. }
         )
     }
 
@@ -159,6 +172,13 @@ impl Fault {
             Fault::ChannelClipped {
                 channel, active, ..
             } => health_text(channel, *active, "clipped"),
+            Fault::EnvironmentStale { sensor, active, .. } => {
+                if *active {
+                    format!("environmental sensor {sensor} stopped reporting")
+                } else {
+                    format!("environmental sensor {sensor} reports again")
+                }
+            }
         }
     }
 }

@@ -18,6 +18,7 @@
 pub mod bounds;
 pub mod capture;
 pub mod crossings;
+pub mod environment;
 pub mod faults;
 pub mod health;
 
@@ -138,6 +139,8 @@ pub struct Pipeline {
     opts: PipelineOptions,
     faults: FaultChecker,
     health: Option<ChannelHealth>,
+    environment: environment::Environment,
+    env_changes: Vec<environment::Change>,
     stream: Option<Stream>,
     /// The layout (rate, channels) whose blocks are being skipped: its
     /// fault was reported when the run of them began.
@@ -170,6 +173,8 @@ impl Pipeline {
             opts,
             faults: FaultChecker::new(),
             health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
+            environment: environment::Environment::new(cfg.environment.stale_s),
+            env_changes: Vec::new(),
             stream: None,
             skipping: None,
             skipped_blocks: 0,
@@ -206,6 +211,33 @@ impl Pipeline {
             (None, true) => self.health = Some(ChannelHealth::new(cfg)),
             (_, false) => self.health = None,
         }
+    }
+
+    /// An environmental reading (`/environment`, already checked): it holds
+    /// until the next of its sensor; a stale sensor that reports recovers.
+    pub fn environment_reading(&mut self, r: crate::campaign::EnvReading, events: &mut Vec<Event>) {
+        self.environment.reading(r, &mut self.env_changes);
+        self.env_events(events);
+    }
+
+    /// The environmental sensors seen, each with its latest reading.
+    pub fn environment(&self) -> &environment::Environment {
+        &self.environment
+    }
+
+    /// New `[environment]` settings (a configuration reload).
+    pub fn set_environment(&mut self, cfg: &crate::config::EnvironmentConfig) {
+        self.environment.set_stale_s(cfg.stale_s);
+    }
+
+    fn env_events(&mut self, events: &mut Vec<Event>) {
+        events.extend(self.env_changes.drain(..).map(|(sensor, active, t_ns)| {
+            Event::Fault(Fault::EnvironmentStale {
+                t_ns,
+                sensor,
+                active,
+            })
+        }));
     }
 
     /// The channel health states active now (channel, state).
@@ -292,6 +324,9 @@ impl Pipeline {
             h.push(block, &mut self.fault_buf);
             events.extend(self.fault_buf.drain(..).map(Event::Fault));
         }
+        self.environment
+            .advance(block.end_ns(), &mut self.env_changes);
+        self.env_events(events);
         let s = self
             .stream
             .as_mut()

@@ -44,6 +44,23 @@ string[] channels
 float32[] data
 ";
 
+pub const ENV_TOPIC: &str = "/environment";
+pub const ENV_SCHEMA_NAME: &str = "spanwatch.Environment";
+pub const ENV_SCHEMA_JSON: &str = r##"{
+  "$schema": "https://json-schema.org/draft/2020-12/schema",
+  "title": "spanwatch.Environment",
+  "description": "One environmental reading; it holds until the next of the same sensor (spanwatch format v1).",
+  "type": "object",
+  "properties": {
+    "time_ns": {"type": "integer", "description": "time of the reading, ns since the Unix epoch (UTC)"},
+    "sensor": {"type": "string", "description": "environmental sensor id, e.g. T01"},
+    "temperature_c": {"type": "number", "description": "degrees Celsius"},
+    "humidity_pct": {"type": "number", "description": "relative humidity, %"},
+    "wind_mps": {"type": "number", "description": "mean wind speed, m/s"}
+  },
+  "required": ["time_ns", "sensor", "temperature_c"]
+}"##;
+
 pub const TRIAL_TOPIC: &str = "/campaign/trial";
 pub const TRIAL_SCHEMA_NAME: &str = "spanwatch.Trial";
 pub const TRIAL_SCHEMA_JSON: &str = r##"{

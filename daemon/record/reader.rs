@@ -25,12 +25,12 @@ use std::sync::Arc;
 use thiserror::Error;
 
 use crate::block::AccelBlock;
-use crate::campaign::{CampaignInfo, Sensor, Trial};
+use crate::campaign::{CampaignInfo, EnvReading, Sensor, Trial};
 
 use super::cdr::{self, CdrError};
 use super::{
     campaign_from_metadata, sensors_from_metadata, RecordError, ACCEL_TOPIC, CAMPAIGN_METADATA,
-    SENSORS_METADATA, TRIAL_TOPIC,
+    ENV_TOPIC, SENSORS_METADATA, TRIAL_TOPIC,
 };
 
 const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
@@ -105,6 +105,7 @@ pub enum MessageFault {
 pub enum Item {
     Accel(AccelBlock),
     Trial(Trial),
+    Environment(EnvReading),
     Metadata {
         name: String,
         entries: BTreeMap<String, String>,
@@ -174,6 +175,7 @@ const ZSTD_MIN_WINDOW: u64 = 8 << 20;
 enum Kind {
     Accel,
     Trial,
+    Environment,
     Other,
 }
 
@@ -488,6 +490,7 @@ impl<R: Read> Reader<R> {
                 let kind = match (topic, encoding) {
                     (ACCEL_TOPIC, "cdr") => Kind::Accel,
                     (TRIAL_TOPIC, "json") => Kind::Trial,
+                    (ENV_TOPIC, "json") => Kind::Environment,
                     _ => Kind::Other,
                 };
                 let schema_name = self
@@ -535,6 +538,13 @@ impl<R: Read> Reader<R> {
             },
             Kind::Trial => match serde_json::from_slice::<Trial>(data) {
                 Ok(t) => return Item::Trial(t),
+                Err(e) => MessageFault::Json(e.to_string()),
+            },
+            Kind::Environment => match serde_json::from_slice::<EnvReading>(data) {
+                Ok(r) => match r.check() {
+                    Ok(()) => return Item::Environment(r),
+                    Err(e) => MessageFault::Json(e),
+                },
                 Err(e) => MessageFault::Json(e.to_string()),
             },
             Kind::Other => {

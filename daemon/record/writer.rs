@@ -9,12 +9,12 @@ use mcap::records::{MessageHeader, Metadata};
 use serde::Serialize;
 
 use crate::block::AccelBlock;
-use crate::campaign::{CampaignInfo, Sensor, Trial};
+use crate::campaign::{CampaignInfo, EnvReading, Sensor, Trial};
 
 use super::{
     campaign_to_metadata, cdr, sensors_to_metadata, RecordError, ACCEL_SCHEMA_NAME,
-    ACCEL_SCHEMA_TEXT, ACCEL_TOPIC, CAMPAIGN_METADATA, SENSORS_METADATA, TRIAL_SCHEMA_JSON,
-    TRIAL_SCHEMA_NAME, TRIAL_TOPIC,
+    ACCEL_SCHEMA_TEXT, ACCEL_TOPIC, CAMPAIGN_METADATA, ENV_SCHEMA_JSON, ENV_SCHEMA_NAME, ENV_TOPIC,
+    SENSORS_METADATA, TRIAL_SCHEMA_JSON, TRIAL_SCHEMA_NAME, TRIAL_TOPIC,
 };
 
 #[derive(Debug, Clone)]
@@ -158,6 +158,12 @@ impl<W: Write + Seek> Writer<W> {
         Ok(())
     }
 
+    /// Writes one environmental reading to `/environment` (declared with its
+    /// schema on first use), logged at the reading's time.
+    pub fn write_environment(&mut self, r: &EnvReading) -> Result<(), RecordError> {
+        self.write_json(ENV_TOPIC, ENV_SCHEMA_NAME, r.time_ns, r)
+    }
+
     /// Declares a JSON topic with a real JSON schema. Optional: `write_json` on
     /// an undeclared topic declares it with `{"type": "object"}`. Declaring a
     /// topic twice keeps the first declaration.
@@ -190,7 +196,12 @@ impl<W: Write + Seek> Writer<W> {
         value: &T,
     ) -> Result<(), RecordError> {
         if !self.json.contains_key(topic) {
-            let schema = serde_json::json!({ "title": schema_name, "type": "object" }).to_string();
+            // The contract's topics get the contract's schema, whoever writes them.
+            let schema = if topic == ENV_TOPIC {
+                ENV_SCHEMA_JSON.to_string()
+            } else {
+                serde_json::json!({ "title": schema_name, "type": "object" }).to_string()
+            };
             self.declare_json_topic(topic, schema_name, &schema)?;
         }
         self.scratch.clear();

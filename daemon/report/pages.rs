@@ -1089,6 +1089,7 @@ mod tests {
             blocks: 1234,
             skipped_blocks: 0,
             used_samples: 1234 * 256,
+            environment: Vec::new(),
             duration_s: 321.5,
             trials,
             channels: vec![ChannelStats {

@@ -193,6 +193,7 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "heartbeat_age_s": shared.heartbeat_age_s(),
         "blocks": Counters::get(&c.blocks),
         "skipped_blocks": Counters::get(&c.skipped_blocks),
+        "environment": l.environment,
         "samples": Counters::get(&c.samples),
         "ingest_dropped_blocks": Counters::get(&c.ingest_dropped),
         "queues": shared

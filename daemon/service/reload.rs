@@ -7,7 +7,7 @@
 //!
 //! | changes live | needs a restart |
 //! | --- | --- |
-//! | `[[alerts.hooks]]`, `[comfort]`, `[live]`, `[health]`, `[http]`, `[walker]`, `[oma.ssi]`, `[oma.stability]`, `[oma.selection]`, `[recording]` rotation, flush, `rms_hz` and retention | `[bridge]`, `[sensors]`, `[processing]`, `[source]`, `[oma.window]`, `[oma.tracker]`, `recording.enabled`, `recording.dir` |
+//! | `[[alerts.hooks]]`, `[comfort]`, `[live]`, `[health]`, `[environment]`, `[http]`, `[walker]`, `[oma.ssi]`, `[oma.stability]`, `[oma.selection]`, `[recording]` rotation, flush, `rms_hz` and retention | `[bridge]`, `[sensors]`, `[processing]`, `[source]`, `[oma.window]`, `[oma.tracker]`, `recording.enabled`, `recording.dir` |
 
 use crate::config::Config;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -83,6 +83,7 @@ pub fn merge(old: &Config, mut new: Config) -> (Config, Merge) {
     live!("comfort", comfort);
     live!("live", live);
     live!("health", health);
+    live!("environment", environment);
     live!("http", http);
     live!("walker", walker);
     live!("oma.ssi", oma.ssi);

@@ -147,6 +147,7 @@ pub fn fault_kind(f: &Fault) -> &'static str {
         Fault::ChannelStuck { .. } => "stuck",
         Fault::ChannelDead { .. } => "dead",
         Fault::ChannelClipped { .. } => "clipped",
+        Fault::EnvironmentStale { .. } => "environment_stale",
     }
 }
 
@@ -251,6 +252,7 @@ impl Stages {
                 &self.cfg.comfort,
             ));
         self.pipeline.set_health(&self.cfg.health);
+        self.pipeline.set_environment(&self.cfg.environment);
         self.detector
             .set_config(DetectorConfig::from_config(&self.cfg));
         self.oma_gate
@@ -272,12 +274,39 @@ impl Stages {
                 }
                 self.pipeline.trial(t);
             }
+            SourceItem::Environment(r) => self.environment(r),
             SourceItem::Fault {
                 t_ns,
                 kind,
                 description,
             } => self.fault(t_ns, kind, description, None, json!({})),
         }
+    }
+
+    /// An environmental reading: recorded as it came, held by the pipeline
+    /// (which judges stale sensors on data time), shown in `/status`.
+    fn environment(&mut self, r: crate::campaign::EnvReading) {
+        if let Some(rec) = &self.recorder {
+            rec.json(
+                crate::record::ENV_TOPIC,
+                crate::record::ENV_SCHEMA_NAME,
+                r.time_ns,
+                json!(r),
+            );
+        }
+        let mut events = std::mem::take(&mut self.events);
+        self.pipeline.environment_reading(r, &mut events);
+        self.shared.live().environment = self
+            .pipeline
+            .environment()
+            .sensors()
+            .values()
+            .cloned()
+            .collect();
+        for e in events.drain(..) {
+            self.event(e);
+        }
+        self.events = events;
     }
 
     fn block(&mut self, b: AccelBlock, arrived: Instant) {
@@ -312,6 +341,18 @@ impl Stages {
             .into_iter()
             .map(|(c, k)| (c, k.as_str().to_string()))
             .collect();
+        if events
+            .iter()
+            .any(|e| matches!(e, Event::Fault(Fault::EnvironmentStale { .. })))
+        {
+            self.shared.live().environment = self
+                .pipeline
+                .environment()
+                .sensors()
+                .values()
+                .cloned()
+                .collect();
+        }
         for e in events.drain(..) {
             self.event(e);
         }

@@ -162,6 +162,8 @@ pub struct Live {
     pub faults_by_kind: BTreeMap<String, u64>,
     /// Channel health states active now (channel, `stuck`/`dead`/`clipped`).
     pub health_active: Vec<(String, String)>,
+    /// Each environmental sensor with its latest reading.
+    pub environment: Vec<crate::pipeline::environment::SensorState>,
     /// The source ended without a single usable sample.
     pub no_usable_data: bool,
     pub alerts: VecDeque<Alert>,

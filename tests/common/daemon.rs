@@ -86,11 +86,14 @@ pub fn start(cfg: &Path) -> Daemon {
         std::thread::sleep(Duration::from_millis(20));
     };
     d.addr = addr;
-    assert!(
-        d.log().contains(&format!("listening on http://{addr}")),
-        "{}",
-        d.log()
-    );
+    // The address file is written before the start line reaches the log:
+    // on a loaded machine the line can follow a moment later.
+    let want = format!("listening on http://{addr}");
+    let t = Instant::now();
+    while !d.log().contains(&want) {
+        assert!(t.elapsed() < Duration::from_secs(10), "{}", d.log());
+        std::thread::sleep(Duration::from_millis(20));
+    }
     d
 }
 

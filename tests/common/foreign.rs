@@ -45,7 +45,10 @@ pub fn check_against_expected(path: &Path, expected: &Value) -> Read {
             Item::Trial(t) => r.trials.push(t),
             Item::Other { topic, .. } => *r.other.entry(topic.to_string()).or_default() += 1,
             Item::Metadata { name, .. } => metadata.push(name),
-            Item::BadMessage { .. } | Item::Damage { .. } => panic!("{what}: {item:?}"),
+            // The foreign writer writes no /environment topic.
+            Item::Environment(_) | Item::BadMessage { .. } | Item::Damage { .. } => {
+                panic!("{what}: {item:?}")
+            }
         }
     }
     assert_eq!(

@@ -122,6 +122,8 @@ pub enum Fault {
 pub enum Output {
     Block(AccelBlock),
     Fault(Fault),
+    /// An environmental node's reading, stamped with its receive time.
+    Environment(crate::campaign::EnvReading),
 }
 
 /// Lower-envelope line fit of `rx - node_time` against node time.
@@ -406,6 +408,7 @@ impl Assembler {
             Ok(Message::Sync(_)) => {}
             Ok(Message::Announce(a)) => self.announce(&a, out),
             Ok(Message::Data(d)) => self.data(rx_ns, &d, out),
+            Ok(Message::Environment(e)) => out.push(Output::Environment(e.reading(rx_ns))),
         }
         self.advance(out);
         self.now_at_push = self.now;
@@ -1171,6 +1174,7 @@ mod tests {
             match o {
                 Output::Block(b) => bl.push(b),
                 Output::Fault(f) => fa.push(f),
+                Output::Environment(_) => {}
             }
         }
         (bl, fa)

@@ -13,6 +13,8 @@ pub const PAYLOAD_LEN: usize = DATA_LEN - DATA_HEADER_LEN;
 pub const ANNOUNCE_LEN: usize = 16;
 /// Bytes of a sync frame.
 pub const SYNC_LEN: usize = 8;
+/// Bytes of an environmental frame.
+pub const ENV_LEN: usize = 12;
 /// Version byte that leads data and announce frames of this layout.
 pub const LAYOUT_VERSION: u8 = 1;
 /// Highest node id (7 bits); 0 is the host.
@@ -30,6 +32,8 @@ pub enum MsgType {
     Sync = 0,
     Data = 1,
     Announce = 2,
+    /// Slow environmental readings (temperature, humidity, wind): last.
+    Environment = 3,
 }
 
 /// Wire format of one sample.
@@ -237,6 +241,7 @@ pub fn split_id(id: u32, extended: bool) -> Result<(MsgType, u8), FrameError> {
         0 => MsgType::Sync,
         1 => MsgType::Data,
         2 => MsgType::Announce,
+        3 => MsgType::Environment,
         t => return Err(FrameError::UnknownType { id, msg_type: t }),
     };
     Ok((msg, node))
@@ -287,6 +292,106 @@ pub enum Message {
     Sync(SyncFrame),
     Data(DataFrame),
     Announce(AnnounceFrame),
+    Environment(EnvFrame),
+}
+
+/// One environmental reading of a node (layout in the module root):
+/// temperature in 0.01 degC, humidity in 0.1 %, wind in 0.01 m/s, the last
+/// two optional.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EnvFrame {
+    pub node: u8,
+    /// The node's sensor index (a node may carry several sensors).
+    pub sensor: u8,
+    pub temperature_centi_c: i16,
+    pub humidity_permille: Option<u16>,
+    pub wind_cm_s: Option<u16>,
+}
+
+impl EnvFrame {
+    const HUMIDITY: u8 = 1;
+    const WIND: u8 = 2;
+
+    pub fn encode(&self) -> Result<CanFrame, FrameError> {
+        if self.node == 0 || self.node > MAX_NODE {
+            return Err(FrameError::BadNode(self.node));
+        }
+        let mut b = [0u8; ENV_LEN];
+        b[0] = LAYOUT_VERSION;
+        b[1] = self.sensor;
+        b[2] = self.humidity_permille.map_or(0, |_| Self::HUMIDITY)
+            | self.wind_cm_s.map_or(0, |_| Self::WIND);
+        b[4..6].copy_from_slice(&self.temperature_centi_c.to_le_bytes());
+        b[6..8].copy_from_slice(&self.humidity_permille.unwrap_or(0).to_le_bytes());
+        b[8..10].copy_from_slice(&self.wind_cm_s.unwrap_or(0).to_le_bytes());
+        CanFrame::fd(
+            can_id(MsgType::Environment, self.node),
+            false,
+            true,
+            false,
+            &b,
+        )
+    }
+
+    pub fn decode(node: u8, data: &[u8]) -> Result<EnvFrame, FrameError> {
+        if node == 0 {
+            return Err(FrameError::BadNode(node));
+        }
+        if data.len() != ENV_LEN {
+            return Err(FrameError::WrongLength {
+                what: "environment",
+                expected: ENV_LEN,
+                got: data.len(),
+            });
+        }
+        if data[0] != LAYOUT_VERSION {
+            return Err(FrameError::BadVersion(data[0]));
+        }
+        for index in [3, 10, 11] {
+            if data[index] != 0 {
+                return Err(FrameError::NonZeroReserved {
+                    index,
+                    value: data[index],
+                });
+            }
+        }
+        if data[2] & !(Self::HUMIDITY | Self::WIND) != 0 {
+            return Err(FrameError::NonZeroReserved {
+                index: 2,
+                value: data[2],
+            });
+        }
+        let u16_at = |i: usize| u16::from_le_bytes([data[i], data[i + 1]]);
+        // An absent value's bytes are 0, so that a frame has one encoding.
+        for (flag, index) in [(Self::HUMIDITY, 6), (Self::WIND, 8)] {
+            if data[2] & flag == 0 && u16_at(index) != 0 {
+                return Err(FrameError::NonZeroReserved {
+                    index,
+                    value: data[index] | data[index + 1],
+                });
+            }
+        }
+        Ok(EnvFrame {
+            node,
+            sensor: data[1],
+            temperature_centi_c: i16::from_le_bytes([data[4], data[5]]),
+            humidity_permille: (data[2] & Self::HUMIDITY != 0).then(|| u16_at(6)),
+            wind_cm_s: (data[2] & Self::WIND != 0).then(|| u16_at(8)),
+        })
+    }
+
+    /// The reading, stamped with the frame's receive time (readings are
+    /// slow: the receive time is as good as the node's clock for them).
+    /// The sensor id is `N<node>-E<index>`, e.g. `N09-E0`.
+    pub fn reading(&self, time_ns: u64) -> crate::campaign::EnvReading {
+        crate::campaign::EnvReading {
+            time_ns,
+            sensor: format!("N{:02}-E{}", self.node, self.sensor),
+            temperature_c: self.temperature_centi_c as f64 / 100.0,
+            humidity_pct: self.humidity_permille.map(|h| h as f64 / 10.0),
+            wind_mps: self.wind_cm_s.map(|w| w as f64 / 100.0),
+        }
+    }
 }
 
 fn check_rows(rows: u8, channels: u8, format: SampleFormat) -> Result<(), FrameError> {
@@ -508,12 +613,66 @@ pub fn decode(frame: &CanFrame) -> Result<Message, FrameError> {
             }
             AnnounceFrame::decode(node, data).map(Message::Announce)
         }
+        MsgType::Environment => {
+            if !frame.fd {
+                return Err(FrameError::NotFd {
+                    what: "environment",
+                });
+            }
+            EnvFrame::decode(node, data).map(Message::Environment)
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An environmental frame byte by byte from the documented layout: node
+    /// 9, sensor 1, -12.34 degC, 87.5 % humidity, no wind.
+    #[test]
+    fn environment_frame_layout_is_as_documented() {
+        let e = EnvFrame {
+            node: 9,
+            sensor: 1,
+            temperature_centi_c: -1234,
+            humidity_permille: Some(875),
+            wind_cm_s: None,
+        };
+        let f = e.encode().unwrap();
+        assert_eq!(f.id, 0x189);
+        assert!(f.fd);
+        let t = (-1234i16).to_le_bytes();
+        assert_eq!(
+            f.data(),
+            &[1, 1, 1, 0, t[0], t[1], 0x6B, 0x03, 0, 0, 0, 0][..]
+        );
+        assert_eq!(decode(&f).unwrap(), Message::Environment(e));
+        let r = e.reading(5);
+        assert_eq!(r.sensor, "N09-E1");
+        assert_eq!(r.temperature_c, -12.34);
+        assert_eq!(r.humidity_pct, Some(87.5));
+        assert_eq!(r.wind_mps, None);
+        // A reserved bit, a wrong length, classic CAN: refused.
+        let mut bad = f.data().to_vec();
+        bad[2] |= 4;
+        let b = CanFrame::fd(0x189, false, true, false, &bad).unwrap();
+        assert!(matches!(
+            decode(&b),
+            Err(FrameError::NonZeroReserved { index: 2, .. })
+        ));
+        let mut absent = f.data().to_vec();
+        absent[8] = 1; // wind bytes without the wind flag
+        let b = CanFrame::fd(0x189, false, true, false, &absent).unwrap();
+        assert!(matches!(
+            decode(&b),
+            Err(FrameError::NonZeroReserved { index: 8, .. })
+        ));
+        let b = CanFrame::fd(0x189, false, true, false, &bad[..8]).unwrap();
+        assert!(matches!(decode(&b), Err(FrameError::WrongLength { .. })));
+        let b = CanFrame::classic(0x189, false, &[1; 8]).unwrap();
+        assert!(matches!(decode(&b), Err(FrameError::NotFd { .. })));
+    }
 
     /// A data frame written out byte by byte from the documented layout:
     /// node 3, seq 0x1234, node time 0x0102030405060708 ns, i24, channels

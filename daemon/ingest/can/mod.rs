@@ -6,7 +6,8 @@
 //! ## Identifiers: 11-bit standard ids
 //!
 //! ```text
-//! bit 10..7  message type   0 = SYNC, 1 = DATA, 2 = ANNOUNCE (3..15 reserved)
+//! bit 10..7  message type   0 = SYNC, 1 = DATA, 2 = ANNOUNCE, 3 = ENVIRONMENT
+//!                           (4..15 reserved)
 //! bit  6..0  node id        1..=127 for sensor nodes; 0 = the host
 //! id = type << 7 | node     DATA from node 3 = 0x083, ANNOUNCE from node 3 = 0x103,
 //!                           SYNC (from the host) = 0x000
@@ -68,6 +69,28 @@
 //! rate, channels, scale to 1e-6 relative) reports a fault and keeps using the
 //! configuration; an announce with a new boot count restarts the node's clock
 //! alignment.
+//!
+//! ## ENVIRONMENT frame: CAN FD, 12 bytes; every 10-60 s
+//!
+//! For environmental sensor nodes (or an accelerometer node's own
+//! temperature sensor), id = 3 << 7 | node (0x189 from node 9): the highest
+//! type, so readings never delay samples.
+//!
+//! ```text
+//! byte  0      layout version = 1
+//! byte  1      sensor index within the node (the reading's sensor id is
+//!              `N<node, 2 digits>-E<index>`, e.g. N09-E1)
+//! byte  2      flags: bit 0 = humidity present, bit 1 = wind present; others 0
+//! byte  3      reserved, 0
+//! bytes 4..6   temperature, i16 in 0.01 degC (-327.68..327.67)
+//! bytes 6..8   relative humidity, u16 in 0.1 % (0 when absent)
+//! bytes 8..10  mean wind speed, u16 in 0.01 m/s (0 when absent)
+//! bytes 10..12 reserved, 0
+//! ```
+//!
+//! A reading is stamped with its receive time (it is slow: the node clock adds
+//! nothing) and becomes an `/environment` reading (shared/replay-format.md),
+//! checked as one: outside -80..100 degC it is a bad input, not a reading.
 //!
 //! ## SYNC frame: classic CAN (so any controller can take part), 8 bytes
 //!
