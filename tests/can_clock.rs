@@ -132,6 +132,7 @@ fn assemble(p: &Path) -> Assembled {
         match o {
             Output::Block(b) => blocks.push(b),
             Output::Fault(f) => faults.push(f),
+            Output::Environment(_) => {}
         }
     }
     Assembled {
