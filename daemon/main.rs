@@ -102,6 +102,10 @@ enum Command {
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// Band of interest LO-HI in Hz (e.g. 8-55), instead of [oma.ssi]
+        /// freq_min_hz / freq_max_hz; its low edge also sets the derived block rows.
+        #[arg(long)]
+        band: Option<String>,
     },
     /// Identify the MSDA walker (HSI model) from a walking campaign (sec. 4.6).
     Identify {
@@ -219,6 +223,7 @@ fn main() -> ExitCode {
             quiet,
             svg,
             report,
+            band,
         } => cli::oma::oma(
             &file,
             &config,
@@ -226,6 +231,7 @@ fn main() -> ExitCode {
             quiet,
             svg.as_deref(),
             report.as_deref(),
+            band.as_deref(),
         ),
         Command::Identify {
             file,

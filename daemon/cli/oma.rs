@@ -1,10 +1,21 @@
 //! `spanwatch oma FILE`: SSI-data OMA of a recording's decimated signals,
 //! with automated mode selection; the same pipeline decimates as in replay.
+//!
+//! Before SSI (pure steps of `oma::prep`): the first rows of every gap-free
+//! segment are dropped (the anti-alias filter's start-up transient: a DC
+//! offset makes it a step response), the raw samples are scanned for
+//! clipping and the clipped stretches (widened by the filter's memory) are
+//! cut out of every channel, or the clipped channel is left out when its
+//! stretches cover more than half the record; the band is kept inside the
+//! decimated data's flat passband. Each of these is stated in the
+//! report's `reliability.warnings`.
 
-use super::replay::process_recording_with;
+use super::replay::process_recording_tapped;
 use super::CliError;
+use crate::block::AccelBlock;
 use crate::config::Config;
-use crate::oma::{run_oma, OmaResult, Record};
+use crate::oma::prep::{record_from_segments, ClipRun, ClipScan, Exclusions, TimedSegment};
+use crate::oma::{run_oma, OmaResult, Record, Verdict, Warning};
 use crate::pipeline::{Event, PipelineOptions};
 use serde::Serialize;
 use std::path::Path;
@@ -15,96 +26,276 @@ pub struct OmaReport {
     pub sample_rate_hz: f64,
     pub seconds: f64,
     pub segments: usize,
+    /// Channels analysed (a clipped channel may be left out).
+    pub channels: Vec<String>,
+    /// Band analysed (Hz).
+    pub band_hz: (f64, f64),
     #[serde(flatten)]
     pub result: OmaResult,
     pub cpu_s: f64,
 }
 
-/// Decimated segments of a recording, split at every gap.
-pub fn decimated_record(
+/// A clipped run needs this many equal samples at the channel's extreme.
+pub const CLIP_MIN_RUN: usize = 3;
+/// The clipped channel is left out instead when its stretches (widened) cover
+/// more than this fraction of the record.
+pub const CLIP_DROP_FRACTION: f64 = 0.5;
+
+/// The decimated record as the pipeline gives it, with what `oma::prep`
+/// needs to clean it.
+#[derive(Debug, Clone)]
+pub struct DecimatedRecording {
+    pub sample_rate_hz: f64,
+    pub channels: Vec<String>,
+    pub segments: Vec<TimedSegment>,
+    /// Raw rate and clipped runs of every channel (raw channel order = `channels`).
+    pub raw_rate_hz: f64,
+    pub clips: Vec<Vec<ClipRun>>,
+    pub faults: u64,
+}
+
+/// Decimated segments of a recording, split at every gap, and the clipped
+/// runs of the raw samples.
+pub fn decimated_recording(
     file: &Path,
     cfg: &Config,
     progress: bool,
-) -> Result<(Record, u64), CliError> {
-    let mut record: Option<Record> = None;
-    let mut seg: Vec<f64> = Vec::new();
+) -> Result<DecimatedRecording, CliError> {
+    let mut out: Option<DecimatedRecording> = None;
     let mut faults = 0u64;
-    let flush = |record: &mut Option<Record>, seg: &mut Vec<f64>| -> Result<(), CliError> {
-        if let Some(r) = record.as_mut() {
-            if !seg.is_empty() {
-                r.push_segment_interleaved(seg)
-                    .map_err(|e| CliError::Other(e.to_string()))?;
-            }
-        }
-        seg.clear();
-        Ok(())
-    };
     let opts = PipelineOptions {
         emit_decimated: true,
         capture_trials: false,
         ..PipelineOptions::default()
     };
-    let mut err = None;
-    process_recording_with(file, cfg, opts, progress, &mut |e: &Event| {
-        if err.is_some() {
-            return;
+    let mut scan: Option<ClipScan> = None;
+    let mut raw_rate = 0.0;
+    let mut next_ns: Option<u64> = None;
+    let mut block_tap = |b: &AccelBlock| {
+        let l = b.n_channels();
+        let dt_ns = (1e9 / b.sample_rate_hz).round() as u64;
+        let s = scan.get_or_insert_with(|| ClipScan::new(l, CLIP_MIN_RUN));
+        if s.n_channels() != l {
+            s.reset(l);
         }
-        match e {
+        if next_ns.is_some_and(|t| t.abs_diff(b.first_sample_ns) > dt_ns / 2) {
+            s.break_runs(dt_ns);
+        }
+        raw_rate = b.sample_rate_hz;
+        s.push(b.first_sample_ns, dt_ns, &b.data);
+        next_ns = Some(b.first_sample_ns + (b.n_samples() as f64 * 1e9 / b.sample_rate_hz).round() as u64);
+    };
+    process_recording_tapped(
+        file,
+        cfg,
+        opts,
+        progress,
+        &mut |e: &Event| match e {
             Event::Decimated {
+                first_t_ns,
                 sample_rate_hz,
                 channels,
                 rows,
                 fresh,
-                ..
             } => {
-                if *fresh {
-                    if let Err(x) = flush(&mut record, &mut seg) {
-                        err = Some(x);
-                        return;
-                    }
+                let r = out.get_or_insert_with(|| DecimatedRecording {
+                    sample_rate_hz: *sample_rate_hz,
+                    channels: channels.to_vec(),
+                    segments: Vec::new(),
+                    raw_rate_hz: 0.0,
+                    clips: Vec::new(),
+                    faults: 0,
+                });
+                if *fresh || r.segments.is_empty() {
+                    r.segments.push(TimedSegment {
+                        first_ns: *first_t_ns,
+                        rows: Vec::new(),
+                    });
                 }
-                if record.is_none() {
-                    match Record::new(*sample_rate_hz, channels.to_vec()) {
-                        Ok(r) => record = Some(r),
-                        Err(x) => {
-                            err = Some(CliError::Other(x.to_string()));
-                            return;
-                        }
-                    }
+                if let Some(seg) = r.segments.last_mut() {
+                    seg.rows.extend_from_slice(rows);
                 }
-                seg.extend_from_slice(rows);
             }
             Event::Fault(_) => faults += 1,
             _ => {}
-        }
-    })?;
-    if let Some(e) = err {
-        return Err(e);
-    }
-    flush(&mut record, &mut seg)?;
-    let record = record.ok_or_else(|| CliError::Data {
+        },
+        &mut block_tap,
+    )?;
+    let mut out = out.ok_or_else(|| CliError::Data {
         path: file.to_path_buf(),
         reason: "no usable accelerations in the recording".into(),
     })?;
-    Ok((record, faults))
+    let dt_ns = (1e9 / raw_rate.max(1e-9)).round() as u64;
+    out.clips = scan.map(|s| s.finish(dt_ns)).unwrap_or_default();
+    out.raw_rate_hz = raw_rate;
+    out.faults = faults;
+    Ok(out)
+}
+
+/// Memory of the anti-alias decimator: twice the time its slowest pole takes
+/// to fall to 1 % (`dsp::butterworth::settle_s` of the final stage), so a
+/// start-up step or a clipped stretch is below 1e-4 after it; 0 without
+/// decimation.
+pub fn decimator_memory_s(cfg: &Config, fs_out: f64) -> f64 {
+    if cfg.processing.decimation <= 1 {
+        return 0.0;
+    }
+    let d = crate::dsp::DecimatorDesign::default();
+    2.0 * crate::dsp::butterworth::settle_s(d.final_cutoff_fraction * fs_out, d.final_order)
+}
+
+/// Top of the decimated data's flat passband: a quarter of the OMA rate
+/// behind the anti-alias decimator (flat within 0.003 dB, `dsp::decimate`),
+/// 0.45 x the rate without decimation (the sensor's own anti-alias filter).
+pub fn passband_top_hz(cfg: &Config, fs_out: f64) -> f64 {
+    if cfg.processing.decimation <= 1 {
+        0.45 * fs_out
+    } else {
+        0.25 * fs_out
+    }
+}
+
+/// The OMA record of a decimated recording and the warnings of its cleaning.
+pub fn prepared_record(
+    d: &DecimatedRecording,
+    cfg: &Config,
+) -> Result<(Record, Vec<Warning>), CliError> {
+    let other = |e: crate::oma::OmaError| CliError::Other(e.to_string());
+    let fs = d.sample_rate_hz;
+    let memory = decimator_memory_s(cfg, fs);
+    let mut warnings = Vec::new();
+    let total_s: f64 = d
+        .segments
+        .iter()
+        .map(|s| s.rows.len() as f64 / d.channels.len().max(1) as f64 / fs)
+        .sum();
+    let mut exclude = Exclusions::default();
+    let mut drop: Vec<usize> = Vec::new();
+    let guard_ns = (memory * 1e9) as u64 + (2e9 / fs) as u64;
+    for (c, runs) in d.clips.iter().enumerate() {
+        if runs.is_empty() || c >= d.channels.len() {
+            continue;
+        }
+        let mut mine = Exclusions::default();
+        for r in runs {
+            mine.add(r.first_ns.saturating_sub((1e9 / fs) as u64), r.end_ns + guard_ns);
+        }
+        let cut_s = mine.total_ns() as f64 * 1e-9;
+        let samples: usize = runs.iter().map(|r| r.samples).sum();
+        let level = runs.iter().map(|r| r.value.abs()).fold(0.0f32, f32::max);
+        if cut_s > CLIP_DROP_FRACTION * total_s && d.channels.len() - drop.len() > 1 {
+            drop.push(c);
+            warnings.push(Warning::new(
+                "clipped_channel_dropped",
+                format!(
+                    "{} clipped at {level:.4} m/s^2 ({} runs, {samples} samples) over more than                      half the record: left out of OMA",
+                    d.channels[c],
+                    runs.len()
+                ),
+            ));
+        } else {
+            for &(a, b) in &mine.merged() {
+                exclude.add(a, b);
+            }
+            warnings.push(Warning::new(
+                "clipped",
+                format!(
+                    "{} clipped at {level:.4} m/s^2 ({} runs, {samples} samples at {:.1} Hz):                      {cut_s:.2} s around them cut from every channel",
+                    d.channels[c],
+                    runs.len(),
+                    d.raw_rate_hz
+                ),
+            ));
+        }
+    }
+    let mut rec = record_from_segments(fs, d.channels.clone(), &d.segments, memory, &exclude)
+        .map_err(other)?;
+    drop.sort_unstable();
+    for &c in drop.iter().rev() {
+        if let Some(r) = rec.without_channel(c) {
+            rec = r;
+        }
+    }
+    Ok((rec, warnings))
+}
+
+/// Decimated segments of a recording, split at every gap (no cleaning).
+pub fn decimated_record(
+    file: &Path,
+    cfg: &Config,
+    progress: bool,
+) -> Result<(Record, u64), CliError> {
+    let d = decimated_recording(file, cfg, progress)?;
+    let rec = record_from_segments(
+        d.sample_rate_hz,
+        d.channels.clone(),
+        &d.segments,
+        0.0,
+        &Exclusions::default(),
+    )
+    .map_err(|e| CliError::Other(e.to_string()))?;
+    Ok((rec, d.faults))
 }
 
 pub fn run(file: &Path, cfg: &Config, progress: bool) -> Result<OmaReport, CliError> {
-    let (record, _) = decimated_record(file, cfg, progress)?;
-    analyse(file, &record, cfg)
+    let d = decimated_recording(file, cfg, progress)?;
+    let (record, warnings) = prepared_record(&d, cfg)?;
+    analyse(file, &record, cfg, warnings)
 }
 
-fn analyse(file: &Path, record: &Record, cfg: &Config) -> Result<OmaReport, CliError> {
+/// Parses `LO-HI` (Hz) for `--band`.
+pub fn parse_band(s: &str) -> Result<(f64, f64), CliError> {
+    let bad = || CliError::Usage(format!("--band {s}: expected LO-HI in Hz, e.g. 8-55"));
+    let (a, b) = s.split_once('-').ok_or_else(bad)?;
+    let (lo, hi): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi > lo) {
+        return Err(bad());
+    }
+    Ok((lo, hi))
+}
+
+fn analyse(
+    file: &Path,
+    record: &Record,
+    cfg: &Config,
+    mut warnings: Vec<Warning>,
+) -> Result<OmaReport, CliError> {
     let started = cpu_time_s();
-    let result = run_oma(record, &cfg.oma.analysis()).map_err(|e| CliError::Data {
+    let mut analysis = cfg.oma.analysis();
+    let top = passband_top_hz(cfg, record.sample_rate_hz());
+    if analysis.ssi.freq_max_hz > top {
+        warnings.push(Warning::new(
+            "band_clamped",
+            format!(
+                "band top {} Hz is above the flat passband of the {:.2} Hz OMA data: {top:.2} Hz used",
+                analysis.ssi.freq_max_hz,
+                record.sample_rate_hz()
+            ),
+        ));
+        analysis.ssi.freq_max_hz = top;
+        if analysis.ssi.freq_min_hz >= top {
+            analysis.ssi.freq_min_hz = 0.0;
+        }
+    }
+    let mut result = run_oma(record, &analysis).map_err(|e| CliError::Data {
         path: file.to_path_buf(),
         reason: format!("OMA: {e}"),
     })?;
+    if !warnings.is_empty() && result.reliability.verdict == Verdict::Ok {
+        result.reliability.verdict = Verdict::Limited;
+    }
+    warnings.append(&mut result.reliability.warnings);
+    result.reliability.warnings = warnings;
     Ok(OmaReport {
         file: file.display().to_string(),
         sample_rate_hz: record.sample_rate_hz(),
         seconds: record.n_samples() as f64 / record.sample_rate_hz(),
         segments: record.n_segments(),
+        channels: record.channels().to_vec(),
+        band_hz: (analysis.ssi.freq_min_hz, analysis.ssi.freq_max_hz),
         result,
         cpu_s: cpu_time_s() - started,
     })
@@ -158,12 +349,19 @@ pub fn oma(
     quiet: bool,
     svg: Option<&Path>,
     report: Option<&Path>,
+    band: Option<&str>,
 ) -> Result<(), CliError> {
     use std::io::IsTerminal;
-    let cfg = Config::load(config)?;
+    let mut cfg = Config::load(config)?;
+    if let Some(b) = band {
+        let (lo, hi) = parse_band(b)?;
+        cfg.oma.ssi.freq_min_hz = lo;
+        cfg.oma.ssi.freq_max_hz = hi;
+    }
     let file = super::ensure_recording(file)?;
-    let (record, _) = decimated_record(&file, &cfg, !quiet && std::io::stderr().is_terminal())?;
-    let r = analyse(&file, &record, &cfg)?;
+    let d = decimated_recording(&file, &cfg, !quiet && std::io::stderr().is_terminal())?;
+    let (record, warnings) = prepared_record(&d, &cfg)?;
+    let r = analyse(&file, &record, &cfg, warnings)?;
     if svg.is_some() || report.is_some() {
         let psd = mean_psd(&record);
         let io = |p: &Path, e: String| CliError::Other(format!("{}: {e}", p.display()));
@@ -192,21 +390,52 @@ pub fn oma(
         );
         return Ok(());
     }
-    println!(
-        "{}: {:.1} s at {} Hz in {} segment(s); SSI-data i = {}, orders {}..{}; {} stable poles; {:.2} s CPU",
+    print!("{}", render(&r));
+    Ok(())
+}
+
+/// The table `spanwatch oma` prints.
+pub fn render(r: &OmaReport) -> String {
+    use std::fmt::Write;
+    let mut o = String::new();
+    let settings = match &r.result.settings {
+        Some(s) => format!(
+            "SSI-data i = {}{}, orders {}..{}{}; also checked with {}",
+            s.block_rows,
+            if s.derived_block_rows { " (derived)" } else { "" },
+            s.min_order,
+            s.max_order,
+            if s.derived_max_order { " (derived)" } else { "" },
+            if r.result.cross_check_settings.is_empty() {
+                "no other setting".to_string()
+            } else {
+                r.result
+                    .cross_check_settings
+                    .iter()
+                    .map(|v| format!("i = {} / orders ..{}", v.block_rows, v.max_order))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        ),
+        None => "no SSI".to_string(),
+    };
+    let _ = writeln!(
+        o,
+        "{}: {:.1} s at {} Hz in {} segment(s), {} channel(s), band {}-{} Hz; {settings}; {} stable poles; {:.2} s CPU",
         r.file,
         r.seconds,
         r.sample_rate_hz,
         r.segments,
-        cfg.oma.ssi.block_rows,
-        cfg.oma.ssi.min_order,
-        cfg.oma.ssi.max_order,
+        r.channels.len(),
+        r.band_hz.0,
+        r.band_hz.1,
         r.result.stabilization.n_stable(),
         r.cpu_s
     );
-    println!(
-        "{:>4} {:>10} {:>9} {:>11} {:>10} {:>6} {:>5}  largest shape components",
-        "mode", "f Hz", "+- Hz", "damping %", "+- %", "poles", "MPC"
+    let _ = writeln!(
+        o,
+        "{:>4} {:>10} {:>9} {:>11} {:>10} {:>6} {:>5} {:>7} {:>8} {:>10}  largest shape components",
+        "mode", "f Hz", "+- Hz", "damping %", "+- %", "poles", "MPC", "cycles", "settings", "decay z %"
     );
     for (k, m) in r.result.modes.iter().enumerate() {
         let mut comps: Vec<(&String, f64)> = m.shape.0.iter().map(|(c, v)| (c, *v)).collect();
@@ -216,8 +445,10 @@ pub fn oma(
             .take(4)
             .map(|(c, v)| format!("{c} {v:+.2}"))
             .collect();
-        println!(
-            "{:>4} {:>10.3} {:>9.3} {:>11.2} {:>10.2} {:>6} {:>5.2}  {}",
+        let rel = m.reliability.as_ref();
+        let _ = writeln!(
+            o,
+            "{:>4} {:>10.3} {:>9.3} {:>11.2} {:>10.2} {:>6} {:>5.2} {:>7} {:>8} {:>10}  {}",
             k + 1,
             m.frequency_hz,
             m.frequency_std_hz,
@@ -225,8 +456,38 @@ pub fn oma(
             m.damping_std * 100.0,
             m.n_poles,
             m.mpc,
+            rel.map_or("-".into(), |r| format!("{:.0}", r.cycles)),
+            rel.map_or("-".into(), |r| format!("{}/{}", r.settings_found, r.settings_tried)),
+            rel.and_then(|r| r.free_decay.as_ref())
+                .map_or("-".into(), |d| format!("{:.2}", 100.0 * d.damping_ratio)),
             top.join(", ")
         );
+        for w in rel.map(|r| r.warnings.as_slice()).unwrap_or(&[]) {
+            let _ = writeln!(o, "       warning ({}): {}", w.code, w.message);
+        }
     }
-    Ok(())
+    if r.result.modes.is_empty() {
+        let _ = writeln!(o, "   (no mode reported)");
+    }
+    let rel = &r.result.reliability;
+    let verdict = match rel.verdict {
+        Verdict::Ok => "ok",
+        Verdict::Limited => "limited",
+        Verdict::Insufficient => "insufficient: the record cannot carry an identification",
+    };
+    let _ = writeln!(o, "record: {verdict}");
+    for w in &rel.warnings {
+        let _ = writeln!(o, "  warning ({}): {}", w.code, w.message);
+    }
+    for x in &r.result.rejected {
+        let _ = writeln!(
+            o,
+            "  not reported: {:.3} Hz, {:.2} % ({}): {}",
+            x.frequency_hz,
+            100.0 * x.damping_ratio,
+            x.code,
+            x.message
+        );
+    }
+    o
 }

@@ -221,6 +221,20 @@ pub fn process_recording_with(
     progress: bool,
     tap: &mut dyn FnMut(&Event),
 ) -> Result<ReplayReport, CliError> {
+    process_recording_tapped(path, cfg, opts, progress, tap, &mut |_| {})
+}
+
+/// [`process_recording_with`], also showing every raw `/accel` block to
+/// `blocks` before the pipeline sees it (OMA scans the raw samples for
+/// clipping this way).
+pub fn process_recording_tapped(
+    path: &Path,
+    cfg: &Config,
+    opts: PipelineOptions,
+    progress: bool,
+    tap: &mut dyn FnMut(&Event),
+    blocks: &mut dyn FnMut(&crate::block::AccelBlock),
+) -> Result<ReplayReport, CliError> {
     let reader = Reader::open(path).map_err(|e| CliError::NoInput {
         path: path.to_path_buf(),
         reason: e.to_string(),
@@ -251,6 +265,7 @@ pub fn process_recording_with(
     while let Some(item) = reader.next() {
         match item {
             Item::Accel(b) => {
+                blocks(&b);
                 first_ns.get_or_insert(b.first_sample_ns);
                 last_end_ns = last_end_ns.max(b.end_ns());
                 report.blocks += 1;

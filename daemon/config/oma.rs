@@ -23,9 +23,9 @@ pub struct OmaSection {
     pub tracker: TrackerConfig,
 }
 
-/// Largest block-row count accepted: the Gram matrices grow with
-/// (block_rows x channels)^2 (see `oma::ssi::MAX_HANKEL_ROWS` for the bound
-/// on the product, checked when the channel count is known).
+/// Largest block-row count accepted when configured: the Gram matrices grow
+/// with (block_rows x channels)^2 (derived block rows keep block_rows x
+/// channels within `oma::AUTO_MAX_ROWS`).
 pub const MAX_BLOCK_ROWS: u64 = 200;
 /// Longest OMA window: 3 h at 80 Hz of 18 channels is 124 MB of rows.
 pub const MAX_WINDOW_S: f64 = 3.0 * 3600.0;
@@ -41,15 +41,16 @@ impl OmaSection {
 
     pub(super) fn check(&self) -> Check {
         let s = &self.ssi;
-        count("oma.ssi.block_rows", s.block_rows as u64, 2, MAX_BLOCK_ROWS)?;
+        // Left out, block rows and max order are derived from the recording
+        // (channels, rate, band, length: `oma::SsiConfig::resolve`).
+        if let Some(i) = s.block_rows {
+            count("oma.ssi.block_rows", i as u64, 2, MAX_BLOCK_ROWS)?;
+        }
         count("oma.ssi.order_step", s.order_step as u64, 1, 100)?;
         count("oma.ssi.min_order", s.min_order as u64, 1, 2000)?;
-        count(
-            "oma.ssi.max_order",
-            s.max_order as u64,
-            s.min_order as u64,
-            2000,
-        )?;
+        if let Some(n) = s.max_order {
+            count("oma.ssi.max_order", n as u64, s.min_order as u64, 2000)?;
+        }
         within("oma.ssi.freq_min_hz", s.freq_min_hz, 0.0, 10_000.0, " Hz")?;
         within("oma.ssi.freq_max_hz", s.freq_max_hz, 0.0, 10_000.0, " Hz")?;
         if s.freq_max_hz <= s.freq_min_hz {

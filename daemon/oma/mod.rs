@@ -11,6 +11,8 @@
 //! 20 Hz, free-decay log decrement of mode 1).
 
 mod decay;
+pub mod prep;
+pub mod reliability;
 mod select;
 mod ssi;
 mod tracker;
@@ -21,7 +23,15 @@ mod synthetic;
 
 pub use decay::{free_decay, FreeDecayConfig, FreeDecayFit};
 pub use select::{realize, select_modes, Mode, SelectionConfig, Shape, StabilityCriteria};
-pub use ssi::{ssi_data, ssi_data_with_timings, Pole, SsiTimings, StabilizationDiagram};
+pub use ssi::{
+    ssi_data, ssi_data_with_timings, AutoSsi, Pole, SsiSettings, SsiTimings,
+    StabilizationDiagram, AUTO_LAG_PERIODS, AUTO_MAX_ORDER, AUTO_MAX_ROWS, AUTO_MIN_ORDER,
+    COLUMNS_PER_ROW,
+};
+pub use reliability::{
+    DecayCheck, ModeReliability, RecordReliability, Rejected, Verdict, Warning, MIN_MODE_CYCLES,
+};
+pub use ssi::hankel_columns;
 pub use tracker::{ModeTracker, Track, TrackPoint, TrackerConfig};
 pub use window::{OmaWindow, PushOutcome, WindowConfig};
 
@@ -50,15 +60,20 @@ pub enum OmaError {
     Numerical(String),
 }
 
-/// SSI-data settings. Defaults follow sec. 3.2 of the paper (MACEC, i = 20
-/// block rows, orders up to 160, band up to 20 Hz).
+/// SSI-data settings. `block_rows` and `max_order` left out (`None`) are
+/// derived from the record (channel count, sample rate, band and length:
+/// [`SsiConfig::auto_for`], [`SsiConfig::resolve`]); the reference bridge's
+/// configuration sets the paper's values (sec. 3.2, MACEC: i = 20 block
+/// rows, orders up to 160, band up to 20 Hz), [`SsiConfig::paper`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SsiConfig {
-    /// Block rows i of the Hankel matrix (past and future each have i blocks).
-    pub block_rows: usize,
+    /// Block rows i of the Hankel matrix (past and future each have i blocks);
+    /// `None` = derived.
+    pub block_rows: Option<usize>,
     pub min_order: usize,
-    pub max_order: usize,
+    /// `None` = derived.
+    pub max_order: Option<usize>,
     pub order_step: usize,
     /// Band of interest: poles outside it are not kept in the diagram.
     pub freq_min_hz: f64,
@@ -71,13 +86,24 @@ pub struct SsiConfig {
 impl Default for SsiConfig {
     fn default() -> Self {
         SsiConfig {
-            block_rows: 20,
+            block_rows: None,
             min_order: 2,
-            max_order: 160,
+            max_order: None,
             order_step: 2,
             freq_min_hz: 0.0,
             freq_max_hz: 20.0,
             reference_channels: None,
+        }
+    }
+}
+
+impl SsiConfig {
+    /// The paper's settings (sec. 3.2): i = 20, orders 2..160 step 2, 0-20 Hz.
+    pub fn paper() -> SsiConfig {
+        SsiConfig {
+            block_rows: Some(20),
+            max_order: Some(160),
+            ..SsiConfig::default()
         }
     }
 }
@@ -194,18 +220,183 @@ impl Record {
 /// What `spanwatch oma` and the daemon get from one analysis.
 #[derive(Debug, Clone, Serialize)]
 pub struct OmaResult {
+    /// The reported modes: selected, found by every setting, with enough
+    /// cycles in the record (`reliability`).
     pub modes: Vec<Mode>,
+    /// The diagram of the base setting (`settings`).
     pub stabilization: StabilizationDiagram,
+    /// Block rows and orders of the base setting.
+    pub settings: Option<SsiSettings>,
+    /// The other settings the modes were checked with.
+    pub cross_check_settings: Vec<SsiSettings>,
+    /// The record's verdict and warnings.
+    pub reliability: RecordReliability,
+    /// Selected clusters that are not reported, with the reason.
+    pub rejected: Vec<Rejected>,
 }
 
-/// SSI-data, stabilization and automated selection in one call.
-pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaError> {
-    let mut diagram = ssi_data(record, &config.ssi)?;
+impl OmaResult {
+    fn insufficient(record: &Record, reliability: RecordReliability) -> OmaResult {
+        OmaResult {
+            modes: Vec::new(),
+            stabilization: StabilizationDiagram {
+                sample_rate_hz: record.sample_rate_hz(),
+                channels: record.channels().to_vec(),
+                orders: Vec::new(),
+                poles: Vec::new(),
+                singular_values: Vec::new(),
+            },
+            settings: None,
+            cross_check_settings: Vec::new(),
+            reliability,
+            rejected: Vec::new(),
+        }
+    }
+}
+
+fn with_settings(cfg: &SsiConfig, s: &SsiSettings) -> SsiConfig {
+    SsiConfig {
+        block_rows: Some(s.block_rows),
+        max_order: Some(s.max_order),
+        min_order: s.min_order,
+        order_step: s.order_step,
+        ..cfg.clone()
+    }
+}
+
+fn diagram_and_modes(
+    record: &Record,
+    ssi: &SsiConfig,
+    config: &OmaConfig,
+) -> Result<(StabilizationDiagram, Vec<Mode>), OmaError> {
+    let mut diagram = ssi_data(record, ssi)?;
     diagram.mark_stability(&config.stability);
     let modes = select_modes(&diagram, &config.stability, &config.selection);
+    Ok((diagram, modes))
+}
+
+/// SSI-data, stabilization, automated selection and the reliability rules of
+/// [`reliability`] in one call: the record is detrended, the record checks
+/// decide whether it can carry an identification at all, every selected mode
+/// must be found again with the cross-check settings and hold enough cycles,
+/// and its damping is cross-checked against a free-decay fit where the
+/// record holds one. A record that cannot carry an identification gives no
+/// modes and says why (`reliability.verdict = insufficient`), not an error.
+pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaError> {
+    let l = record.channels().len();
+    let refs = config
+        .ssi
+        .reference_channels
+        .as_ref()
+        .map_or(l, |r| r.len());
+    let rec = record.detrended();
+    let seg_lens: Vec<usize> = (0..rec.n_segments())
+        .map(|s| rec.segment(s).map_or(0, |v| v.len() / l))
+        .collect();
+    let auto = config
+        .ssi
+        .resolve(l, refs, rec.sample_rate_hz(), &seg_lens);
+    let mut rel = reliability::record_checks(&rec, &config.ssi, &auto);
+    if rel.verdict == Verdict::Insufficient {
+        return Ok(OmaResult::insufficient(record, rel));
+    }
+    let base = auto.settings;
+    let (diagram, mut modes) = diagram_and_modes(&rec, &with_settings(&config.ssi, &base), config)?;
+    let cutoff = config.selection.cutoff_for(&config.stability);
+    let variants = if config.selection.cross_check {
+        reliability::variants(&base, l, refs, &seg_lens)
+    } else {
+        Vec::new()
+    };
+    let mut found = vec![1usize; modes.len()];
+    for v in &variants {
+        let (_, other) = diagram_and_modes(&rec, &with_settings(&config.ssi, v), config)?;
+        for (m, n) in modes.iter().zip(found.iter_mut()) {
+            if reliability::found_in(m, &other, cutoff) {
+                *n += 1;
+            }
+        }
+    }
+    let tried = variants.len() + 1;
+    let seconds = rel.seconds;
+    let mut rejected = Vec::new();
+    let mut kept = Vec::new();
+    for (m, n) in modes.drain(..).zip(found) {
+        let cycles = m.frequency_hz * seconds;
+        let reject = |code: &str, message: String| Rejected {
+            frequency_hz: m.frequency_hz,
+            damping_ratio: m.damping_ratio,
+            code: code.into(),
+            message,
+        };
+        if n < tried {
+            rejected.push(reject(
+                "not_in_all_settings",
+                format!(
+                    "found with {n} of {tried} settings (block rows / highest order varied)"
+                ),
+            ));
+        } else if cycles < MIN_MODE_CYCLES {
+            rejected.push(reject(
+                "few_cycles",
+                format!(
+                    "{cycles:.1} cycles in {seconds:.2} s; at least {MIN_MODE_CYCLES} are needed"
+                ),
+            ));
+        } else {
+            let mut m = m;
+            m.reliability = Some(ModeReliability {
+                cycles,
+                settings_found: n,
+                settings_tried: tried,
+                free_decay: None,
+                warnings: Vec::new(),
+            });
+            kept.push(m);
+        }
+    }
+    for k in 0..kept.len() {
+        let band = reliability::decay_band(&kept, k);
+        let check = reliability::decay_check(&rec, &kept[k], band);
+        let m = &mut kept[k];
+        let (z, z_std) = (m.damping_ratio, m.damping_std);
+        let r = m.reliability.as_mut().expect("set above");
+        if z_std > 0.5 * z {
+            r.warnings.push(Warning::new(
+                "damping_scatter",
+                format!(
+                    "damping {:.2} % +- {:.2} % across the cluster",
+                    100.0 * z,
+                    100.0 * z_std
+                ),
+            ));
+        }
+        if let Some(c) = &check {
+            if (c.damping_ratio - z).abs() > reliability::DAMPING_AGREEMENT * c.damping_ratio {
+                r.warnings.push(Warning::new(
+                    "damping_disagrees",
+                    format!(
+                        "SSI damping {:.2} %, free decay {:.2} % (R^2 {:.3} on {})",
+                        100.0 * z,
+                        100.0 * c.damping_ratio,
+                        c.r_squared,
+                        c.channel
+                    ),
+                ));
+            }
+        }
+        r.free_decay = check;
+    }
+    if !rejected.is_empty() && rel.verdict == Verdict::Ok {
+        rel.verdict = Verdict::Limited;
+    }
     Ok(OmaResult {
-        modes,
+        modes: kept,
         stabilization: diagram,
+        settings: Some(base),
+        cross_check_settings: variants,
+        reliability: rel,
+        rejected,
     })
 }
 
@@ -291,11 +482,12 @@ mod accuracy {
         )
     }
 
+    /// The paper's block rows (20) with a lower highest order.
     fn cfg(max_order: usize) -> OmaConfig {
         OmaConfig {
             ssi: SsiConfig {
-                max_order,
-                ..Default::default()
+                max_order: Some(max_order),
+                ..SsiConfig::paper()
             },
             ..Default::default()
         }
@@ -373,7 +565,7 @@ mod accuracy {
             (synthetic::paper_modes(&pos, 9.7), 1),
             (synthetic::other_modes(&pos, 9.7), 2),
         ] {
-            let r = run(&truth, 10.0, seed, &OmaConfig::default());
+            let r = run(&truth, 10.0, seed, &cfg(160));
             assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
         }
     }

@@ -44,6 +44,9 @@ pub struct SelectionConfig {
     pub cutoff: Option<f64>,
     /// A cluster must hold poles from at least this fraction of the orders.
     pub min_orders_fraction: f64,
+    /// Report only modes that the other settings of `oma::reliability::variants`
+    /// (more or fewer block rows, a lower highest order) find too.
+    pub cross_check: bool,
 }
 
 impl Default for SelectionConfig {
@@ -51,7 +54,16 @@ impl Default for SelectionConfig {
         SelectionConfig {
             cutoff: None,
             min_orders_fraction: 0.3,
+            cross_check: true,
         }
+    }
+}
+
+impl SelectionConfig {
+    /// The cut height in use (see `cutoff`).
+    pub fn cutoff_for(&self, crit: &StabilityCriteria) -> f64 {
+        self.cutoff
+            .unwrap_or(crit.frequency_rel + (1.0 - crit.mac_min))
     }
 }
 
@@ -121,6 +133,9 @@ pub struct Mode {
     /// Set by the tracker.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub track_id: Option<u64>,
+    /// How well the record supports the mode; set by `run_oma`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reliability: Option<super::ModeReliability>,
 }
 
 /// Selects the physical modes from a diagram whose stability is marked.
@@ -138,9 +153,7 @@ pub fn select_modes(
     if stable.is_empty() {
         return Vec::new();
     }
-    let cutoff = cfg
-        .cutoff
-        .unwrap_or(crit.frequency_rel + (1.0 - crit.mac_min));
+    let cutoff = cfg.cutoff_for(crit);
     let labels = average_linkage_clusters(&stable, cutoff);
     let n_clusters = labels.iter().copied().max().map_or(0, |m| m + 1);
     let min_orders = (cfg.min_orders_fraction * diagram.orders.len() as f64)
@@ -194,6 +207,7 @@ pub fn select_modes(
             n_poles: per_order.len(),
             mpc,
             track_id: None,
+            reliability: None,
         });
     }
     modes.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));

@@ -13,11 +13,35 @@
 //! Every order comes from one SVD: Gamma = U1 S1^1/2, A_n from the shift
 //! structure Gamma_up A = Gamma_down solved with a single QR of the largest
 //! Gamma_up (its leading n columns are Q_n R_nn), C_n = first block row.
+//!
+//! # Block rows and orders from the record ([`SsiConfig::resolve`])
+//!
+//! What the configuration leaves out (`block_rows`, `max_order` = `None`)
+//! follows from the channel count l, references r, rate fs, band and length:
+//!
+//! 1. lowest frequency of interest f_lo = the band's low edge (a band from 0
+//!    names none: a decade below its top is taken);
+//! 2. lag span: i >= [`AUTO_LAG_PERIODS`] fs / f_lo, so that past and future
+//!    rows each cover two periods of f_lo (the paper's i = 20 at 80 Hz covers
+//!    1.9 periods of its 7.66 Hz first mode). Fewer rows than a period cannot
+//!    tell a slow mode from a trend;
+//! 3. room for the orders: (i - 1) l >= [`AUTO_MIN_ORDER`] and i r >= it (the
+//!    shift uses (i - 1) l rows, the projection has rank <= i r): one channel
+//!    needs 41 rows, 18 channels 4;
+//! 4. size: i l <= [`AUTO_MAX_ROWS`] (Gram blocks and SVD grow as (i l)^2 and
+//!    (i l)^3; the paper's 20 x 18 = 360 is below);
+//! 5. data: the Hankel columns j = sum over segments of (n_s - 2 i + 1) must
+//!    be at least [`COLUMNS_PER_ROW`] x i (l + r) rows, so that every lagged
+//!    correlation averages many products; a short record lowers i (never
+//!    below rule 3) and the lag span with it (reported by `run_oma`);
+//! 6. max_order = min((i - 1) l, i r, [`AUTO_MAX_ORDER`]) on the order grid.
+//!
+//! A configured value is used as given (rules 2-5 do not apply to it).
 
 use super::{mac_complex, OmaError, Record, SsiConfig};
 use faer::linalg::matmul::matmul;
 use faer::{c64, Accum, Mat, MatRef, Par, Side};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
 /// One pole of the identified model at one order, inside the band.
@@ -48,6 +72,146 @@ pub struct StabilizationDiagram {
     pub poles: Vec<Vec<Pole>>,
     /// Singular values of the projection (the usual order-selection plot).
     pub singular_values: Vec<f64>,
+}
+
+/// Past and future rows each span this many periods of the lowest frequency
+/// of interest (rule 2 of the module doc).
+pub const AUTO_LAG_PERIODS: f64 = 2.0;
+/// Smallest highest order the derived block rows must allow (rule 3).
+pub const AUTO_MIN_ORDER: usize = 40;
+/// Largest i l the derivation goes to (rule 4).
+pub const AUTO_MAX_ROWS: usize = 400;
+/// Hankel columns per Hankel row at least (rule 5).
+pub const COLUMNS_PER_ROW: usize = 10;
+/// Highest order the derivation asks for (the paper's, rule 6).
+pub const AUTO_MAX_ORDER: usize = 160;
+
+/// Block rows and orders of one SSI run, as used.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SsiSettings {
+    pub block_rows: usize,
+    pub min_order: usize,
+    pub max_order: usize,
+    pub order_step: usize,
+    /// Which of the two were derived from the record (not configured).
+    pub derived_block_rows: bool,
+    pub derived_max_order: bool,
+}
+
+/// What the derivation gave and why (`SsiConfig::resolve`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct AutoSsi {
+    pub settings: SsiSettings,
+    /// Lowest frequency of interest (rule 1).
+    pub lowest_hz: f64,
+    /// Rows the lag rule asked for (rule 2) and what the span covers:
+    /// block_rows / fs x lowest_hz periods.
+    pub lag_rows: usize,
+    pub lag_periods: f64,
+    /// Hankel columns with these block rows.
+    pub columns: usize,
+    /// The record was too short for rule 5 and i was lowered below rule 2.
+    pub shortened: bool,
+}
+
+/// Hankel columns of `segment_samples` with i block rows (segments shorter
+/// than 2 i give none).
+pub fn hankel_columns(segment_samples: &[usize], i: usize) -> usize {
+    segment_samples
+        .iter()
+        .map(|&n| (n + 1).saturating_sub(2 * i))
+        .sum()
+}
+
+fn order_grid_floor(cfg: &SsiConfig, n: usize) -> usize {
+    let step = cfg.order_step.max(1);
+    if n < cfg.min_order {
+        return n;
+    }
+    cfg.min_order + (n - cfg.min_order) / step * step
+}
+
+impl SsiConfig {
+    /// Rules 1-4 and 6 of the module doc without a record length: block rows
+    /// and highest order for `n_channels` channels (all references) at `fs`
+    /// over `band` (Hz).
+    pub fn auto_for(n_channels: usize, fs: f64, band: (f64, f64)) -> (usize, usize) {
+        let cfg = SsiConfig {
+            freq_min_hz: band.0,
+            freq_max_hz: band.1,
+            ..SsiConfig::default()
+        };
+        let a = cfg.derive(n_channels, n_channels, fs, None);
+        (a.settings.block_rows, a.settings.max_order)
+    }
+
+    /// The settings an analysis of a record with `n_channels` channels,
+    /// `n_refs` references and the given segment lengths at `fs` uses:
+    /// configured values as given, the rest derived (module doc).
+    pub fn resolve(
+        &self,
+        n_channels: usize,
+        n_refs: usize,
+        fs: f64,
+        segment_samples: &[usize],
+    ) -> AutoSsi {
+        self.derive(n_channels, n_refs, fs, Some(segment_samples))
+    }
+
+    fn derive(&self, l: usize, r: usize, fs: f64, segs: Option<&[usize]>) -> AutoSsi {
+        let (l, r) = (l.max(1), r.max(1));
+        let lowest_hz = if self.freq_min_hz > 0.0 {
+            self.freq_min_hz
+        } else {
+            self.freq_max_hz / 10.0
+        };
+        let lag_rows = ((AUTO_LAG_PERIODS * fs / lowest_hz).ceil() as usize).max(2);
+        let order_rows = |n: usize| (n.div_ceil(l) + 1).max(n.div_ceil(r)).max(2);
+        let fits = |i: usize| match segs {
+            Some(s) => hankel_columns(s, i) >= COLUMNS_PER_ROW * i * (l + r),
+            None => true,
+        };
+        let (block_rows, shortened) = match self.block_rows {
+            Some(i) => (i, false),
+            None => {
+                let floor = match self.max_order {
+                    Some(n) => order_rows(n),
+                    None => order_rows(AUTO_MIN_ORDER),
+                };
+                let cap = (AUTO_MAX_ROWS / l).max(floor);
+                let want = lag_rows.clamp(floor, cap);
+                let mut i = want;
+                while i > floor && !fits(i) {
+                    i -= 1;
+                }
+                (i, i < want)
+            }
+        };
+        let max_order = match self.max_order {
+            Some(n) => n,
+            None => {
+                let limit = (block_rows.saturating_sub(1) * l)
+                    .min(block_rows * r)
+                    .min(AUTO_MAX_ORDER);
+                order_grid_floor(self, limit).max(self.min_order)
+            }
+        };
+        AutoSsi {
+            settings: SsiSettings {
+                block_rows,
+                min_order: self.min_order,
+                max_order,
+                order_step: self.order_step,
+                derived_block_rows: self.block_rows.is_none(),
+                derived_max_order: self.max_order.is_none(),
+            },
+            lowest_hz,
+            lag_rows,
+            lag_periods: block_rows as f64 / fs * lowest_hz,
+            columns: segs.map_or(0, |s| hankel_columns(s, block_rows)),
+            shortened,
+        }
+    }
 }
 
 /// Wall time of each stage of [`ssi_data_with_timings`], seconds.
@@ -83,8 +247,12 @@ pub fn ssi_data_with_timings(
         }
         None => (0..l).collect(),
     };
-    let i = cfg.block_rows;
-    check_config(cfg, l, refs.len())?;
+    let seg_lens: Vec<usize> = record.segments.iter().map(|s| s.len() / l).collect();
+    let set = cfg
+        .resolve(l, refs.len(), record.sample_rate_hz, &seg_lens)
+        .settings;
+    let i = set.block_rows;
+    check_config(cfg, &set, l, refs.len())?;
 
     let t0 = Instant::now();
     let (g11, g21) = gram_blocks(record, i, &refs)?;
@@ -102,8 +270,8 @@ pub fn ssi_data_with_timings(
 
     let t0 = Instant::now();
     let sv: Vec<f64> = (0..svd.S().dim()).map(|k| svd.S()[k]).collect();
-    let orders: Vec<usize> = (cfg.min_order..=cfg.max_order)
-        .step_by(cfg.order_step)
+    let orders: Vec<usize> = (set.min_order..=set.max_order)
+        .step_by(set.order_step)
         .collect();
     let poles = poles_all_orders(svd.U(), &sv, l, i, &orders, record.sample_rate_hz, cfg);
     t.poles_s = t0.elapsed().as_secs_f64();
@@ -120,22 +288,23 @@ pub fn ssi_data_with_timings(
     ))
 }
 
-fn check_config(cfg: &SsiConfig, l: usize, r: usize) -> Result<(), OmaError> {
-    let i = cfg.block_rows;
+fn check_config(cfg: &SsiConfig, set: &SsiSettings, l: usize, r: usize) -> Result<(), OmaError> {
+    let i = set.block_rows;
     if i < 2 {
         return Err(OmaError::BadConfig("block_rows must be at least 2".into()));
     }
-    if cfg.order_step == 0 || cfg.min_order == 0 || cfg.min_order > cfg.max_order {
+    if set.order_step == 0 || set.min_order == 0 || set.min_order > set.max_order {
         return Err(OmaError::BadConfig(
             "need 0 < min_order <= max_order, order_step > 0".into(),
         ));
     }
     // The shift uses (i-1) l rows and the projection has rank <= i r.
     let limit = ((i - 1) * l).min(i * r);
-    if cfg.max_order > limit {
+    if set.max_order > limit {
         return Err(OmaError::BadConfig(format!(
-            "max_order {} exceeds min((i-1) l, i r) = {limit}; raise block_rows",
-            cfg.max_order
+            "max_order {} exceeds min((i-1) l, i r) = {limit} with i = {i}, l = {l}, r = {r}; \
+             raise block_rows or leave block_rows or max_order out to derive them",
+            set.max_order
         )));
     }
     if !(cfg.freq_min_hz >= 0.0 && cfg.freq_max_hz > cfg.freq_min_hz) {
@@ -490,9 +659,9 @@ mod tests {
         let rec =
             Record::from_interleaved(fs, vec!["a".into(), "b".into(), "c".into()], &d).unwrap();
         let cfg = SsiConfig {
-            block_rows: 4,
+            block_rows: Some(4),
             min_order: 3,
-            max_order: 3,
+            max_order: Some(3),
             ..SsiConfig::default()
         };
         let diag = ssi_data(&rec, &cfg).unwrap();
@@ -507,8 +676,8 @@ mod tests {
     fn bad_config_and_short_data_are_errors() {
         let rec = random_record(1, 30, 3, 1);
         let cfg = SsiConfig {
-            max_order: 10,
-            block_rows: 5,
+            max_order: Some(10),
+            block_rows: Some(5),
             ..SsiConfig::default()
         };
         assert!(matches!(
@@ -516,8 +685,8 @@ mod tests {
             Err(OmaError::NotEnoughData { .. })
         ));
         let cfg = SsiConfig {
-            max_order: 100,
-            block_rows: 5,
+            max_order: Some(100),
+            block_rows: Some(5),
             ..SsiConfig::default()
         };
         assert!(matches!(ssi_data(&rec, &cfg), Err(OmaError::BadConfig(_))));

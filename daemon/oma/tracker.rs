@@ -160,6 +160,7 @@ mod tests {
             n_poles: 10,
             mpc: 1.0,
             track_id: None,
+            reliability: None,
         }
     }
 

@@ -1882,6 +1882,7 @@ pub(crate) mod tests {
             n_poles: 8,
             mpc: 0.99,
             track_id: None,
+            reliability: None,
         }
     }
 

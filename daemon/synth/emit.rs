@@ -1,6 +1,6 @@
 //! Turns the noise-free structural response, block by block, into what the
-//! acquisition would have delivered: sensor noise, per-channel gain errors,
-//! data faults, f32 samples, seq and timestamps.
+//! acquisition would have delivered: sensor noise, per-channel gain errors and
+//! DC offsets, data faults, f32 samples, seq and timestamps.
 
 use super::damage::{add_noise, FaultPlan};
 use super::{Sink, SynthError};
@@ -16,6 +16,7 @@ pub(crate) struct Emitter<'a> {
     noise_sigma: f64,
     noise_rng: ChaCha8Rng,
     gains: Vec<f64>,
+    offsets: Vec<f64>,
     faults: &'a FaultPlan,
     stuck: Vec<Option<f32>>,
     pub next_block: u64,
@@ -34,6 +35,7 @@ impl<'a> Emitter<'a> {
         noise_sigma: f64,
         noise_rng: ChaCha8Rng,
         gains: Vec<f64>,
+        offsets: Vec<f64>,
         faults: &'a FaultPlan,
     ) -> Self {
         Emitter {
@@ -44,6 +46,7 @@ impl<'a> Emitter<'a> {
             noise_sigma,
             noise_rng,
             gains,
+            offsets,
             faults,
             stuck: Vec::new(),
             next_block: 0,
@@ -85,8 +88,11 @@ impl<'a> Emitter<'a> {
             return Ok(());
         }
         // A gain error scales the sensor's whole output, its own noise included.
+        // A DC offset comes after it (a zero error of the sensor or the
+        // input), and clipping (a fault) after both: the input range bounds
+        // what the sensor delivers, offset included.
         for (k, v) in self.buf.iter_mut().enumerate() {
-            *v *= self.gains[k % nch];
+            *v = *v * self.gains[k % nch] + self.offsets[k % nch];
         }
         let mut b = AccelBlock {
             first_sample_ns: self.sample_ns(n0),

@@ -88,9 +88,19 @@ pub struct Scenario {
     /// centre): off-centre walkers excite the torsional modes 2-3.
     #[serde(default)]
     pub lane_y_m: f64,
-    /// Data faults (gaps, NaN runs, stuck and clipped channels).
+    /// Data faults (gaps, NaN runs, stuck and clipped channels). A clipped
+    /// channel saturates what the sensor delivers, DC offset included.
     #[serde(default)]
     pub faults: FaultPlan,
+    /// Constant offsets of some channels (m/s^2; 1 mg = 0.00981): a sensor's
+    /// zero error or a DC-coupled input. Added after the gain error, before
+    /// clipping.
+    #[serde(default)]
+    pub dc_offset: Vec<ChannelOffset>,
+    /// Name of the simulated structure in the recording's metadata;
+    /// `None` = "FRP footbridge (simulated)".
+    #[serde(default)]
+    pub bridge_name: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -100,6 +110,95 @@ pub enum Campaign {
     Ambient(Ambient),
     /// Walkers crossing one after another.
     Walking(Walking),
+    /// Hammer hits: short force pulses at given points (free decays).
+    Impulse(Impulse),
+    /// Moving loads: vehicles or a roller crossing the span, each a weight
+    /// with a band-limited dynamic (roughness) part.
+    Traffic(Traffic),
+}
+
+fn default_pulse() -> f64 {
+    0.003
+}
+
+/// One hammer hit: a half-sine force pulse.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hit {
+    /// Start of the pulse (s from the recording's start).
+    pub t_s: f64,
+    pub x_m: f64,
+    #[serde(default)]
+    pub y_m: f64,
+    /// Peak force (N).
+    pub peak_n: f64,
+    /// Pulse duration (s); its spectrum is flat to about 1 / duration.
+    #[serde(default = "default_pulse")]
+    pub pulse_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Impulse {
+    pub duration_s: f64,
+    pub hits: Vec<Hit>,
+    /// Optional ambient background as for an ambient campaign (RMS modal
+    /// acceleration per mode, m/s^2); empty = none.
+    #[serde(default)]
+    pub background_mode_rms_mps2: Vec<f64>,
+    #[serde(default = "default_force_lp")]
+    pub background_lowpass_hz: f64,
+}
+
+/// One moving load: enters the span at `t_s` and crosses it at constant speed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Vehicle {
+    pub t_s: f64,
+    pub speed_mps: f64,
+    /// Static weight (N).
+    pub weight_n: f64,
+    /// RMS of the dynamic force as a fraction of the weight (road or deck
+    /// roughness, wheel out-of-roundness).
+    #[serde(default)]
+    pub dynamic_rel: f64,
+    #[serde(default)]
+    pub lane_y_m: f64,
+    /// From x = L towards 0.
+    #[serde(default)]
+    pub backward: bool,
+}
+
+/// Poisson arrivals over the whole duration; speed and weight uniform in
+/// their ranges, direction and lane alternating.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomTraffic {
+    pub per_minute: f64,
+    pub speed_mps: [f64; 2],
+    pub weight_n: [f64; 2],
+    #[serde(default)]
+    pub dynamic_rel: f64,
+    /// Lanes are +-lane_y_m (alternating with the direction).
+    #[serde(default)]
+    pub lane_y_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Traffic {
+    pub duration_s: f64,
+    #[serde(default)]
+    pub vehicles: Vec<Vehicle>,
+    #[serde(default)]
+    pub random: Option<RandomTraffic>,
+    /// Corner of the 4th-order Butterworth low-pass of each dynamic force (Hz).
+    #[serde(default = "default_force_lp")]
+    pub roughness_lowpass_hz: f64,
+    #[serde(default)]
+    pub background_mode_rms_mps2: Vec<f64>,
+    #[serde(default = "default_force_lp")]
+    pub background_lowpass_hz: f64,
 }
 
 fn default_mode_rms() -> Vec<f64> {
@@ -312,6 +411,13 @@ pub struct ModeChange {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct ChannelOffset {
+    pub channel: String,
+    pub value_mps2: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SensorGain {
     pub channel: String,
     pub gain: f64,
@@ -366,7 +472,9 @@ impl Scenario {
             return m.clone();
         }
         match self.campaign {
-            Campaign::Ambient(_) => ModalModel::reference(),
+            Campaign::Ambient(_) | Campaign::Impulse(_) | Campaign::Traffic(_) => {
+                ModalModel::reference()
+            }
             Campaign::Walking(_) => {
                 let mut m = ModalModel::reference();
                 m.modes[0] = ModalModel::prediction().modes[0].clone();
@@ -418,6 +526,14 @@ impl Scenario {
         ids.sort_unstable();
         if ids.windows(2).any(|w| w[0] == w[1]) {
             return Err(bad("layout", "duplicate channel id"));
+        }
+        for o in &self.dc_offset {
+            if !o.value_mps2.is_finite() {
+                return Err(bad("dc_offset", "value_mps2 must be finite"));
+            }
+            if !ids.contains(&o.channel.as_str()) {
+                return Err(bad("dc_offset", format!("unknown channel {}", o.channel)));
+            }
         }
         for g in &self.sensor_gain {
             if !g.gain.is_finite() {
@@ -473,7 +589,89 @@ impl Scenario {
                 return Err(bad("faults", format!("unknown channel {ch}")));
             }
         }
+        let span = model.span_m;
+        let fs = self.sample_rate_hz;
+        let duration = |d: f64| -> Result<(), SynthError> {
+            finite_pos("campaign.duration_s", d)?;
+            if d * fs > 1e10 {
+                return Err(bad("campaign.duration_s", "too long"));
+            }
+            Ok(())
+        };
+        let background = |rms: &[f64], lp: f64| -> Result<(), SynthError> {
+            for &r in rms {
+                finite_nonneg("campaign.background_mode_rms_mps2", r)?;
+            }
+            finite_pos("campaign.background_lowpass_hz", lp)?;
+            if lp >= 0.45 * fs {
+                return Err(bad(
+                    "campaign.background_lowpass_hz",
+                    "must be below 0.45 x sample rate",
+                ));
+            }
+            Ok(())
+        };
         match &self.campaign {
+            Campaign::Impulse(a) => {
+                duration(a.duration_s)?;
+                background(&a.background_mode_rms_mps2, a.background_lowpass_hz)?;
+                if a.hits.is_empty() {
+                    return Err(bad("campaign.hits", "an impulse campaign needs hits"));
+                }
+                for h in &a.hits {
+                    finite_nonneg("campaign.hits.t_s", h.t_s)?;
+                    finite_nonneg("campaign.hits.peak_n", h.peak_n)?;
+                    finite_pos("campaign.hits.pulse_s", h.pulse_s)?;
+                    if !(h.x_m.is_finite() && (0.0..=span).contains(&h.x_m) && h.y_m.is_finite()) {
+                        return Err(bad("campaign.hits.x_m", "must lie on the span"));
+                    }
+                    if h.pulse_s * fs < 2.0 {
+                        return Err(bad(
+                            "campaign.hits.pulse_s",
+                            "must last at least two samples",
+                        ));
+                    }
+                }
+            }
+            Campaign::Traffic(t) => {
+                duration(t.duration_s)?;
+                background(&t.background_mode_rms_mps2, t.background_lowpass_hz)?;
+                finite_pos("campaign.roughness_lowpass_hz", t.roughness_lowpass_hz)?;
+                if t.roughness_lowpass_hz >= 0.45 * fs {
+                    return Err(bad(
+                        "campaign.roughness_lowpass_hz",
+                        "must be below 0.45 x sample rate",
+                    ));
+                }
+                if t.vehicles.is_empty() && t.random.is_none() {
+                    return Err(bad("campaign", "traffic needs vehicles or random"));
+                }
+                for v in &t.vehicles {
+                    finite_nonneg("campaign.vehicles.t_s", v.t_s)?;
+                    finite_pos("campaign.vehicles.speed_mps", v.speed_mps)?;
+                    finite_nonneg("campaign.vehicles.weight_n", v.weight_n)?;
+                    finite_nonneg("campaign.vehicles.dynamic_rel", v.dynamic_rel)?;
+                    if !v.lane_y_m.is_finite() {
+                        return Err(bad("campaign.vehicles.lane_y_m", "must be finite"));
+                    }
+                }
+                if let Some(r) = &t.random {
+                    finite_pos("campaign.random.per_minute", r.per_minute)?;
+                    finite_nonneg("campaign.random.dynamic_rel", r.dynamic_rel)?;
+                    if !r.lane_y_m.is_finite() {
+                        return Err(bad("campaign.random.lane_y_m", "must be finite"));
+                    }
+                    for (k, lo, hi) in [
+                        ("campaign.random.speed_mps", r.speed_mps[0], r.speed_mps[1]),
+                        ("campaign.random.weight_n", r.weight_n[0], r.weight_n[1]),
+                    ] {
+                        finite_pos(k, lo)?;
+                        if !(hi.is_finite() && hi >= lo) {
+                            return Err(bad(k, "needs [low, high] with high >= low"));
+                        }
+                    }
+                }
+            }
             Campaign::Ambient(a) => {
                 finite_pos("campaign.duration_s", a.duration_s)?;
                 if a.duration_s * self.sample_rate_hz > 1e10 {
