@@ -17,7 +17,6 @@
 
 use super::compare::{compare, CrossingInput};
 use super::detect::{CrossingDetector, DetectedCrossing, DetectorConfig};
-use super::health::{ChannelHealth, HealthChange};
 use super::hooks::AlertBus;
 use super::liveness::Part;
 use super::notify;
@@ -59,6 +58,9 @@ pub enum RunError {
     ConfigFile { file: PathBuf, reason: String },
     #[error("{path}: {reason}")]
     NoInput { path: PathBuf, reason: String },
+    /// A replay (`at_end = "exit"`) that held no usable data.
+    #[error("{path}: {reason}")]
+    Data { path: PathBuf, reason: String },
     /// What the daemon needs is not there (no CAN in the kernel, no such
     /// interface, the HTTP port taken): EX_UNAVAILABLE, systemd retries.
     #[error("{0}")]
@@ -137,6 +139,10 @@ pub fn fault_kind(f: &Fault) -> &'static str {
         Fault::LayoutChange { .. } => "layout_change",
         Fault::BadBlock { .. } => "bad_block",
         Fault::NonFinite { .. } => "nan",
+        Fault::UnusableStream { .. } => "unusable_stream",
+        Fault::ChannelStuck { .. } => "stuck",
+        Fault::ChannelDead { .. } => "dead",
+        Fault::ChannelClipped { .. } => "clipped",
     }
 }
 
@@ -164,7 +170,6 @@ struct Stages {
     generation: u64,
     cfg: Arc<Config>,
     pipeline: Pipeline,
-    health: Option<ChannelHealth>,
     detector: CrossingDetector,
     trials_seen: bool,
     window: Option<OmaWindow>,
@@ -174,7 +179,8 @@ struct Stages {
     comfort_col: Option<usize>,
     channels: Option<Arc<[String]>>,
     events: Vec<Event>,
-    hc: Vec<HealthChange>,
+    /// Faults raised (source and pipeline), for the summary line.
+    faults: u64,
     rms_record_every_ns: u64,
     next_rms_record_ns: u64,
     recorder: Option<RecorderTx>,
@@ -190,17 +196,24 @@ struct Stages {
 
 impl Stages {
     fn fault(
-        &self,
+        &mut self,
         t_ns: u64,
         kind: &str,
         description: String,
         channel: Option<String>,
         detail: serde_json::Value,
     ) {
+        self.faults += 1;
+        super::log::events().write(
+            "fault",
+            super::log::Level::Warning,
+            format_args!("fault {kind}: {description}"),
+        );
         self.shared.live().push_fault(FaultRow {
             t_ns,
             kind: kind.to_string(),
             description: description.clone(),
+            channel: channel.clone(),
         });
         if let Some(r) = &self.recorder {
             r.json(
@@ -265,7 +278,6 @@ impl Stages {
     fn block(&mut self, b: AccelBlock, arrived: Instant) {
         let c = &self.shared.counters;
         Counters::inc(&c.blocks);
-        Counters::add(&c.samples, b.n_samples() as u64);
         if self
             .channels
             .as_ref()
@@ -281,48 +293,20 @@ impl Stages {
             l.rms = vec![f64::NAN; b.n_channels()];
             l.comfort_class = vec![1; b.n_channels()];
         }
-        if let Some(mut h) = self.health.take() {
-            h.push(&b, &mut self.hc);
-            let changes = std::mem::take(&mut self.hc);
-            for ch in &changes {
-                let verb = if ch.active { "is" } else { "is no longer" };
-                if ch.active {
-                    self.fault(
-                        ch.t_ns,
-                        ch.kind.as_str(),
-                        format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
-                        Some(ch.channel.clone()),
-                        json!({"active": true}),
-                    );
-                } else {
-                    self.alerts.raise(Alert {
-                        kind: "fault",
-                        subkind: ch.kind.as_str().to_string(),
-                        t_ns: ch.t_ns,
-                        channel: Some(ch.channel.clone()),
-                        message: format!("channel {} {verb} {}", ch.channel, ch.kind.as_str()),
-                        detail: json!({"active": false}),
-                    });
-                }
-            }
-            let active: Vec<(String, String)> = h
-                .active()
-                .into_iter()
-                .map(|(c, k)| (c, k.as_str().to_string()))
-                .collect();
-            self.shared.live().health_active = active;
-            self.health = Some(h);
-        }
         let mut events = std::mem::take(&mut self.events);
-        if let Err(e) = self.pipeline.push(&b, &mut events) {
-            self.fault(
-                b.first_sample_ns,
-                "pipeline",
-                format!("block seq {}: {e}", b.seq),
-                None,
-                json!({}),
-            );
+        let skipped = self.pipeline.skipped_blocks();
+        self.pipeline.push(&b, &mut events);
+        if self.pipeline.skipped_blocks() > skipped {
+            Counters::inc(&c.skipped_blocks);
+        } else {
+            Counters::add(&c.samples, b.n_samples() as u64);
         }
+        self.shared.live().health_active = self
+            .pipeline
+            .health_active()
+            .into_iter()
+            .map(|(c, k)| (c, k.as_str().to_string()))
+            .collect();
         for e in events.drain(..) {
             self.event(e);
         }
@@ -404,14 +388,25 @@ impl Stages {
                 });
             }
             Event::Fault(f) => {
-                self.detector.interrupt();
+                if f.cuts_stream() {
+                    self.detector.interrupt();
+                }
                 let kind = fault_kind(&f);
-                let channel = match &f {
-                    Fault::NonFinite { channel, .. } => Some(channel.clone()),
-                    _ => None,
-                };
+                let channel = f.channel().map(str::to_owned);
                 let detail = serde_json::to_value(&f).unwrap_or_default();
-                self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+                if f.is_recovery() {
+                    // Alerted, but not a fault of its own.
+                    self.alerts.raise(Alert {
+                        kind: "fault",
+                        subkind: kind.to_string(),
+                        t_ns: f.t_ns(),
+                        channel,
+                        message: f.describe(),
+                        detail,
+                    });
+                } else {
+                    self.fault(f.t_ns(), kind, f.describe(), channel, detail);
+                }
             }
             Event::Crossing(c) => {
                 Counters::inc(&self.shared.counters.crossings);
@@ -558,7 +553,9 @@ impl Stages {
         }
     }
 
-    fn finish(&mut self) {
+    /// The source ended with `end`: flushes the pipeline and completes the
+    /// source's summary line with every fault raised (source and pipeline).
+    fn finish(&mut self, end: Result<String, String>) -> Result<String, String> {
         let mut events = Vec::new();
         self.pipeline.finish(&mut events);
         for e in events {
@@ -569,6 +566,19 @@ impl Stages {
                 self.detected(d);
             }
         }
+        if self.pipeline.used_samples() == 0 {
+            let msg = format!(
+                "no usable data: {} block(s) read, none processed",
+                Counters::get(&self.shared.counters.blocks)
+            );
+            eprintln!("spanwatch: {msg}");
+            let now_ns = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64);
+            self.fault(now_ns, "no_usable_data", msg, None, json!({}));
+            self.shared.live().no_usable_data = true;
+        }
+        end.map(|m| format!("{m}, {} faults", self.faults))
     }
 }
 
@@ -722,6 +732,7 @@ fn predict_worker(
                     t_ns,
                     kind: "prediction".into(),
                     description: e.to_string(),
+                    channel: None,
                 });
             }
         }
@@ -756,6 +767,7 @@ fn recorder_event(e: RecorderEvent, shared: &Shared, bus: &LateBus) {
                 t_ns: wall_ns(),
                 kind: "recording".into(),
                 description: message.clone(),
+                channel: None,
             });
         }
         if let Some(b) = bus.get().and_then(|w| w.upgrade()) {
@@ -988,8 +1000,8 @@ fn open_source(
             let f: SourceFn = Box::new(move |sink, stop| {
                 let st = s.run(sink, stop);
                 Ok(format!(
-                    "replay ended: {} blocks, {} trials, {} faults",
-                    st.blocks, st.trials, st.faults
+                    "replay ended: {} blocks, {} trials",
+                    st.blocks, st.trials
                 ))
             });
             Ok((f, info, sensors, true))
@@ -1005,12 +1017,7 @@ fn open_source(
             let speed = src.speed;
             let f: SourceFn = Box::new(move |sink, stop| {
                 crate::ingest::candump_source::run_candump(&path, &layout, speed, sink, stop)
-                    .map(|st| {
-                        format!(
-                            "candump replay ended: {} blocks, {} faults",
-                            st.blocks, st.faults
-                        )
-                    })
+                    .map(|st| format!("candump replay ended: {} blocks", st.blocks))
                     .map_err(|e| format!("{}: {e}", path.display()))
             });
             Ok((f, live_info, default_sensors, true))
@@ -1042,13 +1049,13 @@ fn live_can(
     stop: &AtomicBool,
     _shared: &Arc<Shared>,
 ) -> Result<String, String> {
-    use crate::ingest::can::assemble::Assembler;
+    use crate::ingest::can::assemble::LiveAssembler;
     use crate::ingest::can::frame::SyncFrame;
     let (tx, rx) = sync_channel(4096);
     let stop_reader = Arc::new(AtomicBool::new(false));
     let reader = crate::ingest::can::socket::spawn_reader(source, tx, stop_reader.clone())
         .map_err(|e| e.to_string())?;
-    let mut asm = Assembler::new(layout);
+    let mut asm = LiveAssembler::new(layout);
     let mut out = Vec::new();
     let mut st = crate::ingest::mcap_source::ReplayStats::default();
     let now_ns = || {
@@ -1074,7 +1081,8 @@ fn live_can(
         sink.idle();
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(r) => asm.push(r.rx_ns, &r.frame, &mut out),
-            Err(RecvTimeoutError::Timeout) => asm.tick(now_ns(), &mut out),
+            // Silence by the monotonic clock: a wall-clock step gives up nothing.
+            Err(RecvTimeoutError::Timeout) => asm.idle(&mut out),
             Err(RecvTimeoutError::Disconnected) => break Err("CAN reader stopped".to_string()),
         }
         if !crate::ingest::candump_source::forward(&mut out, sink, &mut st, now_ns()) {
@@ -1344,7 +1352,6 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                     ..PipelineOptions::default()
                 },
             ),
-            health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
             detector: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             oma_gate: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             trials_seen: false,
@@ -1352,7 +1359,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             comfort_col: None,
             channels: None,
             events: Vec::new(),
-            hc: Vec::new(),
+            faults: 0,
             rms_record_every_ns: (1e9 / cfg.recording.rms_hz) as u64,
             next_rms_record_ns: 0,
             recorder,
@@ -1377,7 +1384,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                     match irx.recv_timeout(Duration::from_millis(500)) {
                         Ok(Ingest::Item(item, t)) => stages.item(item, t),
                         Ok(Ingest::End(r)) => {
-                            stages.finish();
+                            let r = stages.finish(r);
                             sh.live().source_done = true;
                             let _ = done_tx.blocking_send(r);
                         }
@@ -1491,6 +1498,10 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     );
     match failure {
         Some(f) => Err(f),
+        None if src.at_end == "exit" && shared.live().no_usable_data => Err(RunError::Data {
+            path: src.path.clone().unwrap_or_default(),
+            reason: "no usable data (see the faults)".into(),
+        }),
         None => Ok(()),
     }
 }

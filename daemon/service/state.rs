@@ -16,6 +16,9 @@ pub struct Counters {
     pub samples: AtomicU64,
     /// Blocks a live source could not hand over (pipeline busy): dropped.
     pub ingest_dropped: AtomicU64,
+    /// Blocks that reached the pipeline but could not be processed
+    /// (`Fault::UnusableStream`): counted in `blocks`, not in `samples`.
+    pub skipped_blocks: AtomicU64,
     pub rms_events: AtomicU64,
     pub comfort_changes: AtomicU64,
     pub crossings: AtomicU64,
@@ -90,6 +93,8 @@ pub struct FaultRow {
     pub t_ns: u64,
     pub kind: String,
     pub description: String,
+    /// The channel a channel fault is about.
+    pub channel: Option<String>,
 }
 
 /// One alert as hooks receive it (JSON on stdin / POST body).
@@ -155,7 +160,10 @@ pub struct Live {
     pub crossings: VecDeque<Comparison>,
     pub faults: VecDeque<FaultRow>,
     pub faults_by_kind: BTreeMap<String, u64>,
+    /// Channel health states active now (channel, `stuck`/`dead`/`clipped`).
     pub health_active: Vec<(String, String)>,
+    /// The source ended without a single usable sample.
+    pub no_usable_data: bool,
     pub alerts: VecDeque<Alert>,
     pub hooks: BTreeMap<String, HookCounts>,
     pub latency: Latency,

@@ -95,11 +95,13 @@ pub fn check_against_expected(path: &Path, expected: &Value) -> Read {
     r
 }
 
-/// `spanwatch replay --json` of `path`, less the `file` field.
+/// `spanwatch replay --json` of `path`, less the `file` field. The foreign
+/// writer drops one block on purpose, so exit 3 (data faults listed) is the
+/// expected success.
 pub fn replay_json(path: &Path) -> Value {
     let out = super::spanwatch(&["replay", path.to_str().unwrap(), "--json", "--quiet"]);
     assert!(
-        out.status.success(),
+        matches!(out.status.code(), Some(0 | 3)),
         "replay {}: {}",
         path.display(),
         String::from_utf8_lossy(&out.stderr)
