@@ -15,7 +15,7 @@
 mod synthetic;
 
 use spanwatch::oma::{
-    mac_real, run_oma, select_modes, ssi_data_with_timings, Mode, OmaConfig, Record,
+    mac_real, run_oma, select_modes, ssi_data_with_timings, Mode, OmaConfig, Record, SsiConfig,
 };
 use std::time::Instant;
 use synthetic::SynthMode;
@@ -146,13 +146,16 @@ fn main() {
     let truth = synthetic::paper_modes(&pos, 9.7);
     let n = 10 * 60 * 80;
     let data = synthetic::ambient(&truth, FS, n, 0.08, 1);
-    let cfg = OmaConfig::default();
+    let cfg = OmaConfig {
+        ssi: SsiConfig::paper(),
+        ..Default::default()
+    };
     println!(
         "oma bench: SYNTHETIC 10 min, {} channels, {n} samples at {FS} Hz, i = {}, orders {}..{} step {}",
         ids.len(),
-        cfg.ssi.block_rows,
+        cfg.ssi.block_rows.expect("paper settings"),
         cfg.ssi.min_order,
-        cfg.ssi.max_order,
+        cfg.ssi.max_order.expect("paper settings"),
         cfg.ssi.order_step
     );
 
@@ -274,7 +277,13 @@ fn main() {
 
     if std::env::var_os("SPANWATCH_OMA_NO_BASELINE").is_none() {
         let t0 = Instant::now();
-        let ratio = baseline_qr(&data, ids.len(), cfg.ssi.block_rows, &ids, &cfg);
+        let ratio = baseline_qr(
+            &data,
+            ids.len(),
+            cfg.ssi.block_rows.expect("paper settings"),
+            &ids,
+            &cfg,
+        );
         println!(
             "baseline: explicit Hankel + faer thin QR {:.1} ms -> spanwatch SSI + selection is {:.1}x faster",
             1e3 * ratio,
@@ -357,12 +366,12 @@ fn baseline_qr(data: &[f64], l: usize, i: usize, ids: &[String], cfg: &OmaConfig
     let worst = sv
         .iter()
         .zip(&diag.singular_values)
-        .take(cfg.ssi.max_order)
+        .take(cfg.ssi.max_order.expect("paper settings"))
         .map(|(a, b)| ((a - b) / sv[0]).abs())
         .fold(0.0, f64::max);
     println!(
         "  QR oracle vs Gram/Cholesky: max |sv difference| / sv_1 over the first {} = {worst:.2e}",
-        cfg.ssi.max_order
+        cfg.ssi.max_order.expect("paper settings")
     );
     elapsed
 }

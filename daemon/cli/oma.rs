@@ -83,7 +83,9 @@ pub fn decimated_recording(
         }
         raw_rate = b.sample_rate_hz;
         s.push(b.first_sample_ns, dt_ns, &b.data);
-        next_ns = Some(b.first_sample_ns + (b.n_samples() as f64 * 1e9 / b.sample_rate_hz).round() as u64);
+        next_ns = Some(
+            b.first_sample_ns + (b.n_samples() as f64 * 1e9 / b.sample_rate_hz).round() as u64,
+        );
     };
     process_recording_tapped(
         file,
@@ -178,7 +180,10 @@ pub fn prepared_record(
         }
         let mut mine = Exclusions::default();
         for r in runs {
-            mine.add(r.first_ns.saturating_sub((1e9 / fs) as u64), r.end_ns + guard_ns);
+            mine.add(
+                r.first_ns.saturating_sub((1e9 / fs) as u64),
+                r.end_ns + guard_ns,
+            );
         }
         let cut_s = mine.total_ns() as f64 * 1e-9;
         let samples: usize = runs.iter().map(|r| r.samples).sum();
@@ -188,7 +193,7 @@ pub fn prepared_record(
             warnings.push(Warning::new(
                 "clipped_channel_dropped",
                 format!(
-                    "{} clipped at {level:.4} m/s^2 ({} runs, {samples} samples) over more than                      half the record: left out of OMA",
+                    "{} clipped at {level:.4} m/s^2 ({} runs, {samples} samples) over more than half the record: left out of OMA",
                     d.channels[c],
                     runs.len()
                 ),
@@ -200,7 +205,7 @@ pub fn prepared_record(
             warnings.push(Warning::new(
                 "clipped",
                 format!(
-                    "{} clipped at {level:.4} m/s^2 ({} runs, {samples} samples at {:.1} Hz):                      {cut_s:.2} s around them cut from every channel",
+                    "{} clipped at {level:.4} m/s^2 ({} runs, {samples} samples at {:.1} Hz): {cut_s:.2} s around them cut from every channel",
                     d.channels[c],
                     runs.len(),
                     d.raw_rate_hz
@@ -402,10 +407,18 @@ pub fn render(r: &OmaReport) -> String {
         Some(s) => format!(
             "SSI-data i = {}{}, orders {}..{}{}; also checked with {}",
             s.block_rows,
-            if s.derived_block_rows { " (derived)" } else { "" },
+            if s.derived_block_rows {
+                " (derived)"
+            } else {
+                ""
+            },
             s.min_order,
             s.max_order,
-            if s.derived_max_order { " (derived)" } else { "" },
+            if s.derived_max_order {
+                " (derived)"
+            } else {
+                ""
+            },
             if r.result.cross_check_settings.is_empty() {
                 "no other setting".to_string()
             } else {
@@ -435,7 +448,16 @@ pub fn render(r: &OmaReport) -> String {
     let _ = writeln!(
         o,
         "{:>4} {:>10} {:>9} {:>11} {:>10} {:>6} {:>5} {:>7} {:>8} {:>10}  largest shape components",
-        "mode", "f Hz", "+- Hz", "damping %", "+- %", "poles", "MPC", "cycles", "settings", "decay z %"
+        "mode",
+        "f Hz",
+        "+- Hz",
+        "damping %",
+        "+- %",
+        "poles",
+        "MPC",
+        "cycles",
+        "settings",
+        "decay z %"
     );
     for (k, m) in r.result.modes.iter().enumerate() {
         let mut comps: Vec<(&String, f64)> = m.shape.0.iter().map(|(c, v)| (c, *v)).collect();
@@ -457,7 +479,10 @@ pub fn render(r: &OmaReport) -> String {
             m.n_poles,
             m.mpc,
             rel.map_or("-".into(), |r| format!("{:.0}", r.cycles)),
-            rel.map_or("-".into(), |r| format!("{}/{}", r.settings_found, r.settings_tried)),
+            rel.map_or("-".into(), |r| format!(
+                "{}/{}",
+                r.settings_found, r.settings_tried
+            )),
             rel.and_then(|r| r.free_decay.as_ref())
                 .map_or("-".into(), |d| format!("{:.2}", 100.0 * d.damping_ratio)),
             top.join(", ")

@@ -1207,6 +1207,10 @@ mod tests {
         let r = OmaResult {
             modes: vec![mode(7.66, &layout), mode(15.01, &layout)],
             stabilization: diagram(),
+            settings: None,
+            cross_check_settings: Vec::new(),
+            reliability: Default::default(),
+            rejected: Vec::new(),
         };
         let track = Track {
             id: 1,
@@ -1498,6 +1502,10 @@ mod tests {
         let r = OmaResult {
             modes: vec![mode(7.66, &layout)],
             stabilization: diagram(),
+            settings: None,
+            cross_check_settings: Vec::new(),
+            reliability: Default::default(),
+            rejected: Vec::new(),
         };
         crate::report::write_report(
             &dir.join("oma"),
