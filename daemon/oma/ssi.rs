@@ -85,6 +85,11 @@ pub const AUTO_MAX_ROWS: usize = 400;
 pub const COLUMNS_PER_ROW: usize = 10;
 /// Highest order the derivation asks for (the paper's, rule 6).
 pub const AUTO_MAX_ORDER: usize = 160;
+/// Largest block rows x channels (i l, the future rows of the Hankel matrix)
+/// accepted, configured or derived: G21 is (i l) x (i r) and the SVD of R21
+/// grows as (i l)^3, so 2048 rows are 32 MiB per Gram block and an SVD of
+/// minutes. Checked before anything is allocated.
+pub const MAX_HANKEL_ROWS: usize = 2048;
 
 /// Block rows and orders of one SSI run, as used.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -293,6 +298,14 @@ fn check_config(cfg: &SsiConfig, set: &SsiSettings, l: usize, r: usize) -> Resul
     if i < 2 {
         return Err(OmaError::BadConfig("block_rows must be at least 2".into()));
     }
+    let rows = i.saturating_mul(l.max(r));
+    if rows > MAX_HANKEL_ROWS {
+        return Err(OmaError::BadConfig(format!(
+            "block_rows {i} x {} channels = {rows} Hankel rows exceeds {MAX_HANKEL_ROWS}; \
+             lower block_rows",
+            l.max(r)
+        )));
+    }
     if set.order_step == 0 || set.min_order == 0 || set.min_order > set.max_order {
         return Err(OmaError::BadConfig(
             "need 0 < min_order <= max_order, order_step > 0".into(),
@@ -325,6 +338,16 @@ pub(crate) fn gram_blocks(
     let l = record.channels.len();
     let r = refs.len();
     let nb = 2 * i;
+    // Enough columns? Decided before the 2 i^2 lag blocks are allocated.
+    let seg_lens: Vec<usize> = record.segments.iter().map(|s| s.len() / l).collect();
+    let available = hankel_columns(&seg_lens, i);
+    let needed = (i * (l + r)).max(nb + 1);
+    if available < needed {
+        return Err(OmaError::NotEnoughData {
+            columns: available,
+            needed,
+        });
+    }
     // corr[a][b] for a in 0..2i, b in 0..i, each l x l, summed over segments.
     let mut corr = vec![Mat::<f64>::zeros(l, l); nb * i];
     let mut columns = 0usize;
@@ -381,7 +404,6 @@ pub(crate) fn gram_blocks(
             *acc += s;
         }
     }
-    let needed = (i * (l + r)).max(nb + 1);
     if columns < needed {
         return Err(OmaError::NotEnoughData { columns, needed });
     }
@@ -695,5 +717,41 @@ mod tests {
             ..SsiConfig::default()
         };
         assert_eq!(ssi_data(&rec, &cfg).unwrap_err(), OmaError::BadReference(5));
+    }
+
+    #[test]
+    fn hankel_dimensions_are_bounded_before_allocation() {
+        // Configured: 700 block rows x 3 channels = 2100 rows.
+        let rec = random_record(1, 3000, 3, 2);
+        let cfg = SsiConfig {
+            block_rows: Some(700),
+            max_order: Some(40),
+            ..SsiConfig::default()
+        };
+        let t0 = Instant::now();
+        match ssi_data(&rec, &cfg) {
+            Err(OmaError::BadConfig(m)) => assert!(m.contains("Hankel rows"), "{m}"),
+            other => panic!("expected BadConfig, got {other:?}"),
+        }
+        // Within the bound (682 x 3 = 2046 rows) the configuration passes and
+        // this record is too short for it: not enough data, not a config error.
+        let cfg = SsiConfig {
+            block_rows: Some(MAX_HANKEL_ROWS / 3),
+            ..cfg
+        };
+        assert!(matches!(
+            ssi_data(&rec, &cfg),
+            Err(OmaError::NotEnoughData { .. })
+        ));
+        // Derived: with 1100 channels even the fewest block rows (2) exceed it.
+        let wide = random_record(1, 8, 1100, 3);
+        match ssi_data(&wide, &SsiConfig::default()) {
+            Err(OmaError::BadConfig(m)) => assert!(m.contains("Hankel rows"), "{m}"),
+            other => panic!("expected BadConfig, got {other:?}"),
+        }
+        assert!(
+            t0.elapsed().as_secs_f64() < 5.0,
+            "checked before the Gram blocks"
+        );
     }
 }
