@@ -1,0 +1,196 @@
+//! `spanwatch oma` on SHORT, FEW-CHANNEL, SYNTHETIC records (issue 12, items 3
+//! and 5): a 12 s hammer test of 3 channels at 7314.3 Hz with DC offsets and
+//! one clipped channel (benches/short-records/hammer-3ch-7314hz.toml, made by
+//! `spanwatch synth` with a fixed seed), checked against the generator's
+//! truth file; and shortened copies of it, where the record is too short for
+//! some or all of its modes and must say so instead of reporting them.
+
+mod common;
+use common::*;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+const CASE: &str = "benches/short-records/hammer-3ch-7314hz.toml";
+const SITE: &str = "benches/short-records/site-7314hz.toml";
+const BAND: &str = "8-55";
+
+fn scenario_text() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(CASE)).unwrap()
+}
+
+/// `spanwatch synth` of `scenario` with `seed`: the recording and its truth.
+fn synth(name: &str, scenario: &str, seed: u64) -> (PathBuf, Value) {
+    let dir = tmp(&format!("short-records-{name}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let sc = dir.join("scenario.toml");
+    std::fs::write(&sc, scenario).unwrap();
+    let out = dir.join(format!("{name}.mcap"));
+    let seed = seed.to_string();
+    let o = spanwatch(&[
+        "synth",
+        sc.to_str().unwrap(),
+        "--seed",
+        &seed,
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("truth.json")).unwrap())
+            .unwrap();
+    (out, truth)
+}
+
+fn oma(file: &Path) -> Value {
+    let o = spanwatch(&[
+        "oma",
+        file.to_str().unwrap(),
+        "--config",
+        SITE,
+        "--band",
+        BAND,
+        "--json",
+        "--quiet",
+    ]);
+    assert!(
+        o.status.success(),
+        "oma failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    json(&o)
+}
+
+fn f64s(v: &Value, key: &str) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m[key].as_f64().unwrap())
+        .collect()
+}
+
+/// The same scenario, `seconds` long, one hit early on, no clipping.
+fn shortened(seconds: f64) -> String {
+    let text = scenario_text();
+    let mut out = String::new();
+    for line in text.lines() {
+        if line.starts_with("[faults]") {
+            break; // the clipping section is last
+        }
+        if line.trim_start().starts_with("{ t_s = ") {
+            if line.contains("t_s = 0.8,") {
+                out.push_str(&line.replace("t_s = 0.8,", "t_s = 0.05,"));
+                out.push('\n');
+            }
+            continue;
+        }
+        if line.starts_with("duration_s = ") {
+            out.push_str(&format!("duration_s = {seconds}\n"));
+            continue;
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    assert!(out.contains(&format!("duration_s = {seconds}")));
+    assert_eq!(out.matches("{ t_s = 0.05,").count(), 1, "{out}");
+    out
+}
+
+#[test]
+fn hammer_record_of_three_channels_at_7314_hz_gives_the_true_modes_and_nothing_else() {
+    let (file, truth) = synth("hammer3", &scenario_text(), 1);
+    assert_eq!(truth["scenario"]["sample_rate_hz"].as_f64(), Some(7314.3));
+    let tf = f64s(&truth["modes_at_channels"], "frequency_hz");
+    let tz = f64s(&truth["modes_at_channels"], "damping_ratio");
+    assert!(tf.len() >= 3, "truth: {tf:?}");
+    let r = oma(&file);
+    assert_eq!(r["channels"].as_array().unwrap().len(), 3);
+    assert!(
+        r["sample_rate_hz"].as_f64().unwrap() < 7314.3,
+        "decimated for OMA"
+    );
+    // The clipped channel is named, not silently used.
+    let warnings = r["reliability"]["warnings"].as_array().unwrap();
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w["code"].as_str().unwrap().starts_with("clipped")
+                && w["message"].as_str().unwrap().contains("C2")),
+        "{warnings:?}"
+    );
+    assert_ne!(r["reliability"]["verdict"], "insufficient");
+    let f = f64s(&r["modes"], "frequency_hz");
+    let z = f64s(&r["modes"], "damping_ratio");
+    eprintln!("SYNTHETIC hammer record: true {tf:?} / {tz:?}, found {f:?} / {z:?}");
+    // Every true mode once, within 1 % in frequency and 25 % in damping.
+    let mut used = vec![false; f.len()];
+    for (t, zt) in tf.iter().zip(&tz) {
+        let k = (0..f.len())
+            .filter(|&k| !used[k])
+            .min_by(|&a, &b| (f[a] - t).abs().total_cmp(&(f[b] - t).abs()));
+        let k = k.unwrap_or_else(|| panic!("true mode {t} Hz not found in {f:?}"));
+        assert!((f[k] - t).abs() < 0.01 * t, "{t} Hz found at {} Hz", f[k]);
+        assert!(
+            (z[k] - zt).abs() < 0.25 * zt,
+            "{t} Hz: damping {} vs true {zt}",
+            z[k]
+        );
+        used[k] = true;
+    }
+    // Nothing spurious: no reported mode is left over.
+    assert!(
+        used.iter().all(|&u| u),
+        "spurious modes in {f:?} (true {tf:?})"
+    );
+}
+
+#[test]
+fn too_short_records_say_so_instead_of_reporting_modes() {
+    // 0.3 s: fewer Hankel columns than rows, fewer than 20 cycles at 55 Hz.
+    let (file, _) = synth("short03", &shortened(0.3), 7);
+    let r = oma(&file);
+    assert_eq!(r["reliability"]["verdict"], "insufficient", "{r:#}");
+    assert!(r["modes"].as_array().unwrap().is_empty());
+    let codes: Vec<&str> = r["reliability"]["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["code"].as_str().unwrap())
+        .collect();
+    assert!(codes.contains(&"too_short"), "{codes:?}");
+    let o = spanwatch(&[
+        "oma",
+        file.to_str().unwrap(),
+        "--config",
+        SITE,
+        "--band",
+        BAND,
+        "--quiet",
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("insufficient") && text.contains("too_short"),
+        "{text}"
+    );
+
+    // 1.2 s: the modes above 20 cycles may be reported, the lowest (12.4 Hz,
+    // about 14 cycles) must not be, and is listed as rejected for it.
+    let (file, truth) = synth("short12", &shortened(1.2), 7);
+    let r = oma(&file);
+    let seconds = r["reliability"]["seconds"].as_f64().unwrap();
+    let lowest = f64s(&truth["modes_at_channels"], "frequency_hz")
+        .into_iter()
+        .fold(f64::INFINITY, f64::min);
+    assert!(lowest * seconds < 20.0, "{lowest} Hz x {seconds} s");
+    for m in r["modes"].as_array().unwrap() {
+        let f = m["frequency_hz"].as_f64().unwrap();
+        assert!(f * seconds >= 20.0, "{f} Hz reported from {seconds} s");
+        assert!((f - lowest).abs() > 0.02 * lowest);
+    }
+    let rejected = r["rejected"].as_array().unwrap();
+    assert!(
+        rejected.iter().any(|m| m["code"] == "few_cycles"
+            && (m["frequency_hz"].as_f64().unwrap() - lowest).abs() < 0.02 * lowest),
+        "{rejected:?}"
+    );
+    assert_eq!(r["reliability"]["verdict"], "limited");
+}
