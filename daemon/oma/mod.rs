@@ -22,16 +22,15 @@ mod window;
 mod synthetic;
 
 pub use decay::{free_decay, FreeDecayConfig, FreeDecayFit};
-pub use select::{realize, select_modes, Mode, SelectionConfig, Shape, StabilityCriteria};
-pub use ssi::{
-    ssi_data, ssi_data_with_timings, AutoSsi, Pole, SsiSettings, SsiTimings,
-    StabilizationDiagram, AUTO_LAG_PERIODS, AUTO_MAX_ORDER, AUTO_MAX_ROWS, AUTO_MIN_ORDER,
-    COLUMNS_PER_ROW,
-};
 pub use reliability::{
     DecayCheck, ModeReliability, RecordReliability, Rejected, Verdict, Warning, MIN_MODE_CYCLES,
 };
+pub use select::{realize, select_modes, Mode, SelectionConfig, Shape, StabilityCriteria};
 pub use ssi::hankel_columns;
+pub use ssi::{
+    ssi_data, ssi_data_with_timings, AutoSsi, Pole, SsiSettings, SsiTimings, StabilizationDiagram,
+    AUTO_LAG_PERIODS, AUTO_MAX_ORDER, AUTO_MAX_ROWS, AUTO_MIN_ORDER, COLUMNS_PER_ROW,
+};
 pub use tracker::{ModeTracker, Track, TrackPoint, TrackerConfig};
 pub use window::{OmaWindow, PushOutcome, WindowConfig};
 
@@ -293,9 +292,7 @@ pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaErro
     let seg_lens: Vec<usize> = (0..rec.n_segments())
         .map(|s| rec.segment(s).map_or(0, |v| v.len() / l))
         .collect();
-    let auto = config
-        .ssi
-        .resolve(l, refs, rec.sample_rate_hz(), &seg_lens);
+    let auto = config.ssi.resolve(l, refs, rec.sample_rate_hz(), &seg_lens);
     let mut rel = reliability::record_checks(&rec, &config.ssi, &auto);
     if rel.verdict == Verdict::Insufficient {
         return Ok(OmaResult::insufficient(record, rel));
@@ -332,9 +329,7 @@ pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaErro
         if n < tried {
             rejected.push(reject(
                 "not_in_all_settings",
-                format!(
-                    "found with {n} of {tried} settings (block rows / highest order varied)"
-                ),
+                format!("found with {n} of {tried} settings (block rows / highest order varied)"),
             ));
         } else if cycles < MIN_MODE_CYCLES {
             rejected.push(reject(

@@ -162,9 +162,11 @@ pub(crate) fn generate(
     let span = model.span_m;
     let mut sdofs: Vec<Sdof> = model.modes.iter().map(|m| Sdof::new(m, dt)).collect();
     let mut bg = match &background {
-        Some(a) if !a.mode_rms_mps2.is_empty() => Some(AmbientGen::new(a, nominal, model, fs, |j| {
-            rng(seed, stream::AMBIENT_MODE, j as u64)
-        })?),
+        Some(a) if !a.mode_rms_mps2.is_empty() => {
+            Some(AmbientGen::new(a, nominal, model, fs, |j| {
+                rng(seed, stream::AMBIENT_MODE, j as u64)
+            })?)
+        }
         _ => None,
     };
     let lp_template = if vehicles.iter().any(|v| v.dynamic_rel > 0.0) {

@@ -177,7 +177,10 @@ pub struct ModeAtChannels {
     pub shape: Vec<f64>,
 }
 
-fn modes_at_channels(model: &ModalModel, layout: &[crate::campaign::Sensor]) -> Vec<ModeAtChannels> {
+fn modes_at_channels(
+    model: &ModalModel,
+    layout: &[crate::campaign::Sensor],
+) -> Vec<ModeAtChannels> {
     (0..model.modes.len())
         .map(|j| ModeAtChannels {
             frequency_hz: model.modes[j].frequency_hz,
