@@ -137,7 +137,7 @@ struct Roughness {
 
 enum Load {
     Hit(Hit),
-    Vehicle(Vehicle, Option<Roughness>),
+    Vehicle(Vehicle, Option<Box<Roughness>>),
 }
 
 /// Streams an impulse or traffic campaign into `em`; returns the loads and
@@ -188,7 +188,7 @@ pub(crate) fn generate(
             }),
             _ => None,
         };
-        active.push(Load::Vehicle(veh.clone(), rough));
+        active.push(Load::Vehicle(veh.clone(), rough.map(Box::new)));
     }
     let bs = em.block_samples;
     let n_blocks = ((duration_s * fs).round() as u64).div_ceil(bs as u64);
