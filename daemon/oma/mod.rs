@@ -540,6 +540,13 @@ mod accuracy {
         let truth = synthetic::paper_modes(&pos, 9.7);
         let r = run(&truth, 10.0, 1, &cfg(80));
         assert_modes(&r.modes, &truth, 0.005, 0.003, 0.95);
+        // Stationary ambient data holds no clean free decay: no cross-check,
+        // so no damping warning from a random burst fitted as a decay.
+        for m in &r.modes {
+            let rel = m.reliability.as_ref().expect("reported modes carry it");
+            assert!(rel.free_decay.is_none(), "{} Hz: {rel:?}", m.frequency_hz);
+            assert!(rel.warnings.iter().all(|w| w.code != "damping_disagrees"));
+        }
     }
 
     #[test]

@@ -29,7 +29,10 @@
 //!   fewest for averaged correlations to mean anything;
 //! - *damping*: where the record holds a clean free decay of the mode (an
 //!   impact), its damping is also fitted from the decay ([`super::free_decay`]
-//!   on the mode's largest channel, band-passed around it) and a difference
+//!   on the mode's largest channel, band-passed around it; clean = waveform
+//!   and envelope fits both at R^2 >= [`FREE_DECAY_MIN_R2`], over at least
+//!   [`FREE_DECAY_MIN_CYCLES`] cycles, their dampings within
+//!   [`DAMPING_AGREEMENT`]; ambient records have none) and a difference
 //!   from SSI larger than [`DAMPING_AGREEMENT`] is a warning
 //!   (`damping_disagrees`); a damping spread across the cluster above half
 //!   its value is `damping_scatter`.
@@ -45,8 +48,13 @@ use serde::{Deserialize, Serialize};
 pub const MIN_MODE_CYCLES: f64 = 20.0;
 /// Relative difference of SSI and free-decay damping that is reported.
 pub const DAMPING_AGREEMENT: f64 = 0.3;
-/// A free-decay fit is used as a cross-check from this R^2 on.
+/// A free-decay fit is used as a cross-check from this R^2 on (waveform and
+/// envelope), over at least this many cycles.
 pub const FREE_DECAY_MIN_R2: f64 = 0.9;
+/// Measured: on the bundled 10-minute ambient campaign a random burst of
+/// mode 1 fits as a 10-cycle "decay" at R^2 0.97 (3 % damping for a true
+/// 1.4 %); the hammer hits of benches/short-records give 19-43 cycles.
+pub const FREE_DECAY_MIN_CYCLES: usize = 15;
 /// Factor of the block rows of the second setting, and its fallback.
 pub const ROWS_UP: f64 = 1.5;
 pub const ROWS_DOWN: f64 = 2.0 / 3.0;
@@ -317,10 +325,17 @@ pub fn decay_check(record: &Record, m: &Mode, rel_band: f64) -> Option<DecayChec
         let Ok(fit) = free_decay(&seg[c * n..(c + 1) * n], fs, &cfg) else {
             continue;
         };
-        let ok = fit.r_squared >= 0.0
-            && fit.n_cycles >= 1
+        // A clean free decay: the waveform and its peak envelope both fit
+        // (R^2 >= FREE_DECAY_MIN_R2) over FREE_DECAY_MIN_CYCLES cycles and
+        // agree on the damping. Ambient data's random bursts fit one of the
+        // two or a few cycles, not both over many.
+        let ok = fit.r_squared >= FREE_DECAY_MIN_R2
+            && fit.envelope_r_squared >= FREE_DECAY_MIN_R2
+            && fit.n_cycles >= FREE_DECAY_MIN_CYCLES
             && (fit.frequency_hz - f).abs() <= 0.02 * f
-            && fit.damping_ratio > 0.0;
+            && fit.damping_ratio > 0.0
+            && (fit.envelope_damping_ratio - fit.damping_ratio).abs()
+                <= DAMPING_AGREEMENT * fit.damping_ratio;
         if ok && best.as_ref().is_none_or(|b| fit.r_squared > b.r_squared) {
             best = Some(DecayCheck {
                 channel: record.channels()[c].clone(),
