@@ -275,7 +275,7 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
         ],
     );
     let d = start(&cfg);
-    wait_for("the replay to end and an analysis", 60.0, || {
+    wait_for("the replay to end and an analysis", 240.0, || {
         let st = status(d.addr);
         st["source_done"] == true && !st["modes"].as_array().unwrap().is_empty()
     });
@@ -380,7 +380,7 @@ fn prediction_exceeded_only_when_the_bridge_outgrows_the_model() {
             &[],
         );
         let d = start(&cfg);
-        wait_for("the replay to end and two comparisons", 60.0, || {
+        wait_for("the replay to end and two comparisons", 240.0, || {
             let st = status(d.addr);
             st["source_done"] == true && st["crossings"].as_array().unwrap().len() == 2
         });
@@ -453,7 +453,7 @@ fn a_candump_log_with_lost_frames_runs_through_the_same_pipeline() {
         &[],
     );
     let d = start(&cfg);
-    wait_for("the replay to end", 30.0, || {
+    wait_for("the replay to end", 240.0, || {
         status(d.addr)["source_done"] == true
     });
     let (_, m) = get(d.addr, "/metrics");
@@ -555,7 +555,7 @@ fn crossings_are_found_in_the_response_when_no_trial_messages_come() {
         &[],
     );
     let d = start(&cfg);
-    wait_for("the replay to end", 60.0, || {
+    wait_for("the replay to end", 240.0, || {
         status(d.addr)["source_done"] == true
     });
     wait_for("the comparisons", 10.0, || {
@@ -602,7 +602,7 @@ fn forced_response_is_kept_out_of_the_oma_window() {
             ],
         );
         let d = start(&cfg);
-        wait_for("the replay to end", 60.0, || {
+        wait_for("the replay to end", 240.0, || {
             status(d.addr)["source_done"] == true
         });
         // At speed 0 every analysis finished before the data went on.

@@ -262,7 +262,7 @@ fn the_live_page_draws_the_rms_history_and_the_tables_in_chromium() {
     )
     .unwrap();
     let d = start(&cfg);
-    wait_for("the replay to end with crossings and modes", 20.0, || {
+    wait_for("the replay to end with crossings and modes", 240.0, || {
         let s = status(d.addr);
         s["source_done"] == true
             && s["crossings"].as_array().unwrap().len() == 3

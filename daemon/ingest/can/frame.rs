@@ -705,11 +705,12 @@ mod tests {
         assert_eq!(can_id(MsgType::Announce, 127), 0x17F);
         assert_eq!(can_id(MsgType::Sync, 0), 0x000);
         assert_eq!(split_id(0x083, false), Ok((MsgType::Data, 3)));
+        assert_eq!(split_id(0x183, false), Ok((MsgType::Environment, 3)));
         assert_eq!(
-            split_id(0x183, false),
+            split_id(0x203, false),
             Err(FrameError::UnknownType {
-                id: 0x183,
-                msg_type: 3
+                id: 0x203,
+                msg_type: 4
             })
         );
         assert_eq!(split_id(0x083, true), Err(FrameError::ExtendedId(0x083)));
