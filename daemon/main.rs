@@ -35,6 +35,11 @@ enum Command {
         /// Also write an HTML report (tables and figures) to DIR/index.html.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
+        /// Comfort channel (a channel id of the recording) instead of
+        /// [sensors] comfort_channel; chosen and said when the recording
+        /// lacks the configured one.
+        #[arg(long, value_name = "ID")]
+        channel: Option<String>,
     },
     /// Run the monitoring daemon (source, pipeline, recorder, hooks, HTTP).
     Run {
@@ -179,7 +184,15 @@ fn main() -> ExitCode {
             json,
             quiet,
             report,
-        } => cli::replay::replay_with_report(&file, &config, json, quiet, report.as_deref()),
+            channel,
+        } => cli::replay::replay_with_report(
+            &file,
+            &config,
+            json,
+            quiet,
+            report.as_deref(),
+            channel.as_deref(),
+        ),
         Command::Predict {
             model,
             mass,

@@ -84,7 +84,7 @@ fn measure(sc: &Scenario, seed: u64, cfg: &Config) -> DiagnoseInput {
     let layout = sc.layout();
     let ids: Vec<String> = layout.iter().map(|s| s.id.clone()).collect();
     let f1 = cfg.prediction_model().modes[0].frequency_hz;
-    let gd = Decimator::new(sc.sample_rate_hz, cfg.processing.decimation, 1)
+    let gd = Decimator::new(sc.sample_rate_hz, cfg.decimation_for(sc.sample_rate_hz), 1)
         .unwrap()
         .group_delay_s(f1);
     let (input, skipped) =

@@ -194,3 +194,98 @@ fn too_short_records_say_so_instead_of_reporting_modes() {
     );
     assert_eq!(r["reliability"]["verdict"], "limited");
 }
+
+/// `oma --band` and `replay --channel` on the 3-channel 7314.3 Hz record with
+/// the DEFAULT configuration (18 reference sensors, SSI sizes for them, OMA at
+/// 80 Hz): the recording's own layout is used and said, the OMA rate follows
+/// the band (x32, 228.6 Hz, for a 55 Hz top), the comfort channel is asked for
+/// or chosen and said.
+#[test]
+fn the_default_configuration_fits_another_bridges_record() {
+    let (file, truth) = synth("default-config", &scenario_text(), 2);
+    let f = file.to_str().unwrap();
+    let o = spanwatch(&["oma", f, "--band", BAND, "--json", "--quiet"]);
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "{err}");
+    assert_eq!(
+        err.lines().filter(|l| l.contains("note:")).count(),
+        1,
+        "{err}"
+    );
+    assert!(err.contains("the recording's layout used"), "{err}");
+    let r = json(&o);
+    assert_eq!(r["decimation"], 32, "{}", r["sample_rate_hz"]);
+    assert_eq!(
+        r["band_hz"][1].as_f64(),
+        Some(55.0),
+        "band kept, not clamped"
+    );
+    let tf = f64s(&truth["modes_at_channels"], "frequency_hz");
+    let found = f64s(&r["modes"], "frequency_hz");
+    for t in &tf {
+        assert!(
+            found.iter().any(|f| (f - t).abs() < 0.01 * t),
+            "true {t} Hz not in {found:?}"
+        );
+    }
+    assert_eq!(found.len(), tf.len(), "{found:?} against {tf:?}");
+
+    let o = spanwatch(&["replay", f, "--json", "--quiet"]);
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    // Exit 3: C2's clipping is a data fault.
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(
+        err.contains("comfort channel C2 (vertical, nearest mid-length"),
+        "{err}"
+    );
+    assert_eq!(json(&o)["comfort_channel"], "C2");
+    let o = spanwatch(&["replay", f, "--json", "--quiet", "--channel", "C3"]);
+    assert_eq!(json(&o)["comfort_channel"], "C3");
+    let o = spanwatch(&["replay", f, "--quiet", "--channel", "A11"]);
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(64), "{err}");
+    assert!(err.contains("C1, C2, C3"), "{err}");
+}
+
+/// One channel at 100 Hz (the traffic case) with the default configuration:
+/// no decimation (100 Hz is below twice the 80 Hz target) instead of a fixed
+/// x64 to 1.56 Hz, and the modes in the default 0-20 Hz band.
+#[test]
+fn a_100_hz_single_channel_record_is_analysed_at_its_own_rate() {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/short-records/traffic-1ch-100hz.toml"),
+    )
+    .unwrap()
+    // Three minutes are enough here (12 in the bench).
+    .replace("duration_s = 720.0", "duration_s = 180.0");
+    assert!(
+        text.contains("duration_s = 180.0"),
+        "recipe changed: update the test"
+    );
+    let (file, truth) = synth("traffic-100hz", &text, 1);
+    let o = spanwatch(&["oma", file.to_str().unwrap(), "--json", "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = json(&o);
+    assert_eq!(r["decimation"], 1);
+    assert_eq!(r["sample_rate_hz"].as_f64(), Some(100.0));
+    let found = f64s(&r["modes"], "frequency_hz");
+    let tf: Vec<f64> = f64s(&truth["modes_at_channels"], "frequency_hz")
+        .into_iter()
+        .filter(|f| *f < 20.0)
+        .collect();
+    eprintln!("SYNTHETIC traffic record, 3 min: true {tf:?}, found {found:?}");
+    // The two lowest modes carry most of the traffic's energy; every mode
+    // reported is a true one.
+    for t in &tf[..2] {
+        assert!(
+            found.iter().any(|f| (f - t).abs() < 0.02 * t),
+            "{t} Hz not in {found:?}"
+        );
+    }
+    for f in &found {
+        assert!(
+            tf.iter().any(|t| (f - t).abs() < 0.02 * t),
+            "spurious {f} Hz (true {tf:?})"
+        );
+    }
+}

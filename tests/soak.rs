@@ -192,7 +192,7 @@ fn soak_config(dir: &Path, rec: &Path, rotate_mb: u64, keep_gb: f64) -> PathBuf 
     .unwrap();
     let mut head = base[..base.find("\n[source]").unwrap()].to_string();
     for (from, to) in [
-        ("decimation = 64 ", "decimation = 1 "),
+        ("oma_rate_hz = 80.0 ", "decimation = 1 "),
         ("length_s = 600.0", "length_s = 300.0"),
         ("update_interval_s = 60.0", "update_interval_s = 600.0"),
     ] {

@@ -75,13 +75,13 @@ pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput
         .iter()
         .filter_map(|c| c.capture.as_ref())
         .collect();
-    let raw_rate = caps
+    let first = caps
         .first()
-        .map(|c| c.sample_rate_hz * cfg.processing.decimation as f64)
         .ok_or_else(|| data("no walking trials with captures".into()))?;
     // Captures are stamped with the decimator's input times; its delay at
     // mode 1 makes the signal look late (see identify::MeasuredTrial).
-    let delay = Decimator::new(raw_rate, cfg.processing.decimation, 1)
+    let raw_rate = first.sample_rate_hz * first.decimation as f64;
+    let delay = Decimator::new(raw_rate, first.decimation, 1)
         .map_err(|e| data(format!("decimator: {e}")))?
         .group_delay_s(f1);
     let (input, skipped) =

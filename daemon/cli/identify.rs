@@ -45,8 +45,8 @@ pub fn measured_trials(
         if c.figures.interrupted || cap.interrupted {
             continue;
         }
-        let fs_in = cap.sample_rate_hz * cfg.processing.decimation as f64;
-        let delay = Decimator::new(fs_in, cfg.processing.decimation, 1)
+        let fs_in = cap.sample_rate_hz * cap.decimation as f64;
+        let delay = Decimator::new(fs_in, cap.decimation, 1)
             .map(|d| d.group_delay_s(f1))
             .unwrap_or(0.0);
         out.push(MeasuredTrial {

@@ -73,6 +73,21 @@ impl CliError {
     }
 }
 
+/// `cfg` fitted to the recording `file` (`Config::fit_to`: another bridge's
+/// layout, a comfort channel asked for with `--channel` or chosen); the note
+/// of what changed goes to stderr as one line. A recording that cannot be
+/// read leaves `cfg` as it is: the processing says why.
+pub fn fitted_config(cfg: Config, file: &Path, channel: Option<&str>) -> Result<Config, CliError> {
+    let sensors = identify::recording_sensors(file, &cfg).unwrap_or_default();
+    let fitted = cfg
+        .fit_to(&sensors, channel)
+        .map_err(|e| CliError::Usage(format!("{}: --channel: {e}", file.display())))?;
+    if let Some(note) = fitted.note {
+        eprintln!("{}: note: {note}", file.display());
+    }
+    Ok(fitted.config)
+}
+
 /// The recording to read: `file` itself, or, when it is missing and a recipe
 /// (`NAME.recipe.toml`) stands beside it, the recording regenerated from it.
 pub fn ensure_recording(file: &Path) -> Result<PathBuf, CliError> {

@@ -23,7 +23,10 @@ use std::path::Path;
 #[derive(Debug, Serialize)]
 pub struct OmaReport {
     pub file: String,
+    /// The OMA rate: the recording's rate over `decimation`.
     pub sample_rate_hz: f64,
+    pub raw_rate_hz: f64,
+    pub decimation: usize,
     pub seconds: f64,
     pub segments: usize,
     /// Channels analysed (a clipped channel may be left out).
@@ -50,6 +53,8 @@ pub struct DecimatedRecording {
     pub segments: Vec<TimedSegment>,
     /// Raw rate and clipped runs of every channel (raw channel order = `channels`).
     pub raw_rate_hz: f64,
+    /// The factor the raw stream was decimated by.
+    pub decimation: usize,
     pub clips: Vec<Vec<ClipRun>>,
     pub faults: u64,
 }
@@ -105,6 +110,7 @@ pub fn decimated_recording(
                     channels: channels.to_vec(),
                     segments: Vec::new(),
                     raw_rate_hz: 0.0,
+                    decimation: 1,
                     clips: Vec::new(),
                     faults: 0,
                 });
@@ -130,6 +136,7 @@ pub fn decimated_recording(
     let dt_ns = (1e9 / raw_rate.max(1e-9)).round() as u64;
     out.clips = scan.map(|s| s.finish(dt_ns)).unwrap_or_default();
     out.raw_rate_hz = raw_rate;
+    out.decimation = cfg.decimation_for(raw_rate);
     out.faults = faults;
     Ok(out)
 }
@@ -138,8 +145,8 @@ pub fn decimated_recording(
 /// to fall to 1 % (`dsp::butterworth::settle_s` of the final stage), so a
 /// start-up step or a clipped stretch is below 1e-4 after it; 0 without
 /// decimation.
-pub fn decimator_memory_s(cfg: &Config, fs_out: f64) -> f64 {
-    if cfg.processing.decimation <= 1 {
+pub fn decimator_memory_s(decimation: usize, fs_out: f64) -> f64 {
+    if decimation <= 1 {
         return 0.0;
     }
     let d = crate::dsp::DecimatorDesign::default();
@@ -149,8 +156,8 @@ pub fn decimator_memory_s(cfg: &Config, fs_out: f64) -> f64 {
 /// Top of the decimated data's flat passband: a quarter of the OMA rate
 /// behind the anti-alias decimator (flat within 0.003 dB, `dsp::decimate`),
 /// 0.45 x the rate without decimation (the sensor's own anti-alias filter).
-pub fn passband_top_hz(cfg: &Config, fs_out: f64) -> f64 {
-    if cfg.processing.decimation <= 1 {
+pub fn passband_top_hz(decimation: usize, fs_out: f64) -> f64 {
+    if decimation <= 1 {
         0.45 * fs_out
     } else {
         0.25 * fs_out
@@ -158,13 +165,10 @@ pub fn passband_top_hz(cfg: &Config, fs_out: f64) -> f64 {
 }
 
 /// The OMA record of a decimated recording and the warnings of its cleaning.
-pub fn prepared_record(
-    d: &DecimatedRecording,
-    cfg: &Config,
-) -> Result<(Record, Vec<Warning>), CliError> {
+pub fn prepared_record(d: &DecimatedRecording) -> Result<(Record, Vec<Warning>), CliError> {
     let other = |e: crate::oma::OmaError| CliError::Other(e.to_string());
     let fs = d.sample_rate_hz;
-    let memory = decimator_memory_s(cfg, fs);
+    let memory = decimator_memory_s(d.decimation, fs);
     let mut warnings = Vec::new();
     let total_s: f64 = d
         .segments
@@ -244,8 +248,8 @@ pub fn decimated_record(
 
 pub fn run(file: &Path, cfg: &Config, progress: bool) -> Result<OmaReport, CliError> {
     let d = decimated_recording(file, cfg, progress)?;
-    let (record, warnings) = prepared_record(&d, cfg)?;
-    analyse(file, &record, cfg, warnings)
+    let (record, warnings) = prepared_record(&d)?;
+    analyse(file, &record, cfg, &d, warnings)
 }
 
 /// Parses `LO-HI` (Hz) for `--band`.
@@ -266,11 +270,12 @@ fn analyse(
     file: &Path,
     record: &Record,
     cfg: &Config,
+    d: &DecimatedRecording,
     mut warnings: Vec<Warning>,
 ) -> Result<OmaReport, CliError> {
     let started = cpu_time_s();
     let mut analysis = cfg.oma.analysis();
-    let top = passband_top_hz(cfg, record.sample_rate_hz());
+    let top = passband_top_hz(d.decimation, record.sample_rate_hz());
     if analysis.ssi.freq_max_hz > top {
         warnings.push(Warning::new(
             "band_clamped",
@@ -297,6 +302,8 @@ fn analyse(
     Ok(OmaReport {
         file: file.display().to_string(),
         sample_rate_hz: record.sample_rate_hz(),
+        raw_rate_hz: d.raw_rate_hz,
+        decimation: d.decimation,
         seconds: record.n_samples() as f64 / record.sample_rate_hz(),
         segments: record.n_segments(),
         channels: record.channels().to_vec(),
@@ -364,9 +371,10 @@ pub fn oma(
         cfg.oma.ssi.freq_max_hz = hi;
     }
     let file = super::ensure_recording(file)?;
+    let cfg = super::fitted_config(cfg, &file, None)?;
     let d = decimated_recording(&file, &cfg, !quiet && std::io::stderr().is_terminal())?;
-    let (record, warnings) = prepared_record(&d, &cfg)?;
-    let r = analyse(&file, &record, &cfg, warnings)?;
+    let (record, warnings) = prepared_record(&d)?;
+    let r = analyse(&file, &record, &cfg, &d, warnings)?;
     if svg.is_some() || report.is_some() {
         let psd = mean_psd(&record);
         let io = |p: &Path, e: String| CliError::Other(format!("{}: {e}", p.display()));
@@ -397,6 +405,12 @@ pub fn oma(
     }
     print!("{}", render(&r));
     Ok(())
+}
+
+/// A rate with at most two decimals, trailing zeros dropped (228.57, 80).
+fn hz(f: f64) -> String {
+    let s = format!("{f:.2}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 /// The table `spanwatch oma` prints.
@@ -434,10 +448,12 @@ pub fn render(r: &OmaReport) -> String {
     };
     let _ = writeln!(
         o,
-        "{}: {:.1} s at {} Hz in {} segment(s), {} channel(s), band {}-{} Hz; {settings}; {} stable poles; {:.2} s CPU",
+        "{}: {:.1} s at {} Hz ({} Hz / {}) in {} segment(s), {} channel(s), band {}-{} Hz; {settings}; {} stable poles; {:.2} s CPU",
         r.file,
         r.seconds,
-        r.sample_rate_hz,
+        hz(r.sample_rate_hz),
+        hz(r.raw_rate_hz),
+        r.decimation,
         r.segments,
         r.channels.len(),
         r.band_hz.0,

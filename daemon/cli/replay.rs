@@ -18,6 +18,9 @@ pub struct ReplayReport {
     pub file: String,
     pub campaign: Option<CampaignInfo>,
     pub blocks: u64,
+    /// The channel of the comfort verdicts (configured, asked for with
+    /// `--channel`, or chosen for a recording without it).
+    pub comfort_channel: String,
     /// Blocks read but not processed: their stream could not be (see the
     /// `unusable_stream` fault).
     pub skipped_blocks: u64,
@@ -269,6 +272,7 @@ pub fn process_recording_tapped(
         file: path.display().to_string(),
         campaign: reader.campaign(),
         blocks: 0,
+        comfort_channel: cfg.sensors.comfort_channel.clone(),
         skipped_blocks: 0,
         used_samples: 0,
         duration_s: 0.0,
@@ -418,19 +422,22 @@ fn progress_bar(len: u64) -> indicatif::ProgressBar {
 }
 
 pub fn replay(file: &Path, config: &Path, json: bool, quiet: bool) -> Result<(), CliError> {
-    replay_with_report(file, config, json, quiet, None)
+    replay_with_report(file, config, json, quiet, None, None)
 }
 
-/// `replay`, and with `report = Some(dir)` also the HTML page in `dir/index.html`.
+/// `replay`, and with `report = Some(dir)` also the HTML page in
+/// `dir/index.html`; `channel` the comfort channel asked for.
 pub fn replay_with_report(
     file: &Path,
     config: &Path,
     json: bool,
     quiet: bool,
     report_dir: Option<&Path>,
+    channel: Option<&str>,
 ) -> Result<(), CliError> {
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
+    let cfg = super::fitted_config(cfg, &file, channel)?;
     let progress = !quiet && std::io::stderr().is_terminal();
     let opts = PipelineOptions {
         capture_trials: false,

@@ -13,6 +13,7 @@ mod bridge;
 pub mod check;
 mod comfort;
 mod environment;
+mod fit;
 mod health;
 mod http;
 mod live;
@@ -27,6 +28,7 @@ pub use alerts::{parse_url, AlertsConfig, HookConfig, ALERT_KINDS};
 pub use bridge::{BridgeConfig, SensorEntry, SensorsConfig};
 pub use comfort::ComfortConfig;
 pub use environment::EnvironmentConfig;
+pub use fit::{Fitted, UnknownChannel};
 pub use health::HealthConfig;
 pub use http::HttpConfig;
 pub use live::LiveConfig;
@@ -198,6 +200,36 @@ impl Config {
     /// The modes used for predictions (sec. 4.6 model by default).
     pub fn prediction_modes(&self) -> &[Mode] {
         self.bridge.prediction_modes()
+    }
+
+    /// The rate the decimated signals are brought to at least, `None` with a
+    /// fixed `processing.decimation`: `processing.oma_rate_hz` (80 Hz unset),
+    /// raised to 4 x `oma.ssi.freq_max_hz` when the OMA band needs more (the
+    /// decimated data are flat to a quarter of their rate, `dsp::decimate`).
+    pub fn oma_rate_target_hz(&self) -> Option<f64> {
+        if self.processing.decimation.is_some() {
+            return None;
+        }
+        let floor = self
+            .processing
+            .oma_rate_hz
+            .unwrap_or(processing::DEFAULT_OMA_RATE_HZ);
+        Some(floor.max(4.0 * self.oma.ssi.freq_max_hz))
+    }
+
+    /// The `[processing]` the pipeline runs: with the OMA rate target
+    /// resolved (`oma_rate_target_hz`).
+    pub fn resolved_processing(&self) -> ProcessingConfig {
+        let mut p = self.processing.clone();
+        if let Some(r) = self.oma_rate_target_hz() {
+            p.oma_rate_hz = Some(r);
+        }
+        p
+    }
+
+    /// The decimation factor for a stream at `fs`.
+    pub fn decimation_for(&self, fs: f64) -> usize {
+        self.resolved_processing().decimation_for(fs)
     }
 
     /// The sensor layout the configuration describes; `None` means "take it
@@ -382,6 +414,8 @@ shape = { kind = "bending", half_waves = 1 }
         let cases: Vec<(String, &str)> = vec![
             ("[processing]\nbandpass_low_hz = 1.0\nbandpass_high_hz = inf\nbandpass_order = 4\ndecimation = 64\nrms_window_s = 1.0\nrms_publish_hz = 10\n".into(), "processing.bandpass_high_hz"),
             ("[processing]\nbandpass_low_hz = 1e-9\nbandpass_high_hz = 10\nbandpass_order = 4\ndecimation = 64\nrms_window_s = 1.0\nrms_publish_hz = 10\n".into(), "processing.bandpass_low_hz"),
+            ("[processing]\nbandpass_low_hz = 1.0\nbandpass_high_hz = 10\nbandpass_order = 4\noma_rate_hz = 0.0\nrms_window_s = 1.0\nrms_publish_hz = 10\n".into(), "processing.oma_rate_hz"),
+            ("[processing]\nbandpass_low_hz = 1.0\nbandpass_high_hz = 10\nbandpass_order = 4\noma_rate_hz = 80.0\ndecimation = 64\nrms_window_s = 1.0\nrms_publish_hz = 10\n".into(), "processing.oma_rate_hz"),
             ("[oma.ssi]\nblock_rows = 100000\n".into(), "oma.ssi.block_rows"),
             ("[oma.ssi]\nmax_order = 100000\n".into(), "oma.ssi.max_order"),
             ("[oma.ssi]\nfreq_min_hz = 30.0\nfreq_max_hz = 20.0\n".into(), "oma.ssi.freq_max_hz"),
@@ -442,5 +476,26 @@ shape = { kind = "bending", half_waves = 1 }
         low.processing.bandpass_low_hz = 0.01;
         let e = low.check_rate(5120.0, Path::new("site.toml")).unwrap_err();
         assert_eq!(e.key(), Some("processing.bandpass_low_hz"), "{e}");
+    }
+
+    #[test]
+    fn the_decimation_follows_the_stream_rate_and_the_oma_band() {
+        let c = parse(MINIMAL).unwrap();
+        // Unset: 80 Hz; the MINIMAL band tops at 20 Hz, which 80 Hz carries.
+        assert_eq!(c.oma_rate_target_hz(), Some(80.0));
+        for (fs, m) in [(5120.0, 64), (1651.6, 20), (7314.3, 90), (100.0, 1)] {
+            assert_eq!(c.decimation_for(fs), m, "{fs} Hz");
+        }
+        // A band to 55 Hz needs 220 Hz: 7314.3 Hz / 32 = 228.6 Hz.
+        let mut wide = c.clone();
+        wide.oma.ssi.freq_max_hz = 55.0;
+        assert_eq!(wide.oma_rate_target_hz(), Some(220.0));
+        assert_eq!(wide.decimation_for(7314.3), 32);
+        // A fixed factor is a fixed factor, band or not.
+        let text = format!("{MINIMAL}\n[processing]\nbandpass_low_hz = 1.0\nbandpass_high_hz = 10.0\nbandpass_order = 4\ndecimation = 64\nrms_window_s = 1.0\nrms_publish_hz = 10\n");
+        let mut fixed = parse(&text).unwrap();
+        fixed.oma.ssi.freq_max_hz = 55.0;
+        assert_eq!(fixed.oma_rate_target_hz(), None);
+        assert_eq!(fixed.decimation_for(100.0), 64);
     }
 }

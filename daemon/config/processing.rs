@@ -12,8 +12,14 @@ pub struct ProcessingConfig {
     pub bandpass_high_hz: f64,
     /// Butterworth order per band edge (scipy's meaning: 2N poles in all).
     pub bandpass_order: usize,
-    /// Decimation factor for OMA (5120 -> 80 Hz by 64, sec. 3.2).
-    pub decimation: usize,
+    /// Target rate of the decimated signals OMA and the captures take (sec.
+    /// 3.2: 5120 -> 80 Hz); the factor follows from each stream's rate
+    /// (`dsp::derived_factor`). Unset with `decimation` unset: 80 Hz.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub oma_rate_hz: Option<f64>,
+    /// A fixed decimation factor instead of `oma_rate_hz` (one or the other).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decimation: Option<usize>,
     /// Running-RMS integration time (ISO 2631-1: 1 s).
     pub rms_window_s: f64,
     /// How often the running RMS is published as an event.
@@ -26,12 +32,16 @@ impl Default for ProcessingConfig {
             bandpass_low_hz: 1.0,
             bandpass_high_hz: 10.0,
             bandpass_order: 4,
-            decimation: 64,
+            oma_rate_hz: None,
+            decimation: None,
             rms_window_s: 1.0,
             rms_publish_hz: 10.0,
         }
     }
 }
+
+/// The OMA rate when neither `oma_rate_hz` nor `decimation` is set.
+pub const DEFAULT_OMA_RATE_HZ: f64 = 80.0;
 
 /// Highest band-pass corner as a fraction of the sample rate: above it the
 /// bilinear design warps the corner and a sensor's anti-alias filter has
@@ -77,7 +87,18 @@ impl ProcessingConfig {
             1,
             MAX_BANDPASS_ORDER as u64,
         )?;
-        count("processing.decimation", self.decimation as u64, 1, 1024)?;
+        if let Some(m) = self.decimation {
+            count("processing.decimation", m as u64, 1, 1024)?;
+        }
+        if let Some(r) = self.oma_rate_hz {
+            within("processing.oma_rate_hz", r, 1.0, 100_000.0, " Hz")?;
+            if self.decimation.is_some() {
+                return bad(
+                    "processing.oma_rate_hz",
+                    "set oma_rate_hz (a target rate) or decimation (a fixed factor), not both",
+                );
+            }
+        }
         positive_up_to("processing.rms_window_s", self.rms_window_s, 60.0, " s")?;
         positive_up_to(
             "processing.rms_publish_hz",
@@ -85,6 +106,19 @@ impl ProcessingConfig {
             1000.0,
             " Hz",
         )
+    }
+
+    /// The decimation factor for a stream at `fs`: the configured one, or the
+    /// one `oma_rate_hz` derives (module doc of `dsp::decimate`).
+    pub fn decimation_for(&self, fs: f64) -> usize {
+        match self.decimation {
+            Some(m) => m,
+            None => crate::dsp::derived_factor(
+                fs,
+                self.oma_rate_hz.unwrap_or(DEFAULT_OMA_RATE_HZ),
+                crate::dsp::DecimatorDesign::default().max_stage_factor,
+            ),
+        }
     }
 
     /// The checks that need the stream's sample rate (known once a source is

@@ -31,6 +31,28 @@
 //!   assert -84 dB there, -65 dB at 50 Hz and -54 dB at 45 Hz. Only
 //!   40..45 Hz, folding onto 35..40 Hz, keeps more (-42..-54 dB).
 //!
+//! # Any rate (`derived_factor`)
+//!
+//! `[processing] oma_rate_hz` (80 by default) is a target: the factor is the
+//! largest integer at or below `fs / target` made of the primes 2, 3, 5, 7,
+//! split into stages of at most 8 (the largest applied last), each non-final
+//! stage order 6 at -3 dB on the output rate, the final one as above. The
+//! flat passband is a quarter of the output rate whatever the factor; design
+//! figures (`derived_designs_are_flat_and_reject_what_folds_onto_the_band`
+//! asserts 0.01 dB and -85 dB; the ignored `print_derived_designs` prints):
+//!
+//! | input | factor (stages) | output | passband 0..fs_out/4 | worst alias onto it |
+//! | --- | --- | --- | --- | --- |
+//! | 5120 Hz | 64 (8, 8) | 80 Hz | 0.003 dB | -85.8 dB |
+//! | 1651.6 Hz | 20 (4, 5) | 82.58 Hz | 0.003 dB | -89.9 dB |
+//! | 7314.3 Hz | 90 (5, 3, 6) | 81.27 Hz | 0.003 dB | -88.0 dB |
+//! | 2000 Hz | 25 (5, 5) | 80 Hz | 0.003 dB | -87.2 dB |
+//! | 25600 Hz | 320 (8, 5, 8) | 80 Hz | 0.003 dB | -86.0 dB |
+//! | 48000 Hz | 600 (5, 5, 4, 6) | 80 Hz | 0.003 dB | -88.1 dB |
+//! | 400 Hz | 5 (5) | 80 Hz | 0.003 dB | -89.8 dB |
+//! | 250 Hz | 3 (3) | 83.33 Hz | 0.002 dB | -103.9 dB |
+//! | 100 Hz | 1 (none) | 100 Hz | (the sensor's own filter) | |
+//!
 //! Phase is not linear (IIR); every channel goes through identical filters,
 //! so inter-channel phase, which is what OMA needs, is preserved exactly.
 //! [`Decimator::group_delay_s`] gives the delay at a passband frequency
@@ -92,7 +114,11 @@ pub struct Decimator {
 }
 
 /// Splits `factor` into stage factors <= `max` (prime factors larger than
-/// `max` get a stage of their own), largest first.
+/// `max` get a stage of their own), in the order they are applied: the
+/// largest last, the others largest first. The last stage's factor is the
+/// margin between the rate the stage before it leaves and what folds onto
+/// the band there (x4 before the final stage kept only -74 dB at 1651.6 Hz,
+/// x5 keeps -85 dB: the derived-design test).
 fn split_factor(factor: usize, max: usize) -> Vec<usize> {
     let mut primes = Vec::new();
     let mut n = factor;
@@ -116,7 +142,39 @@ fn split_factor(factor: usize, max: usize) -> Vec<usize> {
         }
     }
     stages.sort_unstable_by(|a, b| b.cmp(a));
+    stages.rotate_left(1);
     stages
+}
+
+/// The decimation factor that brings `fs_in` to at least `target_hz`: the
+/// largest integer not above `fs_in / target_hz` whose prime factors all fit
+/// in one stage (<= `max_stage_factor`, i.e. 2, 3, 5, 7 by default), so the
+/// cascade is made of ordinary stages whatever the rate; 1 (no decimation)
+/// when the stream is below twice the target.
+///
+/// The output rate is at least the target and below 1.2 x the target from
+/// 5 x the target up (the widest gap between 7-smooth numbers there is
+/// 10 -> 12; tested), below 1.5 x from 2 x up: for a target of 80 Hz,
+/// 1651.6 Hz -> 20 (82.6 Hz), 7314.3 Hz -> 90 (81.3 Hz), 5120 Hz -> 64
+/// (80 Hz), 100 Hz -> 1 (100 Hz).
+pub fn derived_factor(fs_in: f64, target_hz: f64, max_stage_factor: usize) -> usize {
+    if !(fs_in.is_finite() && target_hz.is_finite() && target_hz > 0.0) || fs_in <= target_hz {
+        return 1;
+    }
+    let max = max_stage_factor.max(2);
+    let smooth = |mut n: usize| {
+        for p in 2..=max {
+            while n.is_multiple_of(p) {
+                n /= p;
+            }
+        }
+        n == 1
+    };
+    let mut m = ((fs_in / target_hz).floor() as usize).max(1);
+    while m > 1 && !smooth(m) {
+        m -= 1;
+    }
+    m
 }
 
 impl Decimator {
@@ -312,7 +370,7 @@ mod tests {
         assert_eq!(s, vec![(8, 5120.0, 3), (8, 640.0, 6)]);
         assert_eq!(d.fs_out(), 80.0);
         assert_eq!(split_factor(64, 8), vec![8, 8]);
-        assert_eq!(split_factor(60, 8), vec![6, 5, 2]);
+        assert_eq!(split_factor(60, 8), vec![5, 2, 6]);
         assert_eq!(split_factor(13, 8), vec![13]);
     }
 
@@ -373,6 +431,85 @@ mod tests {
                     "{f} Hz: measured {db} dB, predicted {pred} dB"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn derived_factors_keep_the_rate_at_or_above_the_target() {
+        for (fs, m) in [
+            (5120.0, 64),
+            (1651.6, 20),
+            (7314.3, 90),
+            (100.0, 1),
+            (159.9, 1),
+            (160.0, 2),
+            (1e5, 1250),
+        ] {
+            assert_eq!(derived_factor(fs, 80.0, 8), m, "{fs} Hz");
+        }
+        // Over every rate from 2 x to 2000 x the target: at least the
+        // target, below 1.5 x it, below 1.2 x from 5 x up; the stages all
+        // fit the stage limit.
+        let mut ratio = 2.0;
+        while ratio < 2000.0 {
+            let m = derived_factor(ratio * 80.0, 80.0, 8);
+            let out = ratio / m as f64;
+            assert!(
+                out >= 1.0 && out < if ratio >= 5.0 { 1.2 } else { 1.5 },
+                "{ratio}: x{m} -> {out}"
+            );
+            assert!(split_factor(m, 8).iter().all(|&s| s <= 8), "{m}");
+            ratio *= 1.0007;
+        }
+        assert_eq!(derived_factor(f64::NAN, 80.0, 8), 1);
+    }
+
+    /// (input rate, worst gain in dB on the flat passband 0..fs_out/4, worst
+    /// alias folding onto it, from 0.75 fs_out up to the input Nyquist).
+    fn design_figures(fs: f64) -> (usize, f64, f64) {
+        let m = derived_factor(fs, 80.0, 8);
+        let d = Decimator::new(fs, m, 1).unwrap();
+        let out = d.fs_out();
+        let (mut pass, mut alias) = (0.0f64, f64::NEG_INFINITY);
+        let mut f = 0.05;
+        while f <= out / 4.0 {
+            pass = pass.max((20.0 * d.response(f).norm().log10()).abs());
+            f += 0.05;
+        }
+        let step = (fs / 2.0 - 0.75 * out) / 20_000.0;
+        let mut f = 0.75 * out;
+        while f < fs / 2.0 {
+            alias = alias.max(20.0 * d.alias_gain(f).log10());
+            f += step;
+        }
+        (m, pass, alias)
+    }
+
+    #[test]
+    fn derived_designs_are_flat_and_reject_what_folds_onto_the_band() {
+        // The module doc's figures for the rates spanwatch meets (a target of 80 Hz).
+        for fs in [
+            5120.0, 1651.6, 7314.3, 2000.0, 25600.0, 48000.0, 400.0, 250.0,
+        ] {
+            let (m, pass, alias) = design_figures(fs);
+            assert!(pass < 0.01, "{fs} Hz x{m}: passband {pass} dB");
+            assert!(alias < -85.0, "{fs} Hz x{m}: alias {alias} dB");
+        }
+    }
+
+    #[test]
+    #[ignore = "prints the derived designs' figures for the module doc"]
+    fn print_derived_designs() {
+        for fs in [
+            5120.0, 1651.6, 7314.3, 2000.0, 25600.0, 48000.0, 400.0, 250.0, 200.0,
+        ] {
+            let (m, pass, alias) = design_figures(fs);
+            let d = Decimator::new(fs, m, 1).unwrap();
+            let stages: Vec<usize> = d.stages().map(|s| s.0).collect();
+            println!(
+                "{fs} Hz: x{m} {stages:?} -> {:.2} Hz, passband {pass:.4} dB, alias {alias:.1} dB",
+                d.fs_out()
+            );
         }
     }
 

@@ -19,7 +19,7 @@ pub mod sos_filter;
 
 pub use butterworth::{butter, BandKind, Sos};
 pub use chain::{ChainConfig, ChainOutput, SignalChain};
-pub use decimate::{Decimator, DecimatorDesign};
+pub use decimate::{derived_factor, Decimator, DecimatorDesign};
 pub use figures::{comfort_figures, ComfortProcessing, SignalFigures};
 pub use psd::{welch, Welch, WelchConfig, WelchPsd};
 pub use running_rms::{Mtvv, Peak, RunningRms, RunningRmsBank};

@@ -133,7 +133,7 @@ pub fn check_stream(
             values: ring,
         });
     }
-    let history = capture_before_s.max(0.0) * fs / p.decimation.max(1) as f64 * n;
+    let history = capture_before_s.max(0.0) * fs / p.decimation_for(fs).max(1) as f64 * n;
     if history > MAX_STREAM_VALUES {
         return Err(StreamError::Buffer {
             what: "trial-capture history",

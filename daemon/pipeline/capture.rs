@@ -13,6 +13,9 @@ use std::collections::VecDeque;
 pub struct TrialCapture {
     pub trial: Trial,
     pub sample_rate_hz: f64,
+    /// The factor the raw stream was decimated by (its rate is
+    /// `sample_rate_hz x decimation`): the decimator's delay follows from it.
+    pub decimation: usize,
     /// Time of the first row relative to the walker's entry (s; negative =
     /// before it).
     pub t0_s: f64,
@@ -49,6 +52,7 @@ struct Active {
 pub struct CaptureBuffer {
     n: usize,
     fs: f64,
+    decimation: usize,
     before_ns: u64,
     after_ns: u64,
     enabled: bool,
@@ -69,6 +73,7 @@ impl CaptureBuffer {
         CaptureBuffer {
             n: n_channels,
             fs,
+            decimation: 1,
             before_ns: (before_s.max(0.0) * 1e9) as u64,
             after_ns: (after_s.max(0.0) * 1e9) as u64,
             enabled,
@@ -77,6 +82,12 @@ impl CaptureBuffer {
             active: Vec::new(),
             done: Vec::new(),
         }
+    }
+
+    /// The captures come from a stream decimated by `m`.
+    pub fn decimated_by(mut self, m: usize) -> CaptureBuffer {
+        self.decimation = m.max(1);
+        self
     }
 
     pub fn start(&mut self, trial: &Trial) {
@@ -92,6 +103,7 @@ impl CaptureBuffer {
             cap: TrialCapture {
                 trial: trial.clone(),
                 sample_rate_hz: self.fs,
+                decimation: self.decimation,
                 t0_s: 0.0,
                 n_channels: self.n,
                 rows: Vec::new(),

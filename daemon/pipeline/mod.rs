@@ -157,14 +157,13 @@ pub struct Pipeline {
 
 impl Pipeline {
     pub fn new(cfg: &Config, opts: PipelineOptions) -> Pipeline {
-        let p = &cfg.processing;
+        let p = &cfg.resolved_processing();
         let mut chain = ChainConfig::new(1);
         chain.band_low_hz = p.bandpass_low_hz;
         chain.band_high_hz = p.bandpass_high_hz;
         chain.band_order = p.bandpass_order;
         chain.rms_window_s = p.rms_window_s;
         chain.rms_report_interval_s = 1.0 / p.rms_publish_hz;
-        chain.decimation_factor = p.decimation;
         Pipeline {
             chain_template: chain,
             processing: p.clone(),
@@ -410,6 +409,7 @@ impl Pipeline {
         let mut cc = self.chain_template.clone();
         cc.n_channels = n;
         cc.sample_rate_hz = block.sample_rate_hz;
+        cc.decimation_factor = self.processing.decimation_for(block.sample_rate_hz);
         let chain = SignalChain::new(&cc)?;
         let comfort_channel = block
             .channels
@@ -436,7 +436,8 @@ impl Pipeline {
                 },
                 self.opts.capture_after_s,
                 self.opts.capture_trials,
-            ),
+            )
+            .decimated_by(cc.decimation_factor),
             comfort: (0..n)
                 .map(|_| ComfortTracker::new(self.limits.clone()))
                 .collect(),

@@ -1087,6 +1087,7 @@ mod tests {
             file: "walking <test>.mcap".into(),
             campaign: None,
             blocks: 1234,
+            comfort_channel: "A11".into(),
             skipped_blocks: 0,
             used_samples: 1234 * 256,
             environment: Vec::new(),
