@@ -9,6 +9,7 @@
 //! [`ConfigError`] to exit code 78 (EX_CONFIG).
 
 mod alerts;
+mod baseline;
 mod bridge;
 pub mod check;
 mod comfort;
@@ -25,6 +26,7 @@ mod source;
 mod walker;
 
 pub use alerts::{parse_url, AlertsConfig, HookConfig, ALERT_KINDS};
+pub use baseline::BaselineSection;
 pub use bridge::{BridgeConfig, SensorEntry, SensorsConfig};
 pub use comfort::ComfortConfig;
 pub use environment::EnvironmentConfig;
@@ -105,6 +107,9 @@ pub struct Config {
     /// Environmental readings (`/environment`): when a sensor is stale.
     #[serde(default)]
     pub environment: EnvironmentConfig,
+    /// Temperature-compensated `modal_shift` (`oma::baseline`).
+    #[serde(default)]
+    pub baseline: BaselineSection,
     /// The daemon's live crossing comparison, OMA and modal-shift alerts.
     #[serde(default)]
     pub live: LiveConfig,
@@ -131,6 +136,7 @@ impl Config {
         }
         cfg.http.address_file.as_mut().map(resolve);
         resolve(&mut cfg.recording.dir);
+        cfg.baseline.state_file.as_mut().map(resolve);
         Ok(cfg)
     }
 
@@ -253,6 +259,7 @@ impl Config {
         self.http.check()?;
         self.health.check()?;
         self.environment.check()?;
+        self.baseline.check()?;
         self.live.check()
     }
 }
@@ -385,6 +392,9 @@ shape = { kind = "bending", half_waves = 1 }
             ("[http]\nlisten = \"localhost\"\n", "http.listen"),
             ("[health]\nclip_run = 1\n", "health.clip_run"),
             ("[environment]\nstale_s = 0.0\n", "environment.stale_s"),
+            ("[baseline]\ntraining_s = 0.0\n", "baseline.training_s"),
+            ("[baseline]\nlag_candidates_h = [-1.0]\n", "baseline.lag_candidates_h[0]"),
+            ("[baseline]\nlimit_sigma = 0.5\n", "baseline.limit_sigma"),
             (
                 "[live]\ndetect_on_mps2 = 0.1\ndetect_off_mps2 = 0.2\n",
                 "live.detect_off_mps2",

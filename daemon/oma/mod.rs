@@ -10,6 +10,7 @@
 //! Paper: sec. 3.2 of the seed paper (SSI-data, orders up to 160, band up to
 //! 20 Hz, free-decay log decrement of mode 1).
 
+pub mod baseline;
 mod decay;
 pub mod prep;
 pub mod reliability;

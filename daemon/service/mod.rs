@@ -1,5 +1,6 @@
 //! The daemon (`spanwatch run`): sources, the one pipeline, live stages,
 //! recorder, alert hooks, HTTP status and metrics, systemd integration.
+pub mod baseline;
 pub mod compare;
 pub mod detect;
 pub mod hooks;

@@ -7,7 +7,7 @@
 //!
 //! | changes live | needs a restart |
 //! | --- | --- |
-//! | `[[alerts.hooks]]`, `[comfort]`, `[live]`, `[health]`, `[environment]`, `[http]`, `[walker]`, `[oma.ssi]`, `[oma.stability]`, `[oma.selection]`, `[recording]` rotation, flush, `rms_hz` and retention | `[bridge]`, `[sensors]`, `[processing]`, `[source]`, `[oma.window]`, `[oma.tracker]`, `recording.enabled`, `recording.dir` |
+//! | `[[alerts.hooks]]`, `[comfort]`, `[live]`, `[health]`, `[environment]`, `[baseline]` chart and training settings, `[http]`, `[walker]`, `[oma.ssi]`, `[oma.stability]`, `[oma.selection]`, `[recording]` rotation, flush, `rms_hz` and retention | `[bridge]`, `[sensors]`, `[processing]`, `[source]`, `[oma.window]`, `[oma.tracker]`, `recording.enabled`, `recording.dir`, `baseline.enabled`, `baseline.state_file`, `baseline.temperature_sensor` |
 
 use crate::config::Config;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -79,11 +79,15 @@ pub fn merge(old: &Config, mut new: Config) -> (Config, Merge) {
     fixed!("oma.tracker", oma.tracker);
     fixed!("recording.enabled", recording.enabled);
     fixed!("recording.dir", recording.dir);
+    fixed!("baseline.enabled", baseline.enabled);
+    fixed!("baseline.state_file", baseline.state_file);
+    fixed!("baseline.temperature_sensor", baseline.temperature_sensor);
     live!("alerts", alerts);
     live!("comfort", comfort);
     live!("live", live);
     live!("health", health);
     live!("environment", environment);
+    live!("baseline", baseline);
     live!("http", http);
     live!("walker", walker);
     live!("oma.ssi", oma.ssi);

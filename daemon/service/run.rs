@@ -154,7 +154,13 @@ pub fn fault_kind(f: &Fault) -> &'static str {
 struct OmaJob {
     record: Record,
     t_ns: u64,
+    /// Air-temperature readings (data time, degC) since the last job sent.
+    air: Vec<(u64, f64)>,
 }
+
+/// Most air-temperature readings held for the next OMA job (a week at one
+/// a minute; older ones go first when analyses are skipped that long).
+const MAX_PENDING_AIR: usize = 10_080;
 
 /// A crossing to predict, with the tracked modes as they were when it ended:
 /// the prediction does not depend on how far the OMA worker has got since.
@@ -197,6 +203,10 @@ struct Stages {
     /// one while the previous runs: the same tracks and alerts on every run.
     oma_wait: bool,
     predict_tx: SyncSender<PredictJob>,
+    /// The air temperature sensor (`[baseline] temperature_sensor`, else the
+    /// first sensor reporting) and its readings for the next OMA job.
+    air_sensor: Option<String>,
+    air_pending: Vec<(u64, f64)>,
 }
 
 impl Stages {
@@ -286,6 +296,22 @@ impl Stages {
     /// An environmental reading: recorded as it came, held by the pipeline
     /// (which judges stale sensors on data time), shown in `/status`.
     fn environment(&mut self, r: crate::campaign::EnvReading) {
+        if r.check().is_ok() {
+            let want = &self.cfg.baseline.temperature_sensor;
+            let sensor = self.air_sensor.get_or_insert_with(|| {
+                if want.is_empty() {
+                    r.sensor.clone()
+                } else {
+                    want.clone()
+                }
+            });
+            if *sensor == r.sensor {
+                if self.air_pending.len() >= MAX_PENDING_AIR {
+                    self.air_pending.remove(0);
+                }
+                self.air_pending.push((r.time_ns, r.temperature_c));
+            }
+        }
         if let Some(rec) = &self.recorder {
             rec.json(
                 crate::record::ENV_TOPIC,
@@ -535,13 +561,18 @@ impl Stages {
         let Ok(record) = w.record() else { return };
         if let Some(tx) = &self.oma_tx {
             self.oma_busy.store(true, Ordering::Release);
-            if tx
-                .try_send(OmaJob {
-                    record,
-                    t_ns: end_ns,
-                })
-                .is_err()
-            {
+            let air = std::mem::take(&mut self.air_pending);
+            if let Err(e) = tx.try_send(OmaJob {
+                record,
+                t_ns: end_ns,
+                air,
+            }) {
+                // The readings wait for the next job.
+                let job = match e {
+                    std::sync::mpsc::TrySendError::Full(j)
+                    | std::sync::mpsc::TrySendError::Disconnected(j) => j,
+                };
+                self.air_pending = job.air;
                 self.oma_busy.store(false, Ordering::Release);
                 Counters::inc(&self.shared.counters.oma_skipped);
             } else {
@@ -666,9 +697,20 @@ fn oma_worker(
         cfg.live.tracked_mode_rel,
         cfg.live.modal_shift_rel,
     );
+    let mut baseline = cfg
+        .baseline
+        .enabled
+        .then(|| super::baseline::load(&cfg.baseline));
+    let mut since_saved = 0usize;
     while let Some(job) = next_job(&rx, &shared, Part::Oma, &shared.queues.oma) {
         let cfg = cell.get();
         watch.set_thresholds(cfg.live.tracked_mode_rel, cfg.live.modal_shift_rel);
+        if let Some(b) = baseline.as_mut() {
+            b.set_config(cfg.baseline.numerics());
+            for &(t, c) in &job.air {
+                b.temperature(t, c);
+            }
+        }
         let r = crate::oma::run_oma(&job.record, &cfg.oma.analysis());
         let mut res = match r {
             Ok(r) => r,
@@ -686,16 +728,39 @@ fn oma_worker(
         Counters::inc(&shared.counters.oma_runs);
         tracker.update(job.t_ns, &mut res.modes);
         let mut rows = Vec::new();
+        let mut phase_changed = false;
         for t in tracker.tracks() {
             let Some(p) = t.latest() else { continue };
+            let seen = p.time_ns == job.t_ns;
+            let (reference_hz, reference) = watch.reference(t.id, p.frequency_hz);
+            // The baseline is kept per configured mode (it survives a restart
+            // that renumbers tracks); a track near none keeps its own.
+            let key = cfg
+                .bridge
+                .modes
+                .iter()
+                .position(|m| m.frequency_hz == reference_hz && reference == "config")
+                .map_or(1000 + t.id, |i| i as u64);
+            let assessed = match baseline.as_mut() {
+                Some(b) if seen => {
+                    let was = b.training(key);
+                    let a = b.assess(key, job.t_ns, p.frequency_hz);
+                    if was && !b.training(key) {
+                        phase_changed = true;
+                        super::baseline::trained(key, b.model(key), a.reason.as_deref());
+                    }
+                    Some(a)
+                }
+                _ => None,
+            };
+            let compensated = assessed.as_ref().filter(|a| a.state == "compensated");
             // Only tracks this analysis saw feed the watch; the others keep
-            // their last row.
-            let shift = if p.time_ns == job.t_ns {
+            // their last row. The absolute rule holds until the baseline is trained.
+            let absolute = if seen {
                 watch.update(t.id, p.frequency_hz)
             } else {
                 None
             };
-            let (reference_hz, reference) = watch.reference(t.id, p.frequency_hz);
             rows.push(ModeRow {
                 track: t.id,
                 frequency_hz: p.frequency_hz,
@@ -704,8 +769,32 @@ fn oma_worker(
                 reference_frequency_hz: reference_hz,
                 reference,
                 time_ns: p.time_ns,
+                baseline: assessed.clone(),
             });
-            if let Some(s) = shift {
+            if let Some(a) = compensated {
+                if a.alert {
+                    let shift = a.shift_rel.unwrap_or(f64::NAN);
+                    let limit = a.limit_rel.unwrap_or(f64::NAN);
+                    alerts.raise(Alert {
+                        kind: "modal_shift",
+                        subkind: "frequency".into(),
+                        t_ns: job.t_ns,
+                        channel: None,
+                        message: format!(
+                            "mode track {}: {:.3} Hz, {:+.2} % from its temperature-compensated baseline {:.3} Hz at {:.1} degC (limits +-{:.2} %)",
+                            t.id,
+                            a.frequency_hz,
+                            shift * 100.0,
+                            a.expected_hz.unwrap_or(f64::NAN),
+                            a.structure_temperature_c.unwrap_or(f64::NAN),
+                            limit * 100.0
+                        ),
+                        detail: json!({"track": t.id, "mode": key, "frequency_hz": a.frequency_hz, "relative_shift": shift, "residual_rel": a.residual_rel, "expected_frequency_hz": a.expected_hz, "compensated": true, "temperature_c": a.structure_temperature_c, "limits": [-limit, limit]}),
+                    });
+                }
+                continue;
+            }
+            if let Some(s) = absolute {
                 alerts.raise(Alert {
                     kind: "modal_shift",
                     subkind: "frequency".into(),
@@ -719,7 +808,7 @@ fn oma_worker(
                         s.reference_hz,
                         if s.reference == "config" { "the configured bridge mode" } else { "its first tracked value" }
                     ),
-                    detail: json!({"track": t.id, "frequency_hz": s.frequency_hz, "reference_frequency_hz": s.reference_hz, "reference": s.reference, "relative_shift": s.relative}),
+                    detail: json!({"track": t.id, "frequency_hz": s.frequency_hz, "reference_frequency_hz": s.reference_hz, "reference": s.reference, "relative_shift": s.relative, "compensated": false, "baseline": assessed.as_ref().map_or(if cfg.baseline.enabled { "training" } else { "off" }, |a| a.state), "reason": assessed.as_ref().and_then(|a| a.reason.clone())}),
                 });
             }
         }
@@ -732,8 +821,18 @@ fn oma_worker(
             );
         }
         shared.live().modes = rows;
+        if let Some(b) = baseline.as_ref() {
+            since_saved += 1;
+            if phase_changed || since_saved >= super::baseline::SAVE_EVERY {
+                super::baseline::save(&cfg.baseline, b);
+                since_saved = 0;
+            }
+        }
         // Only now: a replay waiting for this analysis must see its modes.
         busy.store(false, Ordering::Release);
+    }
+    if let Some(b) = baseline.as_ref() {
+        super::baseline::save(&cell.get().baseline, b);
     }
 }
 
@@ -1429,6 +1528,8 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             oma_busy,
             oma_wait,
             predict_tx,
+            air_sensor: None,
+            air_pending: Vec::new(),
             generation: cell.generation(),
             cell: cell.clone(),
             cfg: cfg.clone(),

@@ -86,6 +86,11 @@ pub struct ModeRow {
     /// `config` (a configured bridge mode) or `first` (the track's first value).
     pub reference: &'static str,
     pub time_ns: u64,
+    /// The temperature-compensated view of this analysis (`[baseline]`):
+    /// training, compensated (expected frequency, structure temperature,
+    /// shift and limits) or uncompensated with the reason.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baseline: Option<crate::oma::baseline::Assessment>,
 }
 
 #[derive(Debug, Clone, Serialize)]
