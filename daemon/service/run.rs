@@ -295,6 +295,17 @@ impl Stages {
 
     /// An environmental reading: recorded as it came, held by the pipeline
     /// (which judges stale sensors on data time), shown in `/status`.
+    /// `/status` `environment`: every sensor's state as the pipeline holds it.
+    fn show_environment(&self) {
+        self.shared.live().environment = self
+            .pipeline
+            .environment()
+            .sensors()
+            .values()
+            .cloned()
+            .collect();
+    }
+
     fn environment(&mut self, r: crate::campaign::EnvReading) {
         if r.check().is_ok() {
             let want = &self.cfg.baseline.temperature_sensor;
@@ -322,13 +333,7 @@ impl Stages {
         }
         let mut events = std::mem::take(&mut self.events);
         self.pipeline.environment_reading(r, &mut events);
-        self.shared.live().environment = self
-            .pipeline
-            .environment()
-            .sensors()
-            .values()
-            .cloned()
-            .collect();
+        self.show_environment();
         for e in events.drain(..) {
             self.event(e);
         }
@@ -371,13 +376,7 @@ impl Stages {
             .iter()
             .any(|e| matches!(e, Event::Fault(Fault::EnvironmentStale { .. })))
         {
-            self.shared.live().environment = self
-                .pipeline
-                .environment()
-                .sensors()
-                .values()
-                .cloned()
-                .collect();
+            self.show_environment();
         }
         for e in events.drain(..) {
             self.event(e);
