@@ -3,7 +3,7 @@
 
 use super::CliError;
 use crate::block::AccelBlock;
-use crate::campaign::Trial;
+use crate::campaign::{EnvReading, Trial};
 use crate::ingest::can::assemble::{FrameEncoder, TimedFrame};
 use crate::ingest::can::candump::{format_line, LogLine};
 use crate::ingest::can::CanLayout;
@@ -97,6 +97,12 @@ pub fn synth(a: &SynthArgs) -> Result<(), CliError> {
     );
     if let Some(log) = &a.candump {
         write_candump(&scenario, seed, log)?;
+        if scenario.environment.is_some() {
+            eprintln!(
+                "{}: the environmental readings are in the recording only, not in the candump log",
+                log.display()
+            );
+        }
         eprintln!(
             "{}: candump log (CAN FD frames of layout v1, 6 nodes x 3 channels)",
             log.display()
@@ -171,6 +177,12 @@ impl Sink for CandumpSink {
     }
 
     fn trial(&mut self, _: &Trial) -> Result<(), SynthError> {
+        Ok(())
+    }
+
+    fn environment(&mut self, _: &EnvReading) -> Result<(), SynthError> {
+        // Not encoded (yet) as ENVIRONMENT frames: the log carries the
+        // acceleration nodes only, and `synth` says so.
         Ok(())
     }
 }

@@ -84,6 +84,8 @@ pub const TRIAL_SCHEMA_JSON: &str = r##"{
 
 pub const CAMPAIGN_METADATA: &str = "spanwatch.campaign";
 pub const SENSORS_METADATA: &str = "spanwatch.sensors";
+/// Optional: one key per environmental sensor id, what it measures (free text).
+pub const ENV_METADATA: &str = "spanwatch.environment";
 
 /// Errors of the writer and of opening a file. Damage found while streaming is
 /// not an error but an [`Item::Damage`].

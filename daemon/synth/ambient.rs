@@ -71,6 +71,17 @@ impl Sdof {
     pub fn state(&self) -> (f64, f64) {
         (self.q, self.v)
     }
+
+    /// The discretisation of another mode (a new frequency), keeping the
+    /// displacement and velocity: a stiffness that changes leaves both
+    /// continuous, only the acceleration jumps. The same mode gives the
+    /// same coefficients bit for bit.
+    pub fn retune(&mut self, mode: &Mode, dt: f64) {
+        let (q, v) = (self.q, self.v);
+        *self = Sdof::new(mode, dt);
+        self.q = q;
+        self.v = v;
+    }
 }
 
 /// Per-mode figures of an ambient campaign, for the truth file.
@@ -109,6 +120,9 @@ pub fn unit_rms(mode: &Mode, lowpass_hz: f64, fs: f64) -> Result<f64, SynthError
 /// Streaming generator of the modal accelerations.
 pub(crate) struct AmbientGen {
     modes: Vec<(Sdof, SosFilter, f64, ChaCha8Rng)>,
+    /// The true modes as tuned now (`retune` changes their frequency).
+    tuned: Vec<Mode>,
+    dt: f64,
     pub truth: Vec<AmbientModeTruth>,
 }
 
@@ -151,7 +165,12 @@ impl AmbientGen {
                 rng_for_mode(j),
             ));
         }
-        Ok(AmbientGen { modes, truth })
+        Ok(AmbientGen {
+            modes,
+            tuned: truth_model.modes.clone(),
+            dt: 1.0 / fs,
+            truth,
+        })
     }
 
     pub fn n_modes(&self) -> usize {
@@ -162,13 +181,27 @@ impl AmbientGen {
     pub fn fill(&mut self, n: usize, out: &mut Vec<f64>) {
         out.clear();
         out.resize(n * self.modes.len(), 0.0);
+        self.fill_range(out, n, 0, n);
+    }
+
+    /// The next `to - from` samples of every mode into rows `from..to` of
+    /// `out` (mode-major, `n` rows per mode): a block filled in pieces, with
+    /// `retune` between them, draws exactly what `fill` would.
+    pub fn fill_range(&mut self, out: &mut [f64], n: usize, from: usize, to: usize) {
         for (j, (sdof, lp, sigma, rng)) in self.modes.iter_mut().enumerate() {
-            for k in 0..n {
+            for k in from..to {
                 let w: f64 = StandardNormal.sample(rng);
                 let f = lp.process_sample(*sigma * w);
                 out[j * n + k] = sdof.step(f);
             }
         }
+    }
+
+    /// Mode `j` at `frequency_hz` from the next sample on (same damping
+    /// ratio and modal mass: a stiffness change). The force is untouched.
+    pub fn retune(&mut self, j: usize, frequency_hz: f64) {
+        self.tuned[j].frequency_hz = frequency_hz;
+        self.modes[j].0.retune(&self.tuned[j], self.dt);
     }
 }
 

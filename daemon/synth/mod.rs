@@ -16,10 +16,12 @@
 pub mod ambient;
 pub mod damage;
 mod emit;
+pub mod environment;
 pub mod forced;
 pub mod scenario;
 mod walking;
 
+pub use environment::{Environment, EnvironmentTruth, StiffnessChange};
 pub use scenario::{
     load_scenario_file, Ambient, Campaign, ChannelOffset, DirectionPlan, Hit, Hsi, Impulse,
     ModeChange, ModeSet, RandomTraffic, Recipe, Scenario, SensorGain, Series, Subject, Traffic,
@@ -27,7 +29,7 @@ pub use scenario::{
 };
 
 use crate::block::AccelBlock;
-use crate::campaign::{CampaignInfo, Trial};
+use crate::campaign::{CampaignInfo, EnvReading, Trial};
 use crate::model::{Body, ModalModel, ModelError, WalkerModel};
 use crate::record::{RecordError, Writer, WriterOptions};
 use damage::FaultPlan;
@@ -65,6 +67,15 @@ pub enum SynthError {
 pub trait Sink {
     fn block(&mut self, b: &AccelBlock) -> Result<(), SynthError>;
     fn trial(&mut self, t: &Trial) -> Result<(), SynthError>;
+    /// One `/environment` reading, handed over before the first block that
+    /// starts after it. The default drops it: a sink without an
+    /// environmental channel (a pipeline fed only blocks, a CAN log) has
+    /// nowhere to put it, and sinks written before readings existed keep
+    /// compiling.
+    fn environment(&mut self, r: &EnvReading) -> Result<(), SynthError> {
+        let _ = r;
+        Ok(())
+    }
 }
 
 impl<W: Write + Seek> Sink for Writer<W> {
@@ -73,6 +84,9 @@ impl<W: Write + Seek> Sink for Writer<W> {
     }
     fn trial(&mut self, t: &Trial) -> Result<(), SynthError> {
         Ok(self.write_trial(t)?)
+    }
+    fn environment(&mut self, r: &EnvReading) -> Result<(), SynthError> {
+        Ok(self.write_environment(r)?)
     }
 }
 
@@ -84,6 +98,10 @@ pub mod stream {
     pub const AMBIENT_MODE: u64 = 4;
     pub const TRAFFIC: u64 = 5;
     pub const VEHICLE: u64 = 6;
+    /// The air temperature's weather drift (and its stationary start).
+    pub const WEATHER: u64 = 7;
+    /// The environmental sensors' reading noise, one index per sensor.
+    pub const ENV_SENSORS: u64 = 8;
 }
 
 /// The generator for `purpose` and `index` derived from `seed`.
@@ -160,6 +178,12 @@ pub struct Truth {
     #[serde(default)]
     pub modes_at_channels: Vec<ModeAtChannels>,
     pub faults: FaultTruth,
+    /// Temperatures, each mode's frequency over time and the stiffness
+    /// changes of a scenario with `[environment]` (then `true_model` and
+    /// `modes_at_channels` hold the frequencies at its reference temperature,
+    /// before any change).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment: Option<EnvironmentTruth>,
     pub start_ns: u64,
     /// Blocks generated, dropped ones included (last seq + 1).
     pub n_blocks: u64,
@@ -259,6 +283,26 @@ fn hidden_effects(sc: &Scenario) -> Vec<HiddenEffect> {
             detail: "walking line off the centre".into(),
         });
     }
+    if let Some(e) = &sc.environment {
+        v.push(HiddenEffect {
+            name: "temperature".into(),
+            value: e.alpha_per_c[0],
+            detail: format!(
+                "frequencies follow the structure temperature (mode 1: {:+.3} %/degC from {} degC, {:+.3} %/degC more below 0; lag {} h): see environment",
+                100.0 * e.alpha_per_c[0],
+                e.reference_c,
+                100.0 * e.freeze_alpha_per_c.first().copied().unwrap_or(0.0),
+                e.structure_tau_h
+            ),
+        });
+        for c in &e.stiffness_changes {
+            v.push(HiddenEffect {
+                name: "stiffness_change".into(),
+                value: c.factor,
+                detail: format!("mode {} stiffness from t = {} s", c.mode, c.t_s),
+            });
+        }
+    }
     if !sc.faults.is_empty() {
         let f = &sc.faults;
         v.push(HiddenEffect {
@@ -356,6 +400,7 @@ pub fn generate_into(sc: &Scenario, seed: u64, sink: &mut dyn Sink) -> Result<Tr
             plan: sc.faults.clone(),
             dropped_seqs: Vec::new(),
         },
+        environment: None,
         start_ns: sc.start_ns,
         n_blocks: 0,
         duration_s: 0.0,
@@ -392,8 +437,26 @@ pub fn generate_into(sc: &Scenario, seed: u64, sink: &mut dyn Sink) -> Result<Tr
             let nch = layout.len();
             let mut modal = Vec::new();
             let mut rows = vec![0.0; bs * nch];
-            for _ in 0..n_blocks {
-                gen.fill(bs, &mut modal);
+            let mut plan = match &sc.environment {
+                Some(e) => Some(environment::Plan::new(
+                    e,
+                    model.modes.iter().map(|m| m.frequency_hz).collect(),
+                    sc.sample_rate_hz,
+                    n_blocks * bs as u64,
+                    sc.start_ns,
+                    |purpose, i| rng(seed, purpose, i),
+                )?),
+                None => None,
+            };
+            for b in 0..n_blocks {
+                let n0 = b * bs as u64;
+                match plan.as_mut() {
+                    None => gen.fill(bs, &mut modal),
+                    Some(p) => {
+                        p.write_readings(em.sample_ns(n0), sink)?;
+                        p.fill(&mut gen, n0, bs, &mut modal);
+                    }
+                }
                 for k in 0..bs {
                     for (c, phi) in phis.iter().enumerate() {
                         rows[k * nch + c] = phi
@@ -404,6 +467,10 @@ pub fn generate_into(sc: &Scenario, seed: u64, sink: &mut dyn Sink) -> Result<Tr
                     }
                 }
                 em.emit(&rows, sink)?;
+            }
+            if let Some(mut p) = plan {
+                p.write_readings(u64::MAX, sink)?;
+                truth.environment = Some(p.finish());
             }
             truth.ambient = gen.truth;
             truth.n_blocks = n_blocks;
@@ -451,6 +518,12 @@ pub fn generate<W: Write + Seek>(sc: &Scenario, seed: u64, w: W) -> Result<(Trut
         &sc.layout(),
         &WriterOptions::default(),
     )?;
+    if let Some(e) = &sc.environment {
+        writer.write_metadata(
+            crate::record::ENV_METADATA,
+            &environment::sensor_metadata(e),
+        )?;
+    }
     let truth = generate_into(sc, seed, &mut writer)?;
     Ok((truth, writer.finish()?))
 }
@@ -552,6 +625,7 @@ mod tests {
     struct Mem {
         blocks: Vec<AccelBlock>,
         trials: Vec<Trial>,
+        env: Vec<EnvReading>,
     }
 
     impl Sink for Mem {
@@ -561,6 +635,10 @@ mod tests {
         }
         fn trial(&mut self, t: &Trial) -> Result<(), SynthError> {
             self.trials.push(t.clone());
+            Ok(())
+        }
+        fn environment(&mut self, r: &EnvReading) -> Result<(), SynthError> {
+            self.env.push(r.clone());
             Ok(())
         }
     }
@@ -1101,5 +1179,357 @@ quiet_s = 1.0
         ensure_generated(&rp).unwrap();
         assert!(std::fs::read(&out).unwrap() == first);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// A single midspan channel (mode 1 only: the torsional modes vanish on
+    /// the centre line) at 128 Hz with a lightly damped mode 1, so that a
+    /// PSD peak locates it to ~0.1 % in a few minutes; `env` is the body of
+    /// `[environment]`.
+    fn env_scenario(dur: f64, env: &str) -> Scenario {
+        Scenario::from_toml(&format!(
+            r#"
+name = "test-environment"
+sample_rate_hz = 128.0
+block_samples = 128
+layout = [{{ id = "A11", x_m = 4.85, y_m = 0.0, axis = "z" }}]
+damping = {{ value = 0.003 }}
+[campaign]
+kind = "ambient"
+duration_s = {dur}
+mode_rms_mps2 = [0.008, 0.0]
+force_lowpass_hz = 20.0
+[environment]
+{env}
+"#
+        ))
+        .unwrap()
+    }
+
+    /// Mode 1's frequency from the signal over [t0, t1): the PSD peak
+    /// (64 s segments) refined by a parabola through the log of its bins.
+    fn peak_hz(x: &[f64], fs: f64, t0: f64, t1: f64) -> f64 {
+        let seg = &x[(t0 * fs) as usize..(t1 * fs) as usize];
+        let p = welch(seg, fs, &WelchConfig::new((64.0 * fs) as usize)).unwrap();
+        let i = (1..p.values.len() - 1)
+            .max_by(|&a, &b| p.values[a].total_cmp(&p.values[b]))
+            .unwrap();
+        let (a, b, c) = (p.values[i - 1].ln(), p.values[i].ln(), p.values[i + 1].ln());
+        p.freqs[i] + 0.5 * (a - c) / (a - 2.0 * b + c) * p.df()
+    }
+
+    /// Mean of mode `j`'s true frequency over truth points in [t0, t1).
+    fn truth_hz(t: &Truth, j: usize, t0: f64, t1: f64) -> f64 {
+        let s: Vec<f64> = t
+            .environment
+            .as_ref()
+            .unwrap()
+            .series
+            .iter()
+            .filter(|p| p.t_s >= t0 && p.t_s < t1)
+            .map(|p| p.frequencies_hz[j])
+            .collect();
+        s.iter().sum::<f64>() / s.len() as f64
+    }
+
+    #[test]
+    fn environment_is_deterministic_and_changes_only_what_it_means_to() {
+        let full = "air_mean_c = 4.0\nair_amplitude_c = 6.0\ndrift_sd_c = 1.0\n\
+                    humidity_mean_pct = 70.0\ndeck_sensor = 'deck'\ninterval_s = 10.0\n\
+                    stiffness_changes = [{ t_s = 20.0, mode = 1, factor = 0.97 }]";
+        let sc = env_scenario(40.0, full);
+        let bytes = |seed| {
+            generate(&sc, seed, std::io::Cursor::new(Vec::new()))
+                .unwrap()
+                .1
+                .into_inner()
+        };
+        let (a, b, c) = (bytes(5), bytes(5), bytes(6));
+        assert!(a == b, "same seed, different bytes");
+        assert!(a != c, "different seed, same bytes");
+        // A temperature-independent bridge: the environment adds readings
+        // and leaves every sample as it was (same forces, same noise).
+        let base = ambient(128.0, 40.0, "", "");
+        let flat = Scenario {
+            environment: env_scenario(
+                40.0,
+                "air_mean_c = 4.0\nair_amplitude_c = 6.0\ndrift_sd_c = 1.0\nalpha_per_c = [0.0]",
+            )
+            .environment,
+            ..base.clone()
+        };
+        let (_, m0) = run(&base, 5);
+        let (t1, m1) = run(&flat, 5);
+        assert_eq!(m0.blocks, m1.blocks);
+        assert!(m0.env.is_empty());
+        assert_eq!(m1.env.len(), 1);
+        let e = t1.environment.unwrap();
+        assert!(e
+            .series
+            .iter()
+            .all(|p| p.frequencies_hz == [7.66, 10.96, 15.01]));
+        // The weather moved the air all the same.
+        assert!(e.drift_initial_c != 0.0);
+    }
+
+    #[test]
+    fn frequency_follows_the_structure_temperature() {
+        // A one-hour "day" (shorter only for the test), a structure that
+        // follows within a minute: mode 1 swings +-3.7 % over 30 minutes.
+        let sc = env_scenario(
+            3600.0,
+            "air_mean_c = 10.0\nair_amplitude_c = 15.0\nair_max_hour = 0.0\nperiod_h = 1.0\n\
+             structure_tau_h = 0.0167\nreference_c = 10.0\nnoise_c = 0.0",
+        );
+        let (t, m) = run(&sc, 3);
+        let e = t.environment.as_ref().unwrap();
+        // The truth's frequencies are the law applied to its temperatures.
+        let env = sc.environment.as_ref().unwrap();
+        for p in &e.series {
+            let want = 7.66 * (1.0 - 0.0025 * (p.structure_c - 10.0));
+            assert!((p.frequencies_hz[0] - want).abs() < 1e-12);
+            assert!((env.frequency_factor(0, p.structure_c) * 7.66 - want).abs() < 1e-12);
+        }
+        let warmest = e
+            .series
+            .iter()
+            .max_by(|a, b| a.structure_c.total_cmp(&b.structure_c))
+            .unwrap();
+        let coldest = e
+            .series
+            .iter()
+            .min_by(|a, b| a.structure_c.total_cmp(&b.structure_c))
+            .unwrap();
+        assert!(warmest.structure_c - coldest.structure_c > 25.0);
+        let x = m.channel("A11");
+        let mut got = Vec::new();
+        for p in [warmest, coldest] {
+            // 5 minutes around the extreme: the temperature moves < 0.6 degC.
+            let (t0, t1) = ((p.t_s - 150.0).max(0.0), (p.t_s + 150.0).min(3599.0));
+            let (est, tru) = (peak_hz(&x, 128.0, t0, t1), truth_hz(&t, 0, t0, t1));
+            eprintln!(
+                "T_s {:.1} degC: mode 1 estimated {est:.4} Hz, truth {tru:.4} Hz ({:+.3} %)",
+                p.structure_c,
+                100.0 * (est / tru - 1.0)
+            );
+            assert!((est / tru - 1.0).abs() < 0.003, "{est} vs {tru}");
+            got.push((est, tru));
+        }
+        // The swing itself (7 % here) is found to within a tenth.
+        let (de, dt) = (got[1].0 - got[0].0, got[1].1 - got[0].1);
+        assert!(dt > 0.5);
+        assert!((de / dt - 1.0).abs() < 0.1, "swing {de} vs {dt}");
+    }
+
+    #[test]
+    fn stiffness_change_shows_in_truth_and_in_the_signal() {
+        // Constant temperature at the reference: only the change moves mode 1.
+        let sc = env_scenario(
+            1200.0,
+            "air_mean_c = 10.0\nreference_c = 10.0\n\
+             stiffness_changes = [{ t_s = 600.3, mode = 1, factor = 0.97 }]",
+        );
+        let (t, m) = run(&sc, 8);
+        let e = t.environment.as_ref().unwrap();
+        assert_eq!(e.changes.len(), 1);
+        let c = &e.changes[0];
+        // At its own sample, not on the one-second grid.
+        assert!((c.t_s - 600.3).abs() < 0.5 / 128.0, "{}", c.t_s);
+        assert_eq!((c.mode, c.factor), (1, 0.97));
+        assert!((c.frequency_before_hz - 7.66).abs() < 1e-12);
+        assert!((c.frequency_after_hz - 7.66 * 0.97f64.sqrt()).abs() < 1e-12);
+        for p in &e.series {
+            let want = if p.t_s > 600.3 {
+                7.66 * 0.97f64.sqrt()
+            } else {
+                7.66
+            };
+            assert!((p.frequencies_hz[0] - want).abs() < 1e-12, "{p:?}");
+            assert_eq!(p.frequencies_hz[1], 10.96, "mode 2 untouched");
+        }
+        assert!(t
+            .hidden_effects
+            .iter()
+            .any(|h| h.name == "stiffness_change" && h.value == 0.97));
+        let x = m.channel("A11");
+        let (before, after) = (
+            peak_hz(&x, 128.0, 10.0, 590.0),
+            peak_hz(&x, 128.0, 610.0, 1190.0),
+        );
+        let r = after / before;
+        eprintln!(
+            "stiffness x 0.97: mode 1 {before:.4} -> {after:.4} Hz, ratio {r:.5} (truth {:.5})",
+            0.97f64.sqrt()
+        );
+        assert!((before / 7.66 - 1.0).abs() < 0.002, "{before}");
+        assert!((r / 0.97f64.sqrt() - 1.0).abs() < 0.002, "{r}");
+    }
+
+    #[test]
+    fn readings_come_at_their_interval_from_their_sensors() {
+        let sc = env_scenario(
+            95.0,
+            "air_mean_c = -3.0\nair_amplitude_c = 4.0\nstart_hour = 23.5\n\
+             interval_s = 10.0\ntruth_interval_s = 10.0\nhumidity_mean_pct = 90.0\n\
+             deck_sensor = 'deck'",
+        );
+        let dir = tmpdir("env-readings");
+        let out = dir.join("e.mcap");
+        let truth = synthesize(&sc, 4, &out).unwrap();
+        let e = truth.environment.as_ref().unwrap();
+        assert_eq!(
+            e.readings,
+            [("air".to_string(), 10), ("deck".to_string(), 10)].into()
+        );
+        let r = Reader::open(&out).unwrap();
+        let meta = r
+            .metadata()
+            .iter()
+            .find(|(n, _)| n == crate::record::ENV_METADATA)
+            .map(|(_, m)| m.clone())
+            .unwrap();
+        assert_eq!(meta.keys().collect::<Vec<_>>(), ["air", "deck"]);
+        let (mut env, mut last_block_ns) = (Vec::new(), 0);
+        for it in r {
+            match it {
+                Item::Accel(b) => {
+                    // No reading after it is logged before it.
+                    assert!(env
+                        .iter()
+                        .all(|x: &EnvReading| x.time_ns <= b.first_sample_ns));
+                    last_block_ns = b.first_sample_ns;
+                }
+                Item::Environment(x) => {
+                    assert!(x.time_ns >= last_block_ns, "reading logged late");
+                    env.push(x)
+                }
+                Item::Damage { reason, .. } => panic!("{reason}"),
+                _ => {}
+            }
+        }
+        assert_eq!(env.len(), 20);
+        for (i, pair) in env.chunks(2).enumerate() {
+            let t = DEFAULT_START_NS + i as u64 * 10_000_000_000;
+            assert_eq!((pair[0].sensor.as_str(), pair[0].time_ns), ("air", t));
+            assert_eq!((pair[1].sensor.as_str(), pair[1].time_ns), ("deck", t));
+            assert!(pair[0].humidity_pct.is_some() && pair[1].humidity_pct.is_none());
+            // Each reads its own temperature (the truth has a point at every
+            // reading), within 5 noise SDs and the 0.01 degC of rounding.
+            let p = &e.series[i];
+            assert_eq!(p.t_s, i as f64 * 10.0);
+            assert!(
+                (pair[0].temperature_c - p.air_c).abs() < 0.51,
+                "{pair:?} {p:?}"
+            );
+            assert!(
+                (pair[1].temperature_c - p.structure_c).abs() < 1.01,
+                "{pair:?} {p:?}"
+            );
+        }
+        // 23:30, the air cooling since 15:00: the lagging deck is still warmer.
+        assert!(e.series[0].structure_c > e.series[0].air_c);
+        // Truth beside the recording, never in it.
+        let bytes = std::fs::read(&out).unwrap();
+        let has = |s: &str| bytes.windows(s.len()).any(|w| w == s.as_bytes());
+        for key in [
+            "structure_c",
+            "frequencies_hz",
+            "stiffness",
+            "reference_c",
+            "alpha",
+        ] {
+            assert!(!has(key), "truth key {key} inside the recording");
+        }
+        assert!(Reader::open(&out).unwrap().campaign().unwrap().synthetic);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn invalid_environment_settings_name_their_key() {
+        let cases = [
+            (
+                "air_mean_c = 5.0\nstructure_tau_h = -1.0",
+                "environment.structure_tau_h",
+            ),
+            (
+                "air_mean_c = 5.0\ninterval_s = 0.0",
+                "environment.interval_s",
+            ),
+            (
+                "air_mean_c = 5.0\nstart_hour = 25.0",
+                "environment.start_hour",
+            ),
+            (
+                "air_mean_c = 5.0\ndrift_sd_c = -1.0",
+                "environment.drift_sd_c",
+            ),
+            (
+                "air_mean_c = 5.0\nalpha_per_c = []",
+                "environment.alpha_per_c",
+            ),
+            (
+                "air_mean_c = 5.0\nalpha_per_c = [0.1]",
+                "environment.alpha_per_c",
+            ),
+            (
+                "air_mean_c = 5.0\nalpha_per_c = [0.0, 0.0, 0.0, 0.0]",
+                "environment.alpha_per_c",
+            ),
+            (
+                "air_mean_c = 5.0\nfreeze_alpha_per_c = [-0.2]",
+                "environment.freeze_alpha_per_c",
+            ),
+            (
+                "air_mean_c = 5.0\nhumidity_mean_pct = 120.0",
+                "environment.humidity_mean_pct",
+            ),
+            (
+                "air_mean_c = 5.0\nair_sensor = ''",
+                "environment.air_sensor",
+            ),
+            (
+                "air_mean_c = 5.0\ndeck_sensor = 'air'",
+                "environment.deck_sensor",
+            ),
+            (
+                "air_mean_c = 5.0\nstiffness_changes = [{ t_s = 99.0, mode = 1, factor = 0.9 }]",
+                "environment.stiffness_changes.t_s",
+            ),
+            (
+                "air_mean_c = 5.0\nstiffness_changes = [{ t_s = 1.0, mode = 0, factor = 0.9 }]",
+                "environment.stiffness_changes.mode",
+            ),
+            (
+                "air_mean_c = 5.0\nstiffness_changes = [{ t_s = 1.0, mode = 4, factor = 0.9 }]",
+                "environment.stiffness_changes.mode",
+            ),
+            (
+                "air_mean_c = 5.0\nstiffness_changes = [{ t_s = 1.0, mode = 1, factor = 0.0 }]",
+                "environment.stiffness_changes.factor",
+            ),
+            ("air_mean_c = 60.0", "environment.air_mean_c"),
+            // 25 degC below the reference at -2.5 %/degC: 162 % of nominal.
+            (
+                "air_mean_c = -15.0\nalpha_per_c = [-0.025]",
+                "environment.alpha_per_c",
+            ),
+            ("air_mean_c = 5.0\nstructure_tau = 3.0", "structure_tau"),
+            ("air_amplitude_c = 5.0", "air_mean_c"),
+        ];
+        let head = "name = 'x'\nsample_rate_hz = 128.0\n[campaign]\nkind = 'ambient'\n\
+                    duration_s = 60.0\n[environment]\n";
+        for (body, key) in cases {
+            let e = Scenario::from_toml(&format!("{head}{body}")).unwrap_err();
+            eprintln!("{body:?}: {e}");
+            assert!(e.to_string().contains(key), "{body:?}: {e}");
+        }
+        let walking = "name = 'x'\n[campaign]\nkind = 'walking'\n\
+                       subjects = [{ id = 'S1', mass_kg = 70.0 }]\n\
+                       series = [{ subjects = ['S1'], step_hz = 1.9, speed_mps = 1.3 }]\n\
+                       [environment]\nair_mean_c = 5.0";
+        let e = Scenario::from_toml(walking).unwrap_err();
+        assert!(
+            e.to_string().contains("environment: only an ambient"),
+            "{e}"
+        );
     }
 }

@@ -7,6 +7,7 @@
 //! embedded model's own world plus noise and human variability.
 
 use super::damage::FaultPlan;
+use super::environment::Environment;
 use super::SynthError;
 use crate::campaign::Sensor;
 use crate::model::ModalModel;
@@ -101,6 +102,12 @@ pub struct Scenario {
     /// `None` = "FRP footbridge (simulated)".
     #[serde(default)]
     pub bridge_name: Option<String>,
+    /// Air and structure temperature, frequencies that follow it, stiffness
+    /// changes, and the `/environment` readings (ambient campaigns only; see
+    /// `synth::environment`). Not serialised when absent, so that scenarios
+    /// without it keep their recipe hash and truth file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub environment: Option<Environment>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -589,6 +596,13 @@ impl Scenario {
                 return Err(bad("faults", format!("unknown channel {ch}")));
             }
         }
+        if self.environment.is_some() && !matches!(self.campaign, Campaign::Ambient(_)) {
+            // Only the ambient generator re-tunes its modes as it goes.
+            return Err(bad(
+                "environment",
+                "only an ambient campaign takes an [environment] section",
+            ));
+        }
         let span = model.span_m;
         let fs = self.sample_rate_hz;
         let duration = |d: f64| -> Result<(), SynthError> {
@@ -689,6 +703,9 @@ impl Scenario {
                         "campaign.force_lowpass_hz",
                         "must be below 0.45 x sample rate",
                     ));
+                }
+                if let Some(e) = &self.environment {
+                    e.validate(model.modes.len(), a.duration_s)?;
                 }
             }
             Campaign::Walking(w) => {
