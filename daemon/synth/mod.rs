@@ -1532,4 +1532,29 @@ force_lowpass_hz = 20.0
             "{e}"
         );
     }
+
+    #[test]
+    fn environment_recipes_parse_and_say_synthetic() {
+        for name in [
+            "temperature-3h",
+            "temperature-2days",
+            "temperature-change-2days",
+        ] {
+            let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("benches/environment")
+                .join(format!("{name}.toml"));
+            let text = std::fs::read_to_string(&p).unwrap();
+            assert!(text.contains("SYNTHETIC"), "{name}: say SYNTHETIC");
+            let r = Recipe::from_toml(&text).unwrap();
+            assert_eq!(r.output, format!("{name}.mcap"));
+            let e = r.scenario.environment.as_ref().unwrap();
+            assert_eq!(
+                (r.scenario.sample_rate_hz, r.scenario.layout().len()),
+                (256.0, 6)
+            );
+            assert_eq!(e.stiffness_changes.is_empty(), name == "temperature-2days");
+            // The description is in the recording: nothing of the change.
+            assert!(!r.scenario.description.contains("stiff"));
+        }
+    }
 }
