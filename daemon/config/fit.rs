@@ -77,6 +77,19 @@ impl Config {
                 }
             }
         }
+        if config.oma.ssi.block_rows.is_some() {
+            let (i, n) = (config.oma.ssi.block_rows, config.oma.ssi.max_order);
+            let (ssi, derived) = config.oma.ssi.sized_for(ids.len());
+            if derived {
+                config.oma.ssi = ssi;
+                said.push(format!(
+                    "SSI block rows and highest order derived (i = {}, orders to {} need more than {} channel(s))",
+                    i.unwrap_or(0),
+                    n.unwrap_or(0),
+                    ids.len()
+                ));
+            }
+        }
         match channel {
             Some(c) => {
                 if c != self.sensors.comfort_channel {
@@ -172,6 +185,19 @@ mod tests {
         assert_eq!(f.note, None);
         assert_eq!(f.config, cfg);
         // A subset of the configured sensors is still the configured layout.
+        // The reference's i = 20, orders to 160 need 9 channels: 6 derive them.
+        let f = cfg.fit_to(&layout[..6], None).unwrap();
+        assert_eq!(f.config.oma.ssi.block_rows, None);
+        assert!(f.note.unwrap().contains("need more than 6 channel(s)"));
+        assert_eq!(
+            cfg.fit_to(&layout[..9], Some("A05"))
+                .unwrap()
+                .config
+                .oma
+                .ssi
+                .block_rows,
+            Some(20)
+        );
         // Sections 2-4 (A04..A12) without A11: A08, mid-section, centre line.
         let some: Vec<Sensor> = layout[3..12]
             .iter()

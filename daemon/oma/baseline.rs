@@ -31,6 +31,11 @@
 
 use serde::{Deserialize, Serialize};
 
+/// A lag filter started at equilibrium with the air is off by up to the
+/// structure's real lag at first; its samples count after this many of its
+/// time constants (3: 5 % of the start's error left).
+pub const SETTLE_TAUS: f64 = 3.0;
+
 /// Residuals the reported shift is the median of.
 pub const RECENT: usize = 5;
 /// The residual enters the EWMA clipped at this many limits.
@@ -84,6 +89,9 @@ pub struct LagBank {
     state: Vec<f64>,
     /// Time and value of the latest reading (held until the next).
     last: Option<(u64, f64)>,
+    /// Time of the reading the filters started from (at equilibrium).
+    #[serde(default)]
+    first_ns: Option<u64>,
 }
 
 impl LagBank {
@@ -94,6 +102,7 @@ impl LagBank {
             // serialises as JSON.
             state: vec![0.0; taus_s.len()],
             last: None,
+            first_ns: None,
         }
     }
 
@@ -107,7 +116,10 @@ impl LagBank {
         }
         match self.last {
             Some((t0, _)) if t_ns >= t0 => self.state = self.values_at(t_ns),
-            _ => self.state.iter_mut().for_each(|s| *s = air_c),
+            _ => {
+                self.state.iter_mut().for_each(|s| *s = air_c);
+                self.first_ns = Some(t_ns);
+            }
         }
         self.last = Some((t_ns, air_c));
         // A zero time constant follows the air at once.
@@ -140,6 +152,13 @@ impl LagBank {
 
     pub fn has_reading(&self) -> bool {
         self.last.is_some()
+    }
+
+    /// Seconds the filters have run at `t_ns` since they started from
+    /// equilibrium (a filter forgets that start after a few time constants).
+    pub fn running_s(&self, t_ns: u64) -> f64 {
+        self.first_ns
+            .map_or(0.0, |f| t_ns.saturating_sub(f) as f64 * 1e-9)
     }
 
     /// Time of the latest reading.
@@ -176,6 +195,10 @@ impl ModeModel {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Sample {
     t_ns: u64,
+    /// How long the lag filters had run (s): a candidate's sample is used
+    /// only after `SETTLE_TAUS` of its time constants.
+    #[serde(default)]
+    running_s: f64,
     f_hz: f64,
     /// Structure temperature under each lag candidate.
     ts_c: Vec<f64>,
@@ -327,6 +350,7 @@ impl Baseline {
             if f_hz.is_finite() && ts.iter().all(|v| v.is_finite()) {
                 samples.push(Sample {
                     t_ns,
+                    running_s: self.lags.running_s(t_ns),
                     f_hz,
                     ts_c: ts.clone(),
                 });
@@ -408,22 +432,38 @@ fn fit(samples: &[Sample], cfg: &BaselineConfig) -> Result<ModeModel, String> {
             cfg.min_training_points.max(4)
         ));
     }
+    let need = cfg.min_training_points.max(4);
+    let settled = |k: usize| -> Vec<Sample> {
+        samples
+            .iter()
+            .filter(|s| s.running_s >= SETTLE_TAUS * cfg.lag_candidates_s[k])
+            .cloned()
+            .collect()
+    };
     let mut best: Option<(f64, usize, [f64; 3])> = None;
     for k in 0..cfg.lag_candidates_s.len() {
-        let frozen = samples.iter().filter(|s| s.ts_c[k] < cfg.freeze_c).count();
+        let used = settled(k);
+        if used.len() < need {
+            continue;
+        }
+        let frozen = used.iter().filter(|s| s.ts_c[k] < cfg.freeze_c).count();
         let with_freeze = frozen >= cfg.min_frozen;
-        let Some(c) = least_squares(samples, k, cfg.freeze_c, with_freeze) else {
+        let Some(c) = least_squares(&used, k, cfg.freeze_c, with_freeze) else {
             continue;
         };
-        let rss: f64 = samples
+        let mse: f64 = used
             .iter()
             .map(|s| (s.f_hz - model_value(&c, s.ts_c[k], cfg.freeze_c)).powi(2))
-            .sum();
-        if best.as_ref().is_none_or(|b| rss < b.0) {
-            best = Some((rss, k, c));
+            .sum::<f64>()
+            / used.len() as f64;
+        if best.as_ref().is_none_or(|b| mse < b.0) {
+            best = Some((mse, k, c));
         }
     }
-    let (_, k, c) = best.ok_or("the temperature did not vary over the training period")?;
+    let (_, k, c) = best.ok_or(
+        "the temperature did not vary over the training period, or too few analyses after the lag filters settled",
+    )?;
+    let samples = &settled(k)[..];
     let residuals: Vec<f64> = samples
         .iter()
         .map(|s| {
@@ -693,7 +733,16 @@ mod tests {
         run(&mut b, 26, 2.0, 2e-4, None, 4);
         let text = serde_json::to_string(&b).unwrap();
         let back: Baseline = serde_json::from_str(&text).unwrap();
-        assert_eq!(back.model(0), b.model(0));
+        // serde_json's float parsing may move the last bit.
+        let (m, n) = (back.model(0).unwrap(), b.model(0).unwrap());
+        assert_eq!(
+            (m.lag_index, m.training_points),
+            (n.lag_index, n.training_points)
+        );
+        for (x, y) in m.coefficients.iter().zip(&n.coefficients) {
+            assert!((x - y).abs() <= 1e-12 * y.abs().max(1.0));
+        }
+        assert!((m.limit_rel - n.limit_rel).abs() < 1e-15);
         assert_eq!(back.training_started_ns(), Some(0));
     }
 }

@@ -106,6 +106,30 @@ impl SsiConfig {
             ..SsiConfig::default()
         }
     }
+
+    /// Whether configured block rows and highest order can work with `l`
+    /// channels: the order is at most min((i - 1) l, i r) (r reference
+    /// channels, all by default). Unset sizes are derived and always fit.
+    pub fn fits_channels(&self, l: usize) -> bool {
+        let (Some(i), Some(n)) = (self.block_rows, self.max_order) else {
+            return true;
+        };
+        let r = self.reference_channels.as_ref().map_or(l, Vec::len);
+        n <= (i.saturating_sub(1) * l).min(i * r)
+    }
+
+    /// These settings for `l` channels: as they are when they fit, else with
+    /// block rows and highest order left to be derived (the configured ones
+    /// were sized for more channels: 20 and 160 for the reference's 18).
+    pub fn sized_for(&self, l: usize) -> (SsiConfig, bool) {
+        if self.fits_channels(l) {
+            return (self.clone(), false);
+        }
+        let mut s = self.clone();
+        s.block_rows = None;
+        s.max_order = None;
+        (s, true)
+    }
 }
 
 /// Full OMA settings: identification plus automated selection.

@@ -701,6 +701,7 @@ fn oma_worker(
         .enabled
         .then(|| super::baseline::load(&cfg.baseline));
     let mut since_saved = 0usize;
+    let mut said_sized = false;
     while let Some(job) = next_job(&rx, &shared, Part::Oma, &shared.queues.oma) {
         let cfg = cell.get();
         watch.set_thresholds(cfg.live.tracked_mode_rel, cfg.live.modal_shift_rel);
@@ -710,7 +711,23 @@ fn oma_worker(
                 b.temperature(t, c);
             }
         }
-        let r = crate::oma::run_oma(&job.record, &cfg.oma.analysis());
+        let mut analysis = cfg.oma.analysis();
+        let (ssi, derived) = analysis.ssi.sized_for(job.record.channels().len());
+        if derived && !said_sized {
+            said_sized = true;
+            let _ = super::log::events().write(
+                "oma",
+                super::log::Level::Notice,
+                format_args!(
+                    "OMA: [oma.ssi] block_rows = {:?}, max_order = {:?} cannot work with {} channels: derived instead",
+                    analysis.ssi.block_rows,
+                    analysis.ssi.max_order,
+                    job.record.channels().len()
+                ),
+            );
+        }
+        analysis.ssi = ssi;
+        let r = crate::oma::run_oma(&job.record, &analysis);
         let mut res = match r {
             Ok(r) => r,
             Err(e) => {

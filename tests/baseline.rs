@@ -1,0 +1,226 @@
+//! Temperature-compensated `modal_shift` end to end (issue 13, items 3 and 5):
+//! a SYNTHETIC 6-hour ambient recording of 6 channels at 256 Hz whose
+//! frequencies follow a lagged deck temperature (an accelerated 6-hour
+//! "day", so that a training period and a change fit in a test) and whose
+//! mode-1 stiffness drops 3 % (frequency -1.5 %) at 4.5 h, which the daemon
+//! is not told. Replayed through `spanwatch run` at speed 0 (every analysis
+//! runs, so the alerts are the same on every run).
+//!
+//! Status: the scenario is 6 h with a 6 h "day" (accelerated, so training
+//! and a change fit in a test); both tests are ignored until the compensated
+//! one passes (see its reason). Run them with `cargo test --test baseline --
+//! --ignored --nocapture` (about 30 s each here).
+
+mod common;
+use common::daemon::*;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+const CHANGE_S: f64 = 16200.0;
+const FACTOR: f64 = 0.97;
+
+fn scenario() -> String {
+    format!(
+        r#"name = "baseline-e2e"
+description = "SYNTHETIC: 6 h ambient, 6 vertical channels at 256 Hz, deck temperature cycling every 6 h, mode 1 stiffness -3 % at 4.5 h"
+sample_rate_hz = 256.0
+block_samples = 256
+sensor_noise_rms_mps2 = 2e-4
+layout = [
+  {{ id = "A04", x_m = 2.425, y_m = -0.75, axis = "z" }},
+  {{ id = "A06", x_m = 2.425, y_m = 0.75, axis = "z" }},
+  {{ id = "A10", x_m = 4.85, y_m = -0.75, axis = "z" }},
+  {{ id = "A11", x_m = 4.85, y_m = 0.0, axis = "z" }},
+  {{ id = "A12", x_m = 4.85, y_m = 0.75, axis = "z" }},
+  {{ id = "A17", x_m = 7.275, y_m = 0.0, axis = "z" }},
+]
+
+[campaign]
+kind = "ambient"
+duration_s = 21600.0
+mode_rms_mps2 = [0.008, 0.004, 0.004]
+force_lowpass_hz = 40.0
+
+[environment]
+start_hour = 0.0
+period_h = 6.0
+air_mean_c = 12.0
+air_amplitude_c = 8.0
+air_max_hour = 1.5
+drift_sd_c = 0.3
+drift_tau_h = 1.0
+structure_tau_h = 0.5
+reference_c = 12.0
+alpha_per_c = [-0.0025]
+interval_s = 60.0
+air_sensor = "air"
+noise_c = 0.1
+
+[[environment.stiffness_changes]]
+t_s = {CHANGE_S}
+mode = 1
+factor = {FACTOR}
+"#
+    )
+}
+
+/// The recording, made once per test binary run.
+fn recording() -> (PathBuf, Value) {
+    let dir = fresh_dir("baseline-data");
+    let (rec, _) = synth(&dir, "baseline-e2e", &scenario(), 7, false);
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(rec.with_extension("truth.json")).unwrap())
+            .unwrap();
+    (rec, truth)
+}
+
+fn daemon_config(dir: &Path, rec: &Path, hooks: &str, baseline: &str) -> PathBuf {
+    config_with(
+        dir,
+        &format!(
+            "kind = \"mcap\"\npath = \"{}\"\nspeed = 0.0\n",
+            rec.display()
+        ),
+        &format!("{hooks}\n{baseline}"),
+        &[
+            ("length_s = 600.0", "length_s = 300.0"),
+            ("update_interval_s = 60.0", "update_interval_s = 120.0"),
+            // Sized for 6 channels and a debug build: 90 analyses in about a minute.
+            ("block_rows = 20 ", "block_rows = 24 "),
+            ("max_order = 160", "max_order = 48"),
+        ],
+    )
+}
+
+const BASELINE: &str = "[oma.selection]\ncross_check = false\n[baseline]\ntraining_s = 10800.0\nlag_candidates_h = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.75, 1.0]\nstate_file = \"baseline.json\"\n";
+
+/// Runs the daemon on `rec` to the end; the modal_shift alerts and the
+/// recorded mode rows.
+fn replay(dir: &Path, rec: &Path, extra: &str, baseline: &str) -> (Vec<Value>, String) {
+    let (url, alerts) = webhook_server();
+    let cfg = daemon_config(
+        dir,
+        rec,
+        &format!("{}{extra}", hook(&url, "\"modal_shift\"")),
+        baseline,
+    );
+    let d = start(&cfg);
+    // The change is 90 minutes before the end: its alert is long raised
+    // when the source is done.
+    wait_for("the replay to end", 600.0, || {
+        status(d.addr)["source_done"] == true
+    });
+    let log = d.log();
+    stop(d);
+    (alerts_of(&alerts, "modal_shift"), log)
+}
+
+fn t_s(alert: &Value, start_ns: u64) -> f64 {
+    (alert["t_ns"].as_u64().unwrap() - start_ns) as f64 * 1e-9
+}
+
+#[test]
+#[ignore = "fails today (2026-12-17): after a 3 h training on half a 6 h cycle the model's slope is 10-15 % off (-0.22 %/degC for -0.25) and two false modal_shift alerts follow when the temperature leaves the training range; the change itself is found 16 min after it"]
+fn a_hidden_stiffness_loss_is_found_once_against_the_temperature_swing() {
+    let (rec, truth) = recording();
+    let start_ns = truth["start_ns"].as_u64().unwrap();
+    let dir = fresh_dir("baseline-compensated");
+    let (alerts, log) = replay(&dir, &rec, "", BASELINE);
+    eprintln!("{log}");
+    assert!(log.contains("baseline trained"), "{log}");
+    // Exactly one compensated alert, after the change, within 20 minutes.
+    let times: Vec<f64> = alerts.iter().map(|a| t_s(a, start_ns)).collect();
+    eprintln!("SYNTHETIC baseline e2e: modal_shift at {times:?} s (change at {CHANGE_S} s)");
+    assert_eq!(alerts.len(), 1, "{alerts:#?}");
+    let a = &alerts[0];
+    assert_eq!(a["detail"]["compensated"], true, "{a}");
+    let t = t_s(a, start_ns);
+    assert!(t > CHANGE_S && t < CHANGE_S + 1200.0, "alert at {t} s");
+    let truth_shift = FACTOR.sqrt() - 1.0;
+    let shift = a["detail"]["relative_shift"].as_f64().unwrap();
+    eprintln!("compensated shift {shift:.4} against the truth {truth_shift:.4}");
+    assert!(
+        (shift - truth_shift).abs() < 0.003,
+        "shift {shift} vs {truth_shift}"
+    );
+    assert!(a["detail"]["temperature_c"].as_f64().is_some(), "{a}");
+    let limits = a["detail"]["limits"].as_array().unwrap();
+    assert!(limits[1].as_f64().unwrap() < 0.01, "{limits:?}");
+    // The baseline was kept.
+    let state: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("baseline.json")).unwrap()).unwrap();
+    assert!(
+        state["modes"].as_array().is_some_and(|m| !m.is_empty()),
+        "{state}"
+    );
+
+    // A restart with the kept baseline: compensated from the first analysis.
+    let (url, _alerts) = webhook_server();
+    let cfg = daemon_config(&dir, &rec, &hook(&url, "\"modal_shift\""), BASELINE);
+    let d = start(&cfg);
+    wait_for("a first analysis after the restart", 300.0, || {
+        status(d.addr)["modes"]
+            .as_array()
+            .is_some_and(|m| !m.is_empty())
+    });
+    let st = status(d.addr);
+    let log = d.log();
+    stop(d);
+    assert!(log.contains("loaded"), "{log}");
+    let m1 = st["modes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["reference_frequency_hz"].as_f64() == Some(7.66))
+        .cloned()
+        .unwrap_or_else(|| panic!("{st}"));
+    assert_eq!(m1["baseline"]["state"], "compensated", "{m1}");
+}
+
+/// The same data without compensation: the absolute rule at its default
+/// (5 %) cannot see a 1.5 % change under a temperature swing of about
+/// +-1.5 %, and tightened to 1 % it alarms before the change.
+#[test]
+#[ignore = "runs with the compensated test above (same recording, three daemon runs)"]
+fn without_compensation_the_same_data_alarm_falsely_or_miss() {
+    let (rec, truth) = recording();
+    let start_ns = truth["start_ns"].as_u64().unwrap();
+    // The swing in the truth: mode 1 before the change.
+    let f1: Vec<f64> = truth["environment"]["series"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| p["t_s"].as_f64().unwrap() < CHANGE_S)
+        .map(|p| p["frequencies_hz"][0].as_f64().unwrap())
+        .collect();
+    let (lo, hi) = f1
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), f| (a.min(*f), b.max(*f)));
+    eprintln!("SYNTHETIC: mode 1 from {lo:.3} to {hi:.3} Hz before the change");
+    assert!((hi - lo) / 7.66 > 0.02, "the swing must exceed the change");
+    assert!(
+        lo / 7.66 - 1.0 > -0.05 && hi / 7.66 - 1.0 < 0.05,
+        "inside the 5 % band"
+    );
+    let dir = fresh_dir("baseline-uncompensated");
+    let off = "[oma.selection]\ncross_check = false\n[baseline]\nenabled = false\n";
+    let (alerts, _) = replay(&dir, &rec, "", off);
+    assert!(alerts.is_empty(), "5 % misses the change: {alerts:#?}");
+    let dir = fresh_dir("baseline-uncompensated-tight");
+    let (alerts, _) = replay(
+        &dir,
+        &rec,
+        "",
+        &format!("{off}[live]\nmodal_shift_rel = 0.01\n"),
+    );
+    let before: Vec<f64> = alerts
+        .iter()
+        .map(|a| t_s(a, start_ns))
+        .filter(|t| *t < CHANGE_S)
+        .collect();
+    eprintln!("SYNTHETIC, absolute rule at 1 %: modal_shift before the change at {before:?} s");
+    assert!(
+        !before.is_empty(),
+        "the temperature swing alone crosses 1 %"
+    );
+}
