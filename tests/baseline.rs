@@ -63,9 +63,10 @@ factor = {FACTOR}
     )
 }
 
-/// The recording, made once per test binary run.
-fn recording() -> (PathBuf, Value) {
-    let dir = fresh_dir("baseline-data");
+/// The recording, made by each test in its own directory (the tests run in
+/// parallel; the same seed gives the same bytes).
+fn recording(name: &str) -> (PathBuf, Value) {
+    let dir = fresh_dir(&format!("baseline-data-{name}"));
     let (rec, _) = synth(&dir, "baseline-e2e", &scenario(), 7, false);
     let truth: Value =
         serde_json::from_str(&std::fs::read_to_string(rec.with_extension("truth.json")).unwrap())
@@ -120,7 +121,7 @@ fn t_s(alert: &Value, start_ns: u64) -> f64 {
 
 #[test]
 fn a_hidden_stiffness_loss_is_found_once_against_the_temperature_swing() {
-    let (rec, truth) = recording();
+    let (rec, truth) = recording("compensated");
     let start_ns = truth["start_ns"].as_u64().unwrap();
     let dir = fresh_dir("baseline-compensated");
     let (alerts, log) = replay(&dir, &rec, "", BASELINE);
@@ -180,7 +181,7 @@ fn a_hidden_stiffness_loss_is_found_once_against_the_temperature_swing() {
 /// +-1.5 %, and tightened to 1 % it alarms before the change.
 #[test]
 fn without_compensation_the_same_data_alarm_falsely_or_miss() {
-    let (rec, truth) = recording();
+    let (rec, truth) = recording("uncompensated");
     let start_ns = truth["start_ns"].as_u64().unwrap();
     // The swing in the truth: mode 1 before the change.
     let f1: Vec<f64> = truth["environment"]["series"]
