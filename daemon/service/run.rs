@@ -791,12 +791,9 @@ fn oma_worker(
                 if a.alert {
                     let shift = a.shift_rel.unwrap_or(f64::NAN);
                     let limit = a.limit_rel.unwrap_or(f64::NAN);
-                    alerts.raise(Alert {
-                        kind: "modal_shift",
-                        subkind: "frequency".into(),
-                        t_ns: job.t_ns,
-                        channel: None,
-                        message: format!(
+                    alerts.raise(modal_shift(
+                        job.t_ns,
+                        format!(
                             "mode track {}: {:.3} Hz, {:+.2} % from its temperature-compensated baseline {:.3} Hz at {:.1} degC (limits +-{:.2} %)",
                             t.id,
                             a.frequency_hz,
@@ -805,18 +802,15 @@ fn oma_worker(
                             a.structure_temperature_c.unwrap_or(f64::NAN),
                             limit * 100.0
                         ),
-                        detail: json!({"track": t.id, "mode": key, "frequency_hz": a.frequency_hz, "relative_shift": shift, "residual_rel": a.residual_rel, "expected_frequency_hz": a.expected_hz, "compensated": true, "temperature_c": a.structure_temperature_c, "limits": [-limit, limit]}),
-                    });
+                        json!({"track": t.id, "mode": key, "frequency_hz": a.frequency_hz, "relative_shift": shift, "residual_rel": a.residual_rel, "expected_frequency_hz": a.expected_hz, "compensated": true, "temperature_c": a.structure_temperature_c, "limits": [-limit, limit]}),
+                    ));
                 }
                 continue;
             }
             if let Some(s) = absolute {
-                alerts.raise(Alert {
-                    kind: "modal_shift",
-                    subkind: "frequency".into(),
-                    t_ns: job.t_ns,
-                    channel: None,
-                    message: format!(
+                alerts.raise(modal_shift(
+                    job.t_ns,
+                    format!(
                         "mode track {}: {:.3} Hz, {:+.1} % from its reference {:.3} Hz ({})",
                         t.id,
                         s.frequency_hz,
@@ -824,8 +818,8 @@ fn oma_worker(
                         s.reference_hz,
                         if s.reference == "config" { "the configured bridge mode" } else { "its first tracked value" }
                     ),
-                    detail: json!({"track": t.id, "frequency_hz": s.frequency_hz, "reference_frequency_hz": s.reference_hz, "reference": s.reference, "relative_shift": s.relative, "compensated": false, "baseline": assessed.as_ref().map_or(if cfg.baseline.enabled { "training" } else { "off" }, |a| a.state), "reason": assessed.as_ref().and_then(|a| a.reason.clone())}),
-                });
+                    json!({"track": t.id, "frequency_hz": s.frequency_hz, "reference_frequency_hz": s.reference_hz, "reference": s.reference, "relative_shift": s.relative, "compensated": false, "baseline": assessed.as_ref().map_or(if cfg.baseline.enabled { "training" } else { "off" }, |a| a.state), "reason": assessed.as_ref().and_then(|a| a.reason.clone())}),
+                ));
             }
         }
         if let Some(r) = &rec {
@@ -849,6 +843,18 @@ fn oma_worker(
     }
     if let Some(b) = baseline.as_ref() {
         super::baseline::save(&cell.get().baseline, b);
+    }
+}
+
+/// A `modal_shift` alert (compensated or by the absolute rule).
+fn modal_shift(t_ns: u64, message: String, detail: serde_json::Value) -> Alert {
+    Alert {
+        kind: "modal_shift",
+        subkind: "frequency".into(),
+        t_ns,
+        channel: None,
+        message,
+        detail,
     }
 }
 
