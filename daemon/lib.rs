@@ -10,6 +10,7 @@ pub mod cli;
 pub mod comfort;
 pub mod config;
 pub mod dsp;
+pub mod fe;
 /// Entry points shared by the fuzz targets (`fuzz/`) and `tests/fuzz_regressions.rs`.
 #[doc(hidden)]
 pub mod fuzzing;
