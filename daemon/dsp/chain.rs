@@ -12,9 +12,10 @@
 //! state so nothing is spliced across a data gap.
 
 use super::butterworth::{butter, BandKind, Sos};
+use super::decimate::PIECE_ROWS;
 use super::decimate::{Decimator, DecimatorDesign};
 use super::running_rms::{Mtvv, Peak, RunningRmsBank};
-use super::sos_filter::FilterBank;
+use super::sos_filter::{fill_padded, padded, FilterBank};
 use super::{check_fs, check_shape, DspError};
 use crate::block::AccelBlock;
 
@@ -33,6 +34,9 @@ pub struct ChainConfig {
     pub rms_report_interval_s: f64,
     pub decimation_factor: usize,
     pub decimator: DecimatorDesign,
+    /// Run the comfort branch (band-pass, running RMS, peak, MTVV). Off, the
+    /// chain only decimates: `rms`, `block_peak` stay zero, no RMS ticks.
+    pub comfort: bool,
 }
 
 impl ChainConfig {
@@ -49,6 +53,7 @@ impl ChainConfig {
             rms_report_interval_s: 0.1,
             decimation_factor: 64,
             decimator: DecimatorDesign::default(),
+            comfort: true,
         }
     }
 }
@@ -109,7 +114,9 @@ pub struct SignalChain {
     report_every: usize,
     report_phase: usize,
     seen: u64,
-    bp_row: Vec<f64>,
+    /// The piece being processed as padded f64 rows: raw, and band-passed.
+    raw: Vec<f64>,
+    bp: Vec<f64>,
     // Maxima of mean square and |a| since the last report tick, per channel.
     iv_ms: Vec<f64>,
     iv_abs: Vec<f64>,
@@ -147,7 +154,8 @@ impl SignalChain {
             report_every: every as usize,
             report_phase: 0,
             seen: 0,
-            bp_row: vec![0.0; cfg.n_channels],
+            raw: Vec::new(),
+            bp: Vec::new(),
             iv_ms: vec![0.0; cfg.n_channels],
             iv_abs: vec![0.0; cfg.n_channels],
         })
@@ -181,13 +189,13 @@ impl SignalChain {
 
     /// Peak |band-passed a| of channel `c` since the last tracker reset; its
     /// `at_sample` counts input samples since the last [`Self::reset`].
-    pub fn peak(&self, c: usize) -> Option<&Peak> {
+    pub fn peak(&self, c: usize) -> Option<Peak> {
         self.rms.peak(c)
     }
 
     /// MTVV (max of the 1 s running RMS) of channel `c` since the last
     /// tracker reset.
-    pub fn mtvv(&self, c: usize) -> Option<&Mtvv> {
+    pub fn mtvv(&self, c: usize) -> Option<Mtvv> {
         self.rms.mtvv(c)
     }
 
@@ -230,46 +238,88 @@ impl SignalChain {
         out.block_peak.resize(n, 0.0);
         out.rms.resize(n, 0.0);
 
-        for (k, row) in data.chunks_exact(n).enumerate() {
-            for (b, x) in self.bp_row.iter_mut().zip(row) {
-                *b = *x as f64;
+        let (mut raw, mut bp) = (std::mem::take(&mut self.raw), std::mem::take(&mut self.bp));
+        for (i, piece) in data.chunks(PIECE_ROWS * n).enumerate() {
+            let k0 = i * PIECE_ROWS;
+            fill_padded(piece, n, &mut raw);
+            if self.cfg.comfort {
+                bp.resize(raw.len(), 0.0);
+                self.bandpass.process_padded_into(&raw, &mut bp);
+                self.comfort_rows(&bp, k0, out);
             }
-            self.bandpass.process_row(&mut self.bp_row);
-            for ((p, ip), b) in out
-                .block_peak
-                .iter_mut()
-                .zip(self.iv_abs.iter_mut())
-                .zip(&self.bp_row)
-            {
-                let a = b.abs();
-                *p = p.max(a);
-                *ip = ip.max(a);
-            }
-            self.rms.push_row(&self.bp_row);
-            for (c, m) in self.iv_ms.iter_mut().enumerate() {
-                *m = m.max(self.rms.mean_square(c));
-            }
-            self.report_phase += 1;
-            if self.report_phase == self.report_every {
-                self.report_phase = 0;
-                let at = out.rms_ticks.len();
-                out.rms_ticks.resize(at + n, 0.0);
-                self.rms.rms_into(&mut out.rms_ticks[at..]);
-                out.rms_tick_offsets.push(k);
-                out.rms_tick_max.extend(self.iv_ms.iter().map(|m| m.sqrt()));
-                out.abs_tick_max.extend_from_slice(&self.iv_abs);
-                self.iv_ms.iter_mut().for_each(|v| *v = 0.0);
-                self.iv_abs.iter_mut().for_each(|v| *v = 0.0);
-            }
-            let before = out.decimated.len();
-            self.decimator.process_row(row, &mut out.decimated);
-            if out.decimated.len() != before {
-                out.decimated_offsets.push(k);
-            }
+            self.decimator.process_padded(
+                &mut raw,
+                k0,
+                &mut out.decimated,
+                &mut out.decimated_offsets,
+            );
         }
+        self.raw = raw;
+        self.bp = bp;
         self.seen += (data.len() / n) as u64;
-        self.rms.rms_into(&mut out.rms);
+        if self.cfg.comfort {
+            self.rms.rms_into(&mut out.rms);
+        }
         Ok(())
+    }
+
+    /// Band-passed padded rows, the first at block offset `k0`: the row
+    /// loop compiled for AVX2 when the CPU has it (the per-channel updates
+    /// are vector loops), for the baseline target otherwise; the same
+    /// operations either way.
+    fn comfort_rows(&mut self, bp: &[f64], k0: usize, out: &mut ChainOutput) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            unsafe { self.comfort_rows_avx2(bp, k0, out) };
+            return;
+        }
+        self.comfort_rows_generic(bp, k0, out);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn comfort_rows_avx2(&mut self, bp: &[f64], k0: usize, out: &mut ChainOutput) {
+        self.comfort_rows_generic(bp, k0, out);
+    }
+
+    #[inline(always)]
+    fn comfort_rows_generic(&mut self, bp: &[f64], k0: usize, out: &mut ChainOutput) {
+        let n = self.cfg.n_channels;
+        for (r, row) in bp.chunks_exact(padded(n)).enumerate() {
+            self.comfort_row(&row[..n], k0 + r, out);
+        }
+    }
+
+    /// One band-passed row (block offset `k`): peaks, running RMS, the
+    /// interval maxima and, every report interval, a tick.
+    #[inline(always)]
+    fn comfort_row(&mut self, row: &[f64], k: usize, out: &mut ChainOutput) {
+        let n = row.len();
+        for ((p, ip), b) in out
+            .block_peak
+            .iter_mut()
+            .zip(self.iv_abs.iter_mut())
+            .zip(row)
+        {
+            let a = b.abs();
+            *p = p.max(a);
+            *ip = ip.max(a);
+        }
+        self.rms.push_row(row);
+        self.rms.max_mean_square_into(&mut self.iv_ms);
+        self.report_phase += 1;
+        if self.report_phase == self.report_every {
+            self.report_phase = 0;
+            let at = out.rms_ticks.len();
+            out.rms_ticks.resize(at + n, 0.0);
+            self.rms.rms_into(&mut out.rms_ticks[at..]);
+            out.rms_tick_offsets.push(k);
+            out.rms_tick_max.extend(self.iv_ms.iter().map(|m| m.sqrt()));
+            out.abs_tick_max.extend_from_slice(&self.iv_abs);
+            self.iv_ms.iter_mut().for_each(|v| *v = 0.0);
+            self.iv_abs.iter_mut().for_each(|v| *v = 0.0);
+        }
     }
 
     /// [`Self::process`] on an [`AccelBlock`], checking its shape and rate.
@@ -464,6 +514,25 @@ mod tests {
             s00 += row[0] * row[0];
         }
         assert!((s01 / s00 + 0.5).abs() < 0.01, "ratio {}", s01 / s00);
+    }
+
+    #[test]
+    fn without_comfort_the_chain_decimates_the_same_and_nothing_else() {
+        let cfg = ChainConfig::new(2);
+        let x = signal(12_000);
+        let want = run(&cfg, &x, 256);
+        let off = ChainConfig {
+            comfort: false,
+            ..cfg
+        };
+        for block in [1usize, 7, 256, 12_000] {
+            let got = run(&off, &x, block);
+            assert_eq!(got.0, want.0, "decimated, block {block}");
+            assert_eq!(got.1, want.1);
+            assert!(got.2.is_empty() && got.3.is_empty());
+            assert_eq!(got.4, vec![0.0; 2]);
+            assert_eq!(got.5.mtvv(0).unwrap().at_sample(), None);
+        }
     }
 
     #[test]

@@ -41,7 +41,7 @@
 //! the counter phase carries across blocks.
 
 use super::butterworth::{butter, BandKind, Sos};
-use super::sos_filter::{FilterBank, Sample};
+use super::sos_filter::{fill_padded, padded, FilterBank, Sample};
 use super::{check_fs, check_shape, DspError};
 use rustfft::num_complex::Complex64;
 
@@ -86,10 +86,17 @@ pub struct Decimator {
     fs_in: f64,
     factor: usize,
     stages: Vec<Stage>,
-    row: Vec<f64>,
+    /// Padded rows of the piece being processed ([`Decimator::process`]).
+    input: Vec<f64>,
+    /// Input offset of each row still in the piece, compacted with it.
+    at: Vec<usize>,
+    offsets: Vec<usize>,
     /// Decimated samples emitted since construction / reset.
     emitted: u64,
 }
+
+/// Rows filtered per pass: a pass keeps its rows (padded f64) in L1.
+pub(crate) const PIECE_ROWS: usize = 128;
 
 /// Splits `factor` into stage factors <= `max` (prime factors larger than
 /// `max` get a stage of their own), largest first.
@@ -174,7 +181,9 @@ impl Decimator {
             fs_in,
             factor,
             stages,
-            row: vec![0.0; n_channels],
+            input: Vec::new(),
+            at: Vec::new(),
+            offsets: Vec::new(),
             emitted: 0,
         })
     }
@@ -254,32 +263,61 @@ impl Decimator {
         out: &mut Vec<f64>,
     ) -> Result<usize, DspError> {
         check_shape(input.len(), self.n_channels)?;
+        let n = self.n_channels;
         let before = out.len();
-        for row_in in input.chunks_exact(self.n_channels) {
-            self.process_row(row_in, out);
+        let mut buf = std::mem::take(&mut self.input);
+        let mut offsets = std::mem::take(&mut self.offsets);
+        for (i, piece) in input.chunks(PIECE_ROWS * n).enumerate() {
+            fill_padded(piece, n, &mut buf);
+            offsets.clear();
+            self.process_padded(&mut buf, i * PIECE_ROWS, out, &mut offsets);
         }
-        Ok((out.len() - before) / self.n_channels)
+        self.input = buf;
+        self.offsets = offsets;
+        Ok((out.len() - before) / n)
     }
 
-    /// One input row; appends a decimated row to `out` when the counter says so.
-    #[inline]
-    pub(crate) fn process_row<T: Sample>(&mut self, row_in: &[T], out: &mut Vec<f64>) {
-        for (r, x) in self.row.iter_mut().zip(row_in) {
-            *r = x.to_f64();
-        }
+    /// Decimates padded rows (`sos_filter::fill_padded`), consuming them:
+    /// each stage filters every row it is given, then keeps the rows its
+    /// counter selects for the next. Appends the decimated rows (unpadded)
+    /// to `out` and, for each, `offset0` + its row index in `x` to `offsets`.
+    pub(crate) fn process_padded(
+        &mut self,
+        x: &mut [f64],
+        offset0: usize,
+        out: &mut Vec<f64>,
+        offsets: &mut Vec<usize>,
+    ) {
+        let p = padded(self.n_channels);
+        let mut rows = x.len() / p;
+        self.at.clear();
+        self.at.extend(offset0..offset0 + rows);
         for s in self.stages.iter_mut() {
-            s.bank.process_row(&mut self.row);
-            let keep = s.phase == 0;
-            s.phase += 1;
-            if s.phase == s.factor {
-                s.phase = 0;
-            }
-            if !keep {
+            if rows == 0 {
                 return;
             }
+            s.bank.process_padded(&mut x[..rows * p]);
+            let mut kept = 0;
+            for r in 0..rows {
+                if s.phase == 0 {
+                    if kept != r {
+                        x.copy_within(r * p..(r + 1) * p, kept * p);
+                        self.at[kept] = self.at[r];
+                    }
+                    kept += 1;
+                }
+                s.phase += 1;
+                if s.phase == s.factor {
+                    s.phase = 0;
+                }
+            }
+            rows = kept;
         }
-        out.extend_from_slice(&self.row);
-        self.emitted += 1;
+        for (row, &at) in x.chunks_exact(p).take(rows).zip(&self.at) {
+            out.extend_from_slice(&row[..self.n_channels]);
+            offsets.push(at);
+        }
+        self.emitted += rows as u64;
     }
 }
 

@@ -189,8 +189,14 @@ pub struct RunningRmsBank {
     pos: usize,
     sums: Vec<f64>,
     seen: u64,
-    peaks: Vec<Peak>,
-    mtvv: Vec<Mtvv>,
+    // Peak and MTVV trackers by field, one value per channel, so that the
+    // row update is a vector loop; `tracking` is false until the first row
+    // after a tracker reset (every channel gets its first value together).
+    peak_val: Vec<f64>,
+    peak_at: Vec<u64>,
+    ms_max: Vec<f64>,
+    ms_at: Vec<u64>,
+    tracking: bool,
 }
 
 impl RunningRmsBank {
@@ -208,8 +214,11 @@ impl RunningRmsBank {
             pos: 0,
             sums: vec![0.0; n_channels],
             seen: 0,
-            peaks: vec![Peak::default(); n_channels],
-            mtvv: vec![Mtvv::default(); n_channels],
+            peak_val: vec![0.0; n_channels],
+            peak_at: vec![0; n_channels],
+            ms_max: vec![0.0; n_channels],
+            ms_at: vec![0; n_channels],
+            tracking: false,
         })
     }
 
@@ -236,31 +245,51 @@ impl RunningRmsBank {
         Ok(())
     }
 
-    /// One row: every channel's square enters its window, trackers updated.
-    #[inline]
+    /// One row: every channel's square enters its window, trackers updated
+    /// (`Peak::update`, `Mtvv::update_mean_square`, channel by channel).
+    #[inline(always)]
     pub(crate) fn push_row<T: Sample>(&mut self, row: &[T]) {
         let idx = self.seen;
         let n = self.n_channels;
+        let inv_w = self.inv_w;
+        let first = !self.tracking;
+        let row = &row[..n];
         let slot = &mut self.ring[self.pos * n..self.pos * n + n];
-        for ((((x, old), sum), pk), mt) in row
-            .iter()
-            .zip(slot.iter_mut())
-            .zip(self.sums.iter_mut())
-            .zip(self.peaks.iter_mut())
-            .zip(self.mtvv.iter_mut())
-        {
-            let x = x.to_f64();
+        let (sums, pv, pa) = (
+            &mut self.sums[..n],
+            &mut self.peak_val[..n],
+            &mut self.peak_at[..n],
+        );
+        let (mv, ma) = (&mut self.ms_max[..n], &mut self.ms_at[..n]);
+        for c in 0..n {
+            let x = row[c].to_f64();
             let sq = x * x;
-            *sum += sq - *old;
-            *old = sq;
-            pk.update(x, idx);
-            mt.update_mean_square(*sum * self.inv_w, idx);
+            let sum = sums[c] + (sq - slot[c]);
+            sums[c] = sum;
+            slot[c] = sq;
+            let a = x.abs();
+            let take = a > pv[c] || first;
+            pv[c] = if take { a } else { pv[c] };
+            pa[c] = if take { idx } else { pa[c] };
+            let ms = sum * inv_w;
+            let take = ms > mv[c] || first;
+            mv[c] = if take { ms } else { mv[c] };
+            ma[c] = if take { idx } else { ma[c] };
         }
+        self.tracking = true;
         self.seen += 1;
         self.pos += 1;
         if self.pos == self.window {
             self.pos = 0;
             self.resum();
+        }
+    }
+
+    /// `acc[c]` = max(`acc[c]`, [`Self::mean_square`]`(c)`) for every channel.
+    #[inline(always)]
+    pub(crate) fn max_mean_square_into(&self, acc: &mut [f64]) {
+        for (m, s) in acc.iter_mut().zip(&self.sums) {
+            *m = m.max((s * self.inv_w).max(0.0));
         }
     }
 
@@ -290,12 +319,18 @@ impl RunningRmsBank {
         }
     }
 
-    pub fn peak(&self, c: usize) -> Option<&Peak> {
-        self.peaks.get(c)
+    pub fn peak(&self, c: usize) -> Option<Peak> {
+        (c < self.n_channels).then(|| Peak {
+            value: self.peak_val[c],
+            at: self.tracking.then_some(self.peak_at[c]),
+        })
     }
 
-    pub fn mtvv(&self, c: usize) -> Option<&Mtvv> {
-        self.mtvv.get(c)
+    pub fn mtvv(&self, c: usize) -> Option<Mtvv> {
+        (c < self.n_channels).then(|| Mtvv {
+            max_mean_square: self.ms_max[c],
+            at: self.tracking.then_some(self.ms_at[c]),
+        })
     }
 
     pub fn sample_rate_hz(&self) -> f64 {
@@ -305,8 +340,9 @@ impl RunningRmsBank {
     /// Clears peak and MTVV (e.g. at the start of a walking trial) but keeps
     /// the running window, which is physical history.
     pub fn reset_trackers(&mut self) {
-        self.peaks.iter_mut().for_each(Peak::reset);
-        self.mtvv.iter_mut().for_each(Mtvv::reset);
+        self.peak_val.iter_mut().for_each(|v| *v = 0.0);
+        self.ms_max.iter_mut().for_each(|v| *v = 0.0);
+        self.tracking = false;
     }
 
     /// Forgets everything: window, trackers and the sample counter.
@@ -465,7 +501,9 @@ mod tests {
             }
             let mut rms = vec![0.0; n_ch];
             b.rms_into(&mut rms);
-            let got = (rms, b.peaks.clone(), b.mtvv.clone());
+            let peaks = (0..n_ch).map(|c| b.peak(c).unwrap()).collect();
+            let mtvv = (0..n_ch).map(|c| b.mtvv(c).unwrap()).collect();
+            let got = (rms, peaks, mtvv);
             match &reference {
                 None => reference = Some(got),
                 Some(want) => assert_eq!(&got, want, "block {block}"),

@@ -1,7 +1,7 @@
 //! Causal SOS filtering, direct form II transposed, f64 state that persists
 //! across blocks: a single-channel [`SosFilter`] and an interleaved
 //! multichannel [`FilterBank`] (one independent state per channel, no
-//! allocation per block).
+//! allocation per block, vectorised across channels).
 //!
 //! Because the state carries exactly what the next sample needs, the output
 //! is bit-identical whatever the block boundaries are.
@@ -93,15 +93,40 @@ impl Sample for f64 {
     }
 }
 
+/// Channels are filtered this many at a time: one 256-bit vector of f64.
+pub(crate) const LANES: usize = 4;
+
+/// One vector of filter state, aligned as a vector.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(32))]
+struct Lane([f64; LANES]);
+
+/// `n` rounded up to whole [`LANES`]: the stride of a padded row.
+pub(crate) fn padded(n: usize) -> usize {
+    n.div_ceil(LANES) * LANES
+}
+
 /// The same SOS cascade applied independently to each of `n_channels`
 /// interleaved channels (sample-major, `data[k * n_channels + c]`).
+///
+/// The state is laid out section-major, every channel of a section side by
+/// side (`s0[s * stride + c]`) and padded to whole vectors, so that the loop
+/// over channels is a vector loop (4 channels per AVX instruction, 2 with
+/// SSE2). Each channel's arithmetic is exactly the scalar DF2T step, in the
+/// same order and without fused multiply-adds, so the output is bit-identical
+/// to [`SosFilter`] on that channel whatever the instruction set.
 #[derive(Debug, Clone)]
 pub struct FilterBank {
     coef: Vec<Coef>,
     n_channels: usize,
-    /// `state[c * n_sections + s]`: a channel's sections are adjacent, which
-    /// is the order the row loop visits them.
-    state: Vec<[f64; 2]>,
+    stride: usize,
+    /// `s0[s * stride / LANES + g]`: section s, channels 4 g .. 4 g + 3.
+    /// Aligned vectors: a state stored by one row is loaded by the next,
+    /// and a store split over two cache lines is not forwarded to the load.
+    s0: Vec<Lane>,
+    s1: Vec<Lane>,
+    /// One padded row, for the unpadded entry points.
+    row: Vec<f64>,
 }
 
 impl FilterBank {
@@ -110,11 +135,14 @@ impl FilterBank {
             return Err(DspError::NoChannels);
         }
         let coef = coefs(sos);
-        let state = vec![[0.0; 2]; coef.len() * n_channels];
+        let stride = padded(n_channels);
         Ok(FilterBank {
+            s0: vec![Lane::default(); coef.len() * stride / LANES],
+            s1: vec![Lane::default(); coef.len() * stride / LANES],
             coef,
             n_channels,
-            state,
+            stride,
+            row: vec![0.0; stride],
         })
     }
 
@@ -123,18 +151,25 @@ impl FilterBank {
     }
 
     pub fn reset(&mut self) {
-        self.state.iter_mut().for_each(|s| *s = [0.0; 2]);
+        self.s0.iter_mut().for_each(|s| *s = Lane::default());
+        self.s1.iter_mut().for_each(|s| *s = Lane::default());
     }
 
     /// Filters an interleaved block in place (f32 or f64 samples).
     pub fn process_inplace<T: Sample>(&mut self, data: &mut [T]) -> Result<(), DspError> {
         check_shape(data.len(), self.n_channels)?;
-        let nsec = self.coef.len();
-        for row in data.chunks_exact_mut(self.n_channels) {
-            for (v, st) in row.iter_mut().zip(self.state.chunks_exact_mut(nsec)) {
-                *v = T::from_f64(run(&self.coef, st, v.to_f64()));
+        let n = self.n_channels;
+        let mut row = std::mem::take(&mut self.row);
+        for r in data.chunks_exact_mut(n) {
+            for (p, x) in row.iter_mut().zip(r.iter()) {
+                *p = x.to_f64();
+            }
+            self.process_padded(&mut row);
+            for (x, p) in r.iter_mut().zip(&row) {
+                *x = T::from_f64(*p);
             }
         }
+        self.row = row;
         Ok(())
     }
 
@@ -152,38 +187,187 @@ impl FilterBank {
                 expected: input.len(),
             });
         }
-        let nsec = self.coef.len();
         let n = self.n_channels;
-        for (row_in, row_out) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
-            for ((x, y), st) in row_in
-                .iter()
-                .zip(row_out.iter_mut())
-                .zip(self.state.chunks_exact_mut(nsec))
-            {
-                *y = O::from_f64(run(&self.coef, st, x.to_f64()));
+        let mut row = std::mem::take(&mut self.row);
+        for (ri, ro) in input.chunks_exact(n).zip(out.chunks_exact_mut(n)) {
+            for (p, x) in row.iter_mut().zip(ri) {
+                *p = x.to_f64();
+            }
+            self.process_padded(&mut row);
+            for (y, p) in ro.iter_mut().zip(&row) {
+                *y = O::from_f64(*p);
             }
         }
+        self.row = row;
         Ok(())
     }
 
-    /// Filters one interleaved row (one sample of every channel) in place.
-    /// For callers that interleave filtering with their own per-row work.
-    #[inline]
-    pub(crate) fn process_row(&mut self, row: &mut [f64]) {
-        let nsec = self.coef.len();
-        for (v, st) in row.iter_mut().zip(self.state.chunks_exact_mut(nsec)) {
-            *v = run(&self.coef, st, *v);
+    /// Filters padded rows in place: `data[k * stride + c]` with `stride` =
+    /// the channel count rounded up to whole vectors ([`padded`]); the
+    /// padding lanes carry whatever the caller put there (zeros) through
+    /// their own state. The fast entry point: no copy, one dispatch per call.
+    pub(crate) fn process_padded(&mut self, data: &mut [f64]) {
+        let rows = data.len() / self.stride;
+        let p = data.as_mut_ptr();
+        // SAFETY: `p` covers `rows` padded rows; source and destination
+        // being the same is allowed (each vector is read before written).
+        unsafe { self.kernel(p, p, rows) }
+    }
+
+    /// Filters padded rows of `src` into `dst` (same length), e.g. the raw
+    /// rows of a block into the band-passed rows, without copying first.
+    pub(crate) fn process_padded_into(&mut self, src: &[f64], dst: &mut [f64]) {
+        assert_eq!(src.len(), dst.len());
+        let rows = src.len() / self.stride;
+        // SAFETY: both cover `rows` padded rows and do not overlap.
+        unsafe { self.kernel(src.as_ptr(), dst.as_mut_ptr(), rows) }
+    }
+
+    /// # Safety
+    /// `src` and `dst` must each be valid for `rows * stride` values; they
+    /// may be the same pointer, not otherwise overlap.
+    unsafe fn kernel(&mut self, src: *const f64, dst: *mut f64, rows: usize) {
+        debug_assert_eq!(self.s0.len() * LANES, self.coef.len() * self.stride);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx") {
+            // SAFETY: the CPU supports AVX, checked on the line above; the
+            // pointers as promised by the caller.
+            unsafe {
+                rows_avx(
+                    &self.coef,
+                    &mut self.s0,
+                    &mut self.s1,
+                    self.stride,
+                    src,
+                    dst,
+                    rows,
+                )
+            };
+            return;
+        }
+        // SAFETY: as promised by the caller.
+        unsafe {
+            rows_scalar(
+                &self.coef,
+                &mut self.s0,
+                &mut self.s1,
+                self.stride,
+                src,
+                dst,
+                rows,
+            )
         }
     }
 }
 
-#[inline(always)]
-fn run(coef: &[Coef], st: &mut [[f64; 2]], x: f64) -> f64 {
-    let mut v = x;
-    for (c, s) in coef.iter().zip(st.iter_mut()) {
-        v = step(c, s, v);
+/// Converts interleaved rows of `n` channels into `dst` as padded f64 rows
+/// (stride [`padded`]`(n)`, padding lanes zero): the one f32 -> f64
+/// conversion of a block, in the layout [`FilterBank::process_padded`] takes.
+pub(crate) fn fill_padded<T: Sample>(src: &[T], n: usize, dst: &mut Vec<f64>) {
+    let stride = padded(n);
+    let rows = src.len() / n;
+    dst.clear();
+    dst.resize(rows * stride, 0.0);
+    for (d, s) in dst.chunks_exact_mut(stride).zip(src.chunks_exact(n)) {
+        for (y, x) in d.iter_mut().zip(s) {
+            *y = x.to_f64();
+        }
     }
-    v
+}
+
+/// Vectors of one row filtered together, section by section: the chains of
+/// up to this many groups of [`LANES`] channels are independent, so their
+/// instructions overlap (one group alone waits on each section's latency).
+const GROUPS: usize = 8;
+
+/// Row by row, up to [`GROUPS`] groups of [`LANES`] channels at a time
+/// through every section, states in L1.
+///
+/// # Safety
+/// As [`FilterBank::kernel`]; `s0`, `s1` hold `coef.len() * stride / LANES` vectors.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn rows_avx(
+    coef: &[Coef],
+    s0: &mut [Lane],
+    s1: &mut [Lane],
+    stride: usize,
+    src: *const f64,
+    dst: *mut f64,
+    rows: usize,
+) {
+    use std::arch::x86_64::*;
+    let (a, b) = (s0.as_mut_ptr() as *mut f64, s1.as_mut_ptr() as *mut f64);
+    for r in 0..rows {
+        let row = r * stride;
+        let mut g0 = 0;
+        while g0 < stride {
+            let m = ((stride - g0) / LANES).min(GROUPS);
+            let mut xs = [_mm256_setzero_pd(); GROUPS];
+            // SAFETY (this block): row + g0 + m * LANES <= rows * stride
+            // (caller), and s * stride + g0 + m * LANES <= coef.len() * stride.
+            unsafe {
+                for (k, x) in xs.iter_mut().enumerate().take(m) {
+                    *x = _mm256_loadu_pd(src.add(row + g0 + k * LANES));
+                }
+                for (s, c) in coef.iter().enumerate() {
+                    let (c0, c1, c2) = (
+                        _mm256_set1_pd(c[0]),
+                        _mm256_set1_pd(c[1]),
+                        _mm256_set1_pd(c[2]),
+                    );
+                    let (c3, c4) = (_mm256_set1_pd(c[3]), _mm256_set1_pd(c[4]));
+                    for (k, x) in xs.iter_mut().enumerate().take(m) {
+                        let at = s * stride + g0 + k * LANES;
+                        let (ap, bp) = (a.add(at), b.add(at));
+                        // `step`: the same operations in the same order, no FMA.
+                        let y = _mm256_add_pd(_mm256_mul_pd(c0, *x), _mm256_load_pd(ap));
+                        let na = _mm256_add_pd(
+                            _mm256_sub_pd(_mm256_mul_pd(c1, *x), _mm256_mul_pd(c3, y)),
+                            _mm256_load_pd(bp),
+                        );
+                        let nb = _mm256_sub_pd(_mm256_mul_pd(c2, *x), _mm256_mul_pd(c4, y));
+                        _mm256_store_pd(ap, na);
+                        _mm256_store_pd(bp, nb);
+                        *x = y;
+                    }
+                }
+                for (k, x) in xs.iter().enumerate().take(m) {
+                    _mm256_storeu_pd(dst.add(row + g0 + k * LANES), *x);
+                }
+            }
+            g0 += m * LANES;
+        }
+    }
+}
+
+/// The same loop one value at a time (targets without AVX).
+///
+/// # Safety
+/// As [`rows_avx`].
+unsafe fn rows_scalar(
+    coef: &[Coef],
+    s0: &mut [Lane],
+    s1: &mut [Lane],
+    stride: usize,
+    src: *const f64,
+    dst: *mut f64,
+    rows: usize,
+) {
+    for r in 0..rows {
+        for g in 0..stride {
+            // SAFETY: r * stride + g < rows * stride (caller).
+            let mut x = unsafe { *src.add(r * stride + g) };
+            for (s, c) in coef.iter().enumerate() {
+                let (k, l) = ((s * stride + g) / LANES, g % LANES);
+                let mut st = [s0[k].0[l], s1[k].0[l]];
+                x = step(c, &mut st, x);
+                [s0[k].0[l], s1[k].0[l]] = st;
+            }
+            // SAFETY: as above.
+            unsafe { *dst.add(r * stride + g) = x };
+        }
+    }
 }
 
 #[cfg(test)]
@@ -285,6 +469,43 @@ mod tests {
         bank.process_inplace(&mut inplace).unwrap();
         for (a, b) in inplace.iter().zip(&out) {
             assert_eq!(*a, *b as f32);
+        }
+    }
+
+    /// Every channel of a bank, across the vector lanes and the padding
+    /// (5 and 18 channels: 4-lane vectors plus a partial one), is bit for bit
+    /// the single-channel filter of that channel, whatever the blocks.
+    #[test]
+    fn bank_is_the_scalar_filter_bit_for_bit_on_every_lane() {
+        let sos = butter(4, BandKind::BandPass(1.0, 10.0), 5120.0).unwrap();
+        let n = 2000;
+        let base = signal(n);
+        for n_ch in [5usize, 18] {
+            let inter: Vec<f32> = (0..n * n_ch)
+                .map(|i| {
+                    let (k, c) = (i / n_ch, i % n_ch);
+                    (base[(k * (c + 1)) % n] * (1.0 + 0.1 * c as f64)) as f32
+                })
+                .collect();
+            for block in [1usize, 7, 256, n] {
+                let mut bank = FilterBank::new(&sos, n_ch).unwrap();
+                let mut out = vec![0f64; n * n_ch];
+                for r in chunks(n, block) {
+                    let s = r.start * n_ch..r.end * n_ch;
+                    bank.process_into(&inter[s.clone()], &mut out[s]).unwrap();
+                }
+                for c in 0..n_ch {
+                    let mut single = SosFilter::new(&sos);
+                    for k in 0..n {
+                        let y = single.process_sample(inter[k * n_ch + c] as f64);
+                        assert_eq!(
+                            out[k * n_ch + c].to_bits(),
+                            y.to_bits(),
+                            "{n_ch} ch, c={c} k={k}"
+                        );
+                    }
+                }
+            }
         }
     }
 
