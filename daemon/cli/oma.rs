@@ -66,6 +66,8 @@ pub fn decimated_recording(
     let opts = PipelineOptions {
         emit_decimated: true,
         capture_trials: false,
+        // OMA takes the decimated rows only.
+        comfort: false,
         ..PipelineOptions::default()
     };
     let mut scan: Option<ClipScan> = None;

@@ -288,7 +288,14 @@ impl FaultChecker {
         let mut segments = Vec::new();
         let mut seg_start: Option<usize> = None;
         let mut fresh = !contiguous;
-        for r in 0..rows {
+        // The usual block, every value finite and no run open, is one
+        // segment: the row loop below would find exactly that.
+        let all_finite = self.open_runs.iter().all(Option::is_none)
+            && b.data.iter().fold(true, |ok, v| ok & v.is_finite());
+        if all_finite && rows > 0 {
+            seg_start = Some(0);
+        }
+        for r in (0..rows).filter(|_| !all_finite) {
             let row = &b.data[r * nch..(r + 1) * nch];
             let mut ok = true;
             for (c, v) in row.iter().enumerate() {

@@ -152,59 +152,101 @@ impl ChannelHealth {
             }
         }
         self.next_ns = Some(b.end_ns());
-        let end = b.end_ns();
-        let stuck_ns = (self.cfg.stuck_s * 1e9) as u64;
-        let dead_ns = (self.cfg.dead_s * 1e9) as u64;
         let stuck_samples = self.cfg.stuck_s * b.sample_rate_hz;
         let names = b.channels.clone();
+        let fast = self.scan_rows(b, stuck_samples);
         for (c, s) in self.ch.iter_mut().enumerate() {
             let mut change = |kind: HealthKind, active, t_ns| {
                 out.push(kind.fault(names[c].clone(), active, t_ns))
             };
+            if let Some(f) = &fast {
+                let changed_at = (f.changed[c] != usize::MAX).then_some(f.changed[c]);
+                let all_same = match changed_at {
+                    None => true,
+                    Some(0) => s.last.is_none(),
+                    Some(_) => false,
+                };
+                (s.last, s.max_abs, s.at_max_run) = (Some(f.last[c]), f.max_abs[c], f.run[c]);
+                if let Some(k) = changed_at {
+                    s.same_since_ns = b.sample_time_ns(k);
+                }
+                let stats = (f.sum[c], f.sum2[c], rows);
+                Self::judge(s, &self.cfg, b, stats, all_same, &mut change);
+                continue;
+            }
             let (mut sum, mut sum2, mut finite) = (0.0f64, 0.0f64, 0usize);
             let mut all_same = true;
+            // Sample times are rounded per sample (`sample_time_ns`), which
+            // costs more than the checks: taken only where one is kept. The
+            // channel's state is worked on in locals (registers), written back
+            // after the block.
+            let mut changed_at: Option<usize> = None;
+            let (mut last, mut max_abs, mut run) = (s.last, s.max_abs, s.at_max_run);
             for k in 0..rows {
                 let v = b.data[k * n + c];
                 if !v.is_finite() {
-                    s.last = None;
-                    s.at_max_run = 0;
+                    last = None;
+                    run = 0;
                     all_same = false;
                     continue;
                 }
-                let t = b.sample_time_ns(k);
                 let bits = v.to_bits();
-                if s.last != Some(bits) {
-                    if s.last.is_some() {
+                if last != Some(bits) {
+                    if last.is_some() {
                         all_same = false;
                     }
-                    s.last = Some(bits);
-                    s.same_since_ns = t;
+                    last = Some(bits);
+                    changed_at = Some(k);
                     if s.stuck {
                         s.stuck = false;
-                        change(HealthKind::Stuck, false, t);
+                        change(HealthKind::Stuck, false, b.sample_time_ns(k));
                     }
                 }
                 let a = v.abs();
-                if a > s.max_abs {
-                    s.max_abs = a;
-                    s.at_max_run = 1;
-                } else if a == s.max_abs && a > 0.0 {
-                    s.at_max_run += 1;
+                if a > max_abs {
+                    max_abs = a;
+                    run = 1;
+                } else if a == max_abs && a > 0.0 {
+                    run += 1;
                 } else {
-                    if s.at_max_run >= self.cfg.clip_run && (s.at_max_run as f64) < stuck_samples {
+                    if run >= self.cfg.clip_run && (run as f64) < stuck_samples {
+                        let t = b.sample_time_ns(k);
                         s.last_clip_ns = Some(t);
                         if !s.clipped {
                             s.clipped = true;
                             change(HealthKind::Clipped, true, t);
                         }
                     }
-                    s.at_max_run = 0;
+                    run = 0;
                 }
                 let x = v as f64;
                 sum += x;
                 sum2 += x * x;
                 finite += 1;
             }
+            (s.last, s.max_abs, s.at_max_run) = (last, max_abs, run);
+            if let Some(k) = changed_at {
+                s.same_since_ns = b.sample_time_ns(k);
+            }
+            Self::judge(s, &self.cfg, b, (sum, sum2, finite), all_same, &mut change);
+        }
+    }
+
+    /// A channel's states after a block, from its scan: `stats` = (sum, sum
+    /// of squares, count) of its finite samples, `all_same` = no sample
+    /// differed from the one before.
+    fn judge(
+        s: &mut Chan,
+        cfg: &HealthConfig,
+        b: &AccelBlock,
+        (sum, sum2, finite): (f64, f64, usize),
+        all_same: bool,
+        change: &mut impl FnMut(HealthKind, bool, u64),
+    ) {
+        let end = b.end_ns();
+        let stuck_ns = (cfg.stuck_s * 1e9) as u64;
+        let dead_ns = (cfg.dead_s * 1e9) as u64;
+        {
             if s.last.is_some() && !s.stuck && end.saturating_sub(s.same_since_ns) > stuck_ns {
                 s.stuck = true;
                 change(
@@ -216,7 +258,7 @@ impl ChannelHealth {
             if finite > 0 {
                 let mean = sum / finite as f64;
                 let var = (sum2 / finite as f64 - mean * mean).max(0.0);
-                let quiet = var.sqrt() < self.cfg.dead_floor_mps2 && !all_same;
+                let quiet = var.sqrt() < cfg.dead_floor_mps2 && !all_same;
                 if quiet {
                     let since = *s.quiet_since_ns.get_or_insert(b.first_sample_ns);
                     if !s.dead && end.saturating_sub(since) > dead_ns {
@@ -240,6 +282,101 @@ impl ChannelHealth {
             }
         }
     }
+
+    /// The usual block (every sample finite, no channel stuck) scanned row by
+    /// row, every channel at once (vector loops; compiled for AVX2 when the
+    /// CPU has it), rows where a channel is at its extreme or in a run there
+    /// followed up channel by channel. `None` where the channel-by-channel
+    /// scan must run instead: an unusual block, or a clip found (its fault
+    /// must come in channel order). Nothing is changed here.
+    fn scan_rows(&self, b: &AccelBlock, stuck_samples: f64) -> Option<Scan> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked on the line above.
+            return unsafe { self.scan_rows_avx2(b, stuck_samples) };
+        }
+        self.scan_rows_generic(b, stuck_samples)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn scan_rows_avx2(&self, b: &AccelBlock, stuck_samples: f64) -> Option<Scan> {
+        self.scan_rows_generic(b, stuck_samples)
+    }
+
+    #[inline(always)]
+    fn scan_rows_generic(&self, b: &AccelBlock, stuck_samples: f64) -> Option<Scan> {
+        let n = self.ch.len();
+        if self.cfg.clip_run == 0
+            || b.n_channels() != n
+            || self.ch.iter().any(|s| s.stuck)
+            || !b.data.iter().fold(true, |ok, v| ok & v.is_finite())
+        {
+            return None;
+        }
+        let row0 = b.data.get(..n)?;
+        let mut f = Scan {
+            // No sample before: one that differs from the first, as the
+            // channel scan counts a first sample as a change.
+            last: self
+                .ch
+                .iter()
+                .zip(row0)
+                .map(|(s, v)| s.last.unwrap_or(!v.to_bits()))
+                .collect(),
+            max_abs: self.ch.iter().map(|s| s.max_abs).collect(),
+            run: self.ch.iter().map(|s| s.at_max_run).collect(),
+            changed: vec![usize::MAX; n],
+            sum: vec![0.0; n],
+            sum2: vec![0.0; n],
+        };
+        for (k, row) in b.data.chunks_exact(n).enumerate() {
+            let mut follow = false;
+            let (last, changed) = (&mut f.last[..n], &mut f.changed[..n]);
+            let (sum, sum2) = (&mut f.sum[..n], &mut f.sum2[..n]);
+            let (max_abs, run) = (&f.max_abs[..n], &f.run[..n]);
+            for c in 0..n {
+                let v = row[c];
+                let bits = v.to_bits();
+                changed[c] = if bits != last[c] { k } else { changed[c] };
+                last[c] = bits;
+                let x = v as f64;
+                sum[c] += x;
+                sum2[c] += x * x;
+                follow |= v.abs() >= max_abs[c] || run[c] != 0;
+            }
+            if follow {
+                for (c, v) in row.iter().enumerate() {
+                    let a = v.abs();
+                    if a > f.max_abs[c] {
+                        f.max_abs[c] = a;
+                        f.run[c] = 1;
+                    } else if a == f.max_abs[c] && a > 0.0 {
+                        f.run[c] += 1;
+                    } else {
+                        let r = f.run[c];
+                        if r >= self.cfg.clip_run && (r as f64) < stuck_samples {
+                            return None;
+                        }
+                        f.run[c] = 0;
+                    }
+                }
+            }
+        }
+        Some(f)
+    }
+}
+
+/// What [`ChannelHealth::scan_rows`] found, per channel: the last sample's
+/// bits, largest |a| and run at it, the last row that changed (`usize::MAX`:
+/// none), sum and sum of squares.
+struct Scan {
+    last: Vec<u32>,
+    max_abs: Vec<f32>,
+    run: Vec<usize>,
+    changed: Vec<usize>,
+    sum: Vec<f64>,
+    sum2: Vec<f64>,
 }
 
 #[cfg(test)]

@@ -93,6 +93,10 @@ pub struct PipelineOptions {
     /// Decimated history kept before a trial's entry and after its exit (s).
     pub capture_before_s: f64,
     pub capture_after_s: f64,
+    /// Run the comfort branch (band-pass, running RMS, peak, MTVV: `Rms`,
+    /// `Comfort` and `Crossing` events, channel figures). Off, the chain
+    /// only decimates; every fault and health check is the same.
+    pub comfort: bool,
 }
 
 impl Default for PipelineOptions {
@@ -102,6 +106,7 @@ impl Default for PipelineOptions {
             capture_trials: true,
             capture_before_s: 1.0,
             capture_after_s: 5.0,
+            comfort: true,
         }
     }
 }
@@ -410,6 +415,7 @@ impl Pipeline {
         let mut cc = self.chain_template.clone();
         cc.n_channels = n;
         cc.sample_rate_hz = block.sample_rate_hz;
+        cc.comfort = self.opts.comfort;
         let chain = SignalChain::new(&cc)?;
         let comfort_channel = block
             .channels
