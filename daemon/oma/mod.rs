@@ -2,7 +2,9 @@
 //! implements it), stabilization diagram, automated mode selection, free-decay
 //! damping, a sliding window for the daemon and mode tracking over time.
 //!
-//! Pure numerics: no I/O, no threads, no clocks. The daemon feeds an
+//! Pure numerics: no I/O, no clocks; the only threads are [`run_oma`]'s
+//! scoped ones for its independent SSI runs (results independent of their
+//! number). The daemon feeds an
 //! [`OmaWindow`] with decimated blocks, takes a [`Record`] snapshot when
 //! [`OmaWindow::due`] says so, runs [`run_oma`] off the ingest path and hands the
 //! modes to a [`ModeTracker`].
@@ -274,6 +276,51 @@ fn diagram_and_modes(
     Ok((diagram, modes))
 }
 
+/// [`diagram_and_modes`] for each of `settings`, in that order. The runs are
+/// independent, so they are spread over up to `threads` scoped threads,
+/// largest first (by Hankel rows, then orders); each run is sequential in
+/// itself and lands in its own slot, so the result does not depend on the
+/// thread count or on which thread ran what. The first error in `settings`
+/// order is returned.
+fn diagrams_and_modes(
+    record: &Record,
+    settings: &[SsiSettings],
+    config: &OmaConfig,
+    threads: usize,
+) -> Result<Vec<(StabilizationDiagram, Vec<Mode>)>, OmaError> {
+    let run =
+        |k: usize| diagram_and_modes(record, &with_settings(&config.ssi, &settings[k]), config);
+    let threads = threads.clamp(1, settings.len().max(1));
+    if threads == 1 {
+        return (0..settings.len()).map(run).collect();
+    }
+    let mut order: Vec<usize> = (0..settings.len()).collect();
+    order.sort_by_key(|&k| std::cmp::Reverse((settings[k].block_rows, settings[k].max_order)));
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let slots: Vec<std::sync::Mutex<Option<Result<_, OmaError>>>> = settings
+        .iter()
+        .map(|_| std::sync::Mutex::new(None))
+        .collect();
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| loop {
+                let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(&k) = order.get(j) else { break };
+                let r = run(k);
+                *slots[k].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+            });
+        }
+    });
+    slots
+        .into_iter()
+        .map(|m| {
+            m.into_inner()
+                .unwrap_or_else(|e| e.into_inner())
+                .unwrap_or_else(|| Err(OmaError::Numerical("an SSI run did not finish".into())))
+        })
+        .collect()
+}
+
 /// SSI-data, stabilization, automated selection and the reliability rules of
 /// [`reliability`] in one call: the record is detrended, the record checks
 /// decide whether it can carry an identification at all, every selected mode
@@ -282,6 +329,16 @@ fn diagram_and_modes(
 /// record holds one. A record that cannot carry an identification gives no
 /// modes and says why (`reliability.verdict = insufficient`), not an error.
 pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaError> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    run_oma_on(record, config, threads)
+}
+
+/// [`run_oma`] with its SSI runs spread over at most `threads` threads.
+pub(crate) fn run_oma_on(
+    record: &Record,
+    config: &OmaConfig,
+    threads: usize,
+) -> Result<OmaResult, OmaError> {
     let l = record.channels().len();
     let refs = config
         .ssi
@@ -298,16 +355,19 @@ pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaErro
         return Ok(OmaResult::insufficient(record, rel));
     }
     let base = auto.settings;
-    let (diagram, mut modes) = diagram_and_modes(&rec, &with_settings(&config.ssi, &base), config)?;
     let cutoff = config.selection.cutoff_for(&config.stability);
     let variants = if config.selection.cross_check {
         reliability::variants(&base, l, refs, &seg_lens)
     } else {
         Vec::new()
     };
+    let settings: Vec<SsiSettings> = std::iter::once(base)
+        .chain(variants.iter().copied())
+        .collect();
+    let mut runs = diagrams_and_modes(&rec, &settings, config, threads)?.into_iter();
+    let (diagram, mut modes) = runs.next().expect("the base setting runs");
     let mut found = vec![1usize; modes.len()];
-    for v in &variants {
-        let (_, other) = diagram_and_modes(&rec, &with_settings(&config.ssi, v), config)?;
+    for (_, other) in runs {
         for (m, n) in modes.iter().zip(found.iter_mut()) {
             if reliability::found_in(m, &other, cutoff) {
                 *n += 1;
@@ -531,6 +591,30 @@ mod accuracy {
             );
             assert!(mac >= mac_min, "{} Hz: MAC {mac}", t.frequency_hz);
             assert!(m.frequency_std_hz > 0.0 && m.damping_std > 0.0);
+        }
+    }
+
+    /// The base setting and its cross-checks on 1, 2 and 3 threads: the
+    /// same result to the last bit (its JSON, every pole included).
+    #[test]
+    fn the_result_does_not_depend_on_the_thread_count() {
+        let (ids, pos) = layout();
+        let truth = synthetic::paper_modes(&pos, 9.7);
+        let d = synthetic::ambient(&truth, 80.0, 3 * 60 * 80, 0.08, 7);
+        let rec = Record::from_interleaved(80.0, ids, &d).unwrap();
+        let c = cfg(60);
+        let one = run_oma_on(&rec, &c, 1).unwrap();
+        assert_eq!(
+            one.cross_check_settings.len(),
+            2,
+            "{:?}",
+            one.cross_check_settings
+        );
+        assert!(!one.modes.is_empty());
+        let want = serde_json::to_string(&one).unwrap();
+        for threads in [2, 3] {
+            let got = serde_json::to_string(&run_oma_on(&rec, &c, threads).unwrap()).unwrap();
+            assert!(got == want, "{threads} threads changed the result");
         }
     }
 
