@@ -288,8 +288,8 @@ pub fn process_recording_tapped(
     let mut events = Vec::new();
     let mut first_ns: Option<u64> = None;
     let mut last_end_ns = 0u64;
-    let mut reader = reader;
-    while let Some(item) = reader.next() {
+    // Decoding on a second core when there is one (`ReadAhead`).
+    for (item, byte_offset_after) in crate::record::reader::ReadAhead::new(reader) {
         match item {
             Item::Accel(b) => {
                 blocks(&b);
@@ -336,7 +336,7 @@ pub fn process_recording_tapped(
                             .into(),
                         detail: FaultDetail::Message {
                             kind: "bad_message",
-                            byte_offset: reader.byte_offset(),
+                            byte_offset: byte_offset_after,
                             topic: topic.to_string(),
                         },
                     });
@@ -346,7 +346,7 @@ pub fn process_recording_tapped(
         }
         drain(&mut events, &mut report, first_ns, tap);
         if let Some(bar) = &bar {
-            bar.set_position(reader.byte_offset());
+            bar.set_position(byte_offset_after);
         }
     }
     report.channels = pipeline.finish(&mut events);

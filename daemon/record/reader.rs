@@ -693,6 +693,92 @@ fn unlz4(src: &[u8], out: &mut [u8]) -> Result<(), Damage> {
     }
 }
 
+/// A reader's items with the byte offset after each, read on a thread of
+/// their own when there is a second core to run it, so that decoding
+/// overlaps the consumer's work; directly otherwise. The same items in the
+/// same order either way; at most [`READ_AHEAD_ITEMS`] wait in between.
+pub struct ReadAhead<R: Read + Send + 'static> {
+    inner: Ahead<R>,
+}
+
+/// Items the reading thread may be ahead of its consumer (as the daemon's
+/// source queue: 64 blocks, about 1.2 MB for 18 channels x 256 samples).
+pub const READ_AHEAD_ITEMS: usize = 64;
+
+enum Ahead<R: Read + Send + 'static> {
+    Direct(Reader<R>),
+    Thread {
+        rx: Option<std::sync::mpsc::Receiver<(Item, u64)>>,
+        handle: Option<std::thread::JoinHandle<()>>,
+    },
+}
+
+impl<R: Read + Send + 'static> ReadAhead<R> {
+    /// On a thread if `std::thread::available_parallelism` (which follows
+    /// the CPU affinity: `taskset -c 0` gives 1) is at least 2.
+    pub fn new(reader: Reader<R>) -> ReadAhead<R> {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if cores < 2 {
+            return ReadAhead {
+                inner: Ahead::Direct(reader),
+            };
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD_ITEMS);
+        // The reader is handed over once the thread runs, so that it is
+        // still here to be read directly if no thread can be started.
+        let (give, take) = std::sync::mpsc::channel::<Reader<R>>();
+        let spawned = std::thread::Builder::new()
+            .name("read-ahead".into())
+            .spawn(move || {
+                let Ok(mut reader) = take.recv() else { return };
+                while let Some(item) = reader.next() {
+                    if tx.send((item, reader.byte_offset())).is_err() {
+                        return; // the consumer is gone
+                    }
+                }
+            });
+        match spawned {
+            Ok(handle) => match give.send(reader) {
+                Ok(()) => ReadAhead {
+                    inner: Ahead::Thread {
+                        rx: Some(rx),
+                        handle: Some(handle),
+                    },
+                },
+                Err(std::sync::mpsc::SendError(reader)) => ReadAhead {
+                    inner: Ahead::Direct(reader),
+                },
+            },
+            Err(_) => ReadAhead {
+                inner: Ahead::Direct(reader),
+            },
+        }
+    }
+}
+
+impl<R: Read + Send + 'static> Iterator for ReadAhead<R> {
+    type Item = (Item, u64);
+
+    fn next(&mut self) -> Option<(Item, u64)> {
+        match &mut self.inner {
+            Ahead::Direct(r) => r.next().map(|item| (item, r.byte_offset())),
+            Ahead::Thread { rx, .. } => rx.as_ref()?.recv().ok(),
+        }
+    }
+}
+
+impl<R: Read + Send + 'static> Drop for ReadAhead<R> {
+    fn drop(&mut self) {
+        if let Ahead::Thread { rx, handle } = &mut self.inner {
+            // Hang up first, so a thread blocked on a full queue ends.
+            drop(rx.take());
+            if let Some(h) = handle.take() {
+                let _ = h.join();
+            }
+        }
+    }
+}
+
 impl<R: Read> Iterator for Reader<R> {
     type Item = Item;
 
