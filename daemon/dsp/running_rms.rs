@@ -261,20 +261,32 @@ impl RunningRmsBank {
             &mut self.peak_at[..n],
         );
         let (mv, ma) = (&mut self.ms_max[..n], &mut self.ms_at[..n]);
+        // The window sums for every channel, and whether any tracker moves:
+        // rarely, once the first seconds are seen, so the updates below are
+        // a branch taken now and then (a vector loop storing a select into
+        // the trackers becomes masked stores, which are slow).
+        let mut moves = first;
         for c in 0..n {
             let x = row[c].to_f64();
             let sq = x * x;
             let sum = sums[c] + (sq - slot[c]);
             sums[c] = sum;
             slot[c] = sq;
-            let a = x.abs();
-            let take = a > pv[c] || first;
-            pv[c] = if take { a } else { pv[c] };
-            pa[c] = if take { idx } else { pa[c] };
-            let ms = sum * inv_w;
-            let take = ms > mv[c] || first;
-            mv[c] = if take { ms } else { mv[c] };
-            ma[c] = if take { idx } else { ma[c] };
+            moves |= (x.abs() > pv[c]) | (sum * inv_w > mv[c]);
+        }
+        if moves {
+            for c in 0..n {
+                let a = row[c].to_f64().abs();
+                if a > pv[c] || first {
+                    pv[c] = a;
+                    pa[c] = idx;
+                }
+                let ms = sums[c] * inv_w;
+                if ms > mv[c] || first {
+                    mv[c] = ms;
+                    ma[c] = idx;
+                }
+            }
         }
         self.tracking = true;
         self.seen += 1;

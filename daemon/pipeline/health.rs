@@ -160,7 +160,7 @@ impl ChannelHealth {
                 out.push(kind.fault(names[c].clone(), active, t_ns))
             };
             if let Some(f) = &fast {
-                let changed_at = (f.changed[c] != usize::MAX).then_some(f.changed[c]);
+                let changed_at = f.changed[c].checked_sub(1).map(|k| k as usize);
                 let all_same = match changed_at {
                     None => true,
                     Some(0) => s.last.is_none(),
@@ -309,6 +309,7 @@ impl ChannelHealth {
         let n = self.ch.len();
         if self.cfg.clip_run == 0
             || b.n_channels() != n
+            || b.n_samples() >= u32::MAX as usize
             || self.ch.iter().any(|s| s.stuck)
             || !b.data.iter().fold(true, |ok, v| ok & v.is_finite())
         {
@@ -326,7 +327,7 @@ impl ChannelHealth {
                 .collect(),
             max_abs: self.ch.iter().map(|s| s.max_abs).collect(),
             run: self.ch.iter().map(|s| s.at_max_run).collect(),
-            changed: vec![usize::MAX; n],
+            changed: vec![0; n],
             sum: vec![0.0; n],
             sum2: vec![0.0; n],
         };
@@ -335,10 +336,14 @@ impl ChannelHealth {
             let (last, changed) = (&mut f.last[..n], &mut f.changed[..n]);
             let (sum, sum2) = (&mut f.sum[..n], &mut f.sum2[..n]);
             let (max_abs, run) = (&f.max_abs[..n], &f.run[..n]);
+            // Row indices grow, so the last changed row is a running maximum
+            // (+1, 0 for none): no select stored back, which a vector loop
+            // would turn into slow masked stores.
+            let k1 = k as u32 + 1;
             for c in 0..n {
                 let v = row[c];
                 let bits = v.to_bits();
-                changed[c] = if bits != last[c] { k } else { changed[c] };
+                changed[c] = changed[c].max(k1 * u32::from(bits != last[c]));
                 last[c] = bits;
                 let x = v as f64;
                 sum[c] += x;
@@ -368,13 +373,13 @@ impl ChannelHealth {
 }
 
 /// What [`ChannelHealth::scan_rows`] found, per channel: the last sample's
-/// bits, largest |a| and run at it, the last row that changed (`usize::MAX`:
+/// bits, largest |a| and run at it, the last row that changed plus one (0:
 /// none), sum and sum of squares.
 struct Scan {
     last: Vec<u32>,
     max_abs: Vec<f32>,
     run: Vec<usize>,
-    changed: Vec<usize>,
+    changed: Vec<u32>,
     sum: Vec<f64>,
     sum2: Vec<f64>,
 }
