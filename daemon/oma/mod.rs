@@ -39,7 +39,7 @@ pub use window::{OmaWindow, PushOutcome, WindowConfig};
 use serde::{Deserialize, Serialize};
 
 /// Everything that can go wrong in this module; no function here panics on bad input.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum OmaError {
     #[error("data length {len} is not a multiple of the channel count {channels}")]
     RaggedData { len: usize, channels: usize },
@@ -265,59 +265,74 @@ fn with_settings(cfg: &SsiConfig, s: &SsiSettings) -> SsiConfig {
     }
 }
 
-fn diagram_and_modes(
-    record: &Record,
-    ssi: &SsiConfig,
-    config: &OmaConfig,
-) -> Result<(StabilizationDiagram, Vec<Mode>), OmaError> {
-    let mut diagram = ssi_data(record, ssi)?;
-    diagram.mark_stability(&config.stability);
-    let modes = select_modes(&diagram, &config.stability, &config.selection);
-    Ok((diagram, modes))
-}
-
-/// [`diagram_and_modes`] for each of `settings`, in that order. The runs are
-/// independent, so they are spread over up to `threads` scoped threads,
-/// largest first (by Hankel rows, then orders); each run is sequential in
-/// itself and lands in its own slot, so the result does not depend on the
-/// thread count or on which thread ran what. The first error in `settings`
-/// order is returned.
+/// SSI-data, stability marks and selection for each of `settings`, in
+/// that order. Settings
+/// with the same block rows share one projection and SVD
+/// (`ssi::ssi_data_shared`: the same numbers as separate runs); the groups
+/// are independent, so they are spread over up to `threads` scoped threads,
+/// largest first. Each group runs sequentially in itself and lands in its
+/// own slots, so the result does not depend on the thread count or on which
+/// thread ran what. The first error in `settings` order is returned.
 fn diagrams_and_modes(
     record: &Record,
     settings: &[SsiSettings],
     config: &OmaConfig,
     threads: usize,
 ) -> Result<Vec<(StabilizationDiagram, Vec<Mode>)>, OmaError> {
-    let run =
-        |k: usize| diagram_and_modes(record, &with_settings(&config.ssi, &settings[k]), config);
-    let threads = threads.clamp(1, settings.len().max(1));
-    if threads == 1 {
-        return (0..settings.len()).map(run).collect();
-    }
-    let mut order: Vec<usize> = (0..settings.len()).collect();
-    order.sort_by_key(|&k| std::cmp::Reverse((settings[k].block_rows, settings[k].max_order)));
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Result<_, OmaError>>>> = settings
-        .iter()
-        .map(|_| std::sync::Mutex::new(None))
-        .collect();
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| loop {
-                let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some(&k) = order.get(j) else { break };
-                let r = run(k);
-                *slots[k].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
-            });
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (k, s) in settings.iter().enumerate() {
+        match groups
+            .iter_mut()
+            .find(|g| settings[g[0]].block_rows == s.block_rows)
+        {
+            Some(g) => g.push(k),
+            None => groups.push(vec![k]),
         }
-    });
+    }
+    let run = |g: &[usize]| -> Vec<Result<(StabilizationDiagram, Vec<Mode>), OmaError>> {
+        let cfgs: Vec<SsiConfig> = g
+            .iter()
+            .map(|&k| with_settings(&config.ssi, &settings[k]))
+            .collect();
+        ssi::ssi_data_shared(record, &cfgs)
+            .into_iter()
+            .map(|d| {
+                let mut diagram = d?;
+                diagram.mark_stability(&config.stability);
+                let modes = select_modes(&diagram, &config.stability, &config.selection);
+                Ok((diagram, modes))
+            })
+            .collect()
+    };
+    let mut slots: Vec<Option<Result<_, OmaError>>> = settings.iter().map(|_| None).collect();
+    let threads = threads.clamp(1, groups.len().max(1));
+    if threads == 1 {
+        for g in &groups {
+            for (&k, r) in g.iter().zip(run(g)) {
+                slots[k] = Some(r);
+            }
+        }
+    } else {
+        groups.sort_by_key(|g| std::cmp::Reverse(settings[g[0]].block_rows));
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let done = std::sync::Mutex::new(&mut slots);
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(|| loop {
+                    let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(g) = groups.get(j) else { break };
+                    let results = run(g);
+                    let mut slots = done.lock().unwrap_or_else(|e| e.into_inner());
+                    for (&k, r) in g.iter().zip(results) {
+                        slots[k] = Some(r);
+                    }
+                });
+            }
+        });
+    }
     slots
         .into_iter()
-        .map(|m| {
-            m.into_inner()
-                .unwrap_or_else(|e| e.into_inner())
-                .unwrap_or_else(|| Err(OmaError::Numerical("an SSI run did not finish".into())))
-        })
+        .map(|r| r.unwrap_or_else(|| Err(OmaError::Numerical("an SSI run did not finish".into()))))
         .collect()
 }
 

@@ -124,6 +124,30 @@ struct ClipChannel {
 }
 
 impl ClipChannel {
+    /// One finite sample `v` at `t`.
+    fn sample(&mut self, min_run: usize, dt_ns: u64, v: f32, t: u64) {
+        let new_max = self.max.is_none_or(|m| v > m);
+        let new_min = self.min.is_none_or(|m| v < m);
+        if new_max {
+            self.max = Some(v);
+            self.runs.retain(|r| r.value < 0.0 || r.value >= v);
+        }
+        if new_min {
+            self.min = Some(v);
+            self.runs.retain(|r| r.value > 0.0 || r.value <= v);
+        }
+        match self.run.as_mut() {
+            Some((rv, _, count, last)) if *rv == v && t == *last + dt_ns => {
+                *count += 1;
+                *last = t;
+            }
+            _ => {
+                self.close(min_run, dt_ns);
+                self.run = Some((v, t, 1, t));
+            }
+        }
+    }
+
     fn close(&mut self, min_run: usize, dt_ns: u64) {
         if let Some((v, t0, count, t_last)) = self.run.take() {
             if count >= min_run && (Some(v) == self.max || Some(v) == self.min) {
@@ -164,6 +188,16 @@ impl ClipScan {
         if l == 0 {
             return;
         }
+        if data.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            self.push_finite(t0_ns, dt_ns, data);
+        } else {
+            self.push_each(t0_ns, dt_ns, data);
+        }
+    }
+
+    /// [`Self::push`] sample by sample.
+    fn push_each(&mut self, t0_ns: u64, dt_ns: u64, data: &[f32]) {
+        let l = self.ch.len();
         let min_run = self.min_run;
         for (k, row) in data.chunks_exact(l).enumerate() {
             let t = t0_ns + k as u64 * dt_ns;
@@ -173,28 +207,68 @@ impl ClipScan {
                     s.close(min_run, dt_ns);
                     continue;
                 }
-                let new_max = s.max.is_none_or(|m| v > m);
-                let new_min = s.min.is_none_or(|m| v < m);
-                if new_max {
-                    s.max = Some(v);
-                    let max = v;
-                    s.runs.retain(|r| r.value < 0.0 || r.value >= max);
-                }
-                if new_min {
-                    s.min = Some(v);
-                    let min = v;
-                    s.runs.retain(|r| r.value > 0.0 || r.value <= min);
-                }
-                match s.run.as_mut() {
-                    Some((rv, _, count, last)) if *rv == v && t == *last + dt_ns => {
-                        *count += 1;
-                        *last = t;
+                s.sample(min_run, dt_ns, v, t);
+            }
+        }
+    }
+
+    /// [`Self::push`] of a block without a non-finite sample. Almost every
+    /// sample differs from the one before and lies strictly inside the
+    /// channel's range: all it does is start a run of one, which can never
+    /// be a clip. Rows are scanned for the others (all channels at once);
+    /// only their channels go through [`ClipChannel::sample`], after the run
+    /// of one the skipped samples left is put in place.
+    fn push_finite(&mut self, t0_ns: u64, dt_ns: u64, data: &[f32]) {
+        let l = self.ch.len();
+        let min_run = self.min_run;
+        let t = |k: usize| t0_ns + k as u64 * dt_ns;
+        let mut max: Vec<f32> = self
+            .ch
+            .iter()
+            .map(|s| s.max.unwrap_or(f32::NEG_INFINITY))
+            .collect();
+        let mut min: Vec<f32> = self
+            .ch
+            .iter()
+            .map(|s| s.min.unwrap_or(f32::INFINITY))
+            .collect();
+        // Row of each channel's last `sample` call (usize::MAX: none in this block).
+        let mut exact = vec![usize::MAX; l];
+        let mut hot: Vec<bool> = vec![false; l];
+        let mut prev: &[f32] = &[];
+        for (k, row) in data.chunks_exact(l).enumerate() {
+            let follow = k == 0
+                || row
+                    .iter()
+                    .zip(prev)
+                    .zip(max.iter().zip(&min))
+                    .zip(&hot)
+                    .fold(false, |f, (((v, p), (hi, lo)), h)| {
+                        f | (v == p) | (v >= hi) | (v <= lo) | *h
+                    });
+            if follow {
+                for (c, &v) in row.iter().enumerate() {
+                    let (p, hi, lo) = (prev.get(c), max[c], min[c]);
+                    if !(k == 0 || p == Some(&v) || v >= hi || v <= lo || hot[c]) {
+                        continue;
                     }
-                    _ => {
-                        s.close(min_run, dt_ns);
-                        s.run = Some((v, t, 1, t));
+                    let s = &mut self.ch[c];
+                    if k > 0 && exact[c] != k - 1 {
+                        s.run = Some((prev[c], t(k - 1), 1, t(k - 1)));
                     }
+                    s.sample(min_run, dt_ns, v, t(k));
+                    exact[c] = k;
+                    hot[c] = s.run.is_some_and(|r| r.2 > 1);
+                    max[c] = s.max.unwrap_or(f32::NEG_INFINITY);
+                    min[c] = s.min.unwrap_or(f32::INFINITY);
                 }
+            }
+            prev = row;
+        }
+        let last = data.len() / l - 1;
+        for (c, s) in self.ch.iter_mut().enumerate() {
+            if exact[c] != last {
+                s.run = Some((prev[c], t(last), 1, t(last)));
             }
         }
     }
@@ -340,6 +414,47 @@ mod tests {
         (0..n)
             .map(|k| (0.02 * (k as f32 * 0.05).sin() + 0.01).clamp(-level, level))
             .collect()
+    }
+
+    /// The row scan of finite blocks finds what the sample-by-sample scan
+    /// finds: runs at both rails, plateaus inside the range, a new extreme
+    /// that outdates earlier runs, whatever the blocks.
+    #[test]
+    fn the_row_scan_finds_what_the_sample_scan_finds() {
+        let (l, n) = (3, 3000);
+        let data: Vec<f32> = (0..n * l)
+            .map(|i| {
+                let (k, c) = (i / l, i % l);
+                let x = (0.9 * ((k * (c + 1)) as f32 * 0.01).sin()).clamp(-0.6, 0.7);
+                let x = if (k / 40) % 7 == 3 {
+                    (x * 8.0).round() / 8.0
+                } else {
+                    x
+                };
+                if k > 2000 && c == 1 {
+                    x * 1.5
+                } else {
+                    x
+                }
+            })
+            .collect();
+        let scan = |block: usize, each: bool| {
+            let mut s = ClipScan::new(l, 3);
+            for (j, b) in data.chunks(block * l).enumerate() {
+                let t0 = (j * block) as u64 * 100;
+                if each {
+                    s.push_each(t0, 100, b);
+                } else {
+                    s.push_finite(t0, 100, b);
+                }
+            }
+            format!("{:?}", s.finish(100))
+        };
+        let want = scan(n, true);
+        assert!(want.matches("ClipRun").count() > 10, "{want}");
+        for block in [1, 7, 256, n] {
+            assert_eq!(scan(block, false), want, "block {block}");
+        }
     }
 
     #[test]

@@ -238,9 +238,50 @@ pub fn ssi_data_with_timings(
     record: &Record,
     cfg: &SsiConfig,
 ) -> Result<(StabilizationDiagram, SsiTimings), OmaError> {
-    let mut t = SsiTimings::default();
-    let l = record.channels.len();
-    let refs: Vec<usize> = match &cfg.reference_channels {
+    let (p, mut t) = projection(record, cfg)?;
+    let (d, poles_s) = p.diagram(cfg, &p.settings);
+    t.poles_s = poles_s;
+    Ok((d, t))
+}
+
+/// SSI-data for several configurations that resolve to the same block rows
+/// and references (the base setting and a cross-check with a lower highest
+/// order): the projection and its SVD, which do not depend on the orders,
+/// are computed once and give each its diagram, exactly as [`ssi_data`]
+/// would. One result per configuration.
+pub(crate) fn ssi_data_shared(
+    record: &Record,
+    cfgs: &[SsiConfig],
+) -> Vec<Result<StabilizationDiagram, OmaError>> {
+    let Some(first) = cfgs.first() else {
+        return Vec::new();
+    };
+    let p = match projection(record, first) {
+        Ok((p, _)) => p,
+        Err(e) => return cfgs.iter().map(|_| Err(e.clone())).collect(),
+    };
+    cfgs.iter()
+        .map(|cfg| {
+            let set = p.settings_for(record, cfg)?;
+            Ok(p.diagram(cfg, &set).0)
+        })
+        .collect()
+}
+
+/// Block rows, references and the SVD of the projection factor R21: what
+/// every order of one SSI run is taken from.
+pub(crate) struct Projection {
+    settings: SsiSettings,
+    refs: Vec<usize>,
+    u: Mat<f64>,
+    sv: Vec<f64>,
+    l: usize,
+    fs: f64,
+    channels: Vec<String>,
+}
+
+fn references(cfg: &SsiConfig, l: usize) -> Result<Vec<usize>, OmaError> {
+    match &cfg.reference_channels {
         Some(r) => {
             if let Some(&bad) = r.iter().find(|&&c| c >= l) {
                 return Err(OmaError::BadReference(bad));
@@ -248,10 +289,16 @@ pub fn ssi_data_with_timings(
             if r.is_empty() {
                 return Err(OmaError::BadConfig("empty reference channel list".into()));
             }
-            r.clone()
+            Ok(r.clone())
         }
-        None => (0..l).collect(),
-    };
+        None => Ok((0..l).collect()),
+    }
+}
+
+fn projection(record: &Record, cfg: &SsiConfig) -> Result<(Projection, SsiTimings), OmaError> {
+    let mut t = SsiTimings::default();
+    let l = record.channels.len();
+    let refs = references(cfg, l)?;
     let seg_lens: Vec<usize> = record.segments.iter().map(|s| s.len() / l).collect();
     let set = cfg
         .resolve(l, refs.len(), record.sample_rate_hz, &seg_lens)
@@ -272,25 +319,63 @@ pub fn ssi_data_with_timings(
         .thin_svd()
         .map_err(|e| OmaError::Numerical(format!("SVD: {e:?}")))?;
     t.svd_s = t0.elapsed().as_secs_f64();
-
-    let t0 = Instant::now();
     let sv: Vec<f64> = (0..svd.S().dim()).map(|k| svd.S()[k]).collect();
-    let orders: Vec<usize> = (set.min_order..=set.max_order)
-        .step_by(set.order_step)
-        .collect();
-    let poles = poles_all_orders(svd.U(), &sv, l, i, &orders, record.sample_rate_hz, cfg);
-    t.poles_s = t0.elapsed().as_secs_f64();
-
     Ok((
-        StabilizationDiagram {
-            sample_rate_hz: record.sample_rate_hz,
+        Projection {
+            settings: set,
+            refs,
+            u: svd.U().to_owned(),
+            sv,
+            l,
+            fs: record.sample_rate_hz,
             channels: record.channels.clone(),
-            orders,
-            poles,
-            singular_values: sv,
         },
         t,
     ))
+}
+
+impl Projection {
+    /// The settings `cfg` resolves to, checked, if they share this
+    /// projection (same block rows and references).
+    fn settings_for(&self, record: &Record, cfg: &SsiConfig) -> Result<SsiSettings, OmaError> {
+        let refs = references(cfg, self.l)?;
+        let seg_lens: Vec<usize> = record.segments.iter().map(|s| s.len() / self.l).collect();
+        let set = cfg.resolve(self.l, refs.len(), self.fs, &seg_lens).settings;
+        check_config(cfg, &set, self.l, refs.len())?;
+        if set.block_rows != self.settings.block_rows || refs != self.refs {
+            return Err(OmaError::BadConfig(
+                "settings sharing a projection need the same block rows and references".into(),
+            ));
+        }
+        Ok(set)
+    }
+
+    /// The diagram of `set`'s orders, and the seconds its poles took.
+    fn diagram(&self, cfg: &SsiConfig, set: &SsiSettings) -> (StabilizationDiagram, f64) {
+        let t0 = Instant::now();
+        let orders: Vec<usize> = (set.min_order..=set.max_order)
+            .step_by(set.order_step)
+            .collect();
+        let poles = poles_all_orders(
+            self.u.as_ref(),
+            &self.sv,
+            self.l,
+            set.block_rows,
+            &orders,
+            self.fs,
+            cfg,
+        );
+        (
+            StabilizationDiagram {
+                sample_rate_hz: self.fs,
+                channels: self.channels.clone(),
+                orders,
+                poles,
+                singular_values: self.sv.clone(),
+            },
+            t0.elapsed().as_secs_f64(),
+        )
+    }
 }
 
 fn check_config(cfg: &SsiConfig, set: &SsiSettings, l: usize, r: usize) -> Result<(), OmaError> {
@@ -583,6 +668,46 @@ impl StabilizationDiagram {
 mod tests {
     use super::super::synthetic;
     use super::*;
+
+    /// Two configurations sharing a projection give, each, the diagram a
+    /// run of its own gives: the same poles to the last bit.
+    #[test]
+    fn a_shared_projection_gives_what_separate_runs_give() {
+        let l = crate::campaign::reference_layout(9.7);
+        let ids: Vec<String> = l.iter().map(|s| s.id.clone()).collect();
+        let pos: Vec<(f64, f64)> = l.iter().map(|s| (s.x_m, s.y_m)).collect();
+        let truth = synthetic::paper_modes(&pos, 9.7);
+        let d = synthetic::ambient(&truth, 80.0, 2 * 60 * 80, 0.08, 3);
+        let rec = Record::from_interleaved(80.0, ids, &d).unwrap();
+        let cfg = |n| SsiConfig {
+            max_order: Some(n),
+            ..SsiConfig::paper()
+        };
+        let (a, b) = (cfg(60), cfg(36));
+        let shared = ssi_data_shared(&rec, &[a.clone(), b.clone()]);
+        let key = |d: &StabilizationDiagram| {
+            let poles: Vec<(usize, u64, u64)> = d
+                .poles
+                .iter()
+                .flatten()
+                .map(|p| (p.order, p.frequency_hz.to_bits(), p.damping_ratio.to_bits()))
+                .collect();
+            (d.orders.clone(), poles, d.singular_values.clone())
+        };
+        for (cfg, got) in [a, b].iter().zip(&shared) {
+            let want = ssi_data(&rec, cfg).unwrap();
+            let got = got.as_ref().unwrap();
+            assert_eq!(key(got), key(&want));
+            assert!(want.poles.iter().flatten().count() > 0);
+        }
+        assert_eq!(shared[1].as_ref().unwrap().orders.last(), Some(&36));
+        // Other block rows cannot share it.
+        let other = SsiConfig {
+            block_rows: Some(12),
+            ..cfg(36)
+        };
+        assert!(ssi_data_shared(&rec, &[cfg(60), other])[1].is_err());
+    }
 
     /// The obviously-correct route: build H explicitly, Householder QR of H^T
     /// (so H = R^T Q^T is the LQ), take the future-past block of R^T.
