@@ -3,9 +3,19 @@
 //! through `cli::replay::process_recording`, exactly what `spanwatch replay`
 //! runs. Compared in the same run with a plain sequential read of the file.
 //! Peak RSS (VmHWM, reset before each phase) for a 2- and a 10-minute file shows
-//! memory flat in the recording's length. Single-threaded.
+//! memory flat in the recording's length. Each file is replayed as written
+//! (uncompressed chunks, spanwatch's writer) and as a zstd copy of the same
+//! chunks at libzstd level 3 (what the Python and ROS 2 writers make), each
+//! set against a plain read of its own bytes.
+//!
+//! The real-time figures are for one core: run it as
+//! `taskset -c 0 target/release/deps/replay-<hash>` (the output says how many
+//! cores the process may use; with two, decoding runs on the second).
 //!
 //! `SPANWATCH_BENCH_MINUTES=a,b` overrides the two lengths.
+
+#[path = "../tests/common/mcap_chunks.rs"]
+mod mcap_chunks;
 
 use spanwatch::block::AccelBlock;
 use spanwatch::campaign::{reference_layout, CampaignInfo};
@@ -103,39 +113,67 @@ fn main() {
     .unwrap();
     let dir = std::env::temp_dir().join(format!("spanwatch-bench-replay-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    println!("replay path: decode + faults + band-pass 1-10 Hz order 4 + running RMS/peak/MTVV + comfort + decimate x64, one thread");
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    println!("replay path: decode + faults + health + band-pass 1-10 Hz order 4 + running RMS/peak/MTVV + comfort + decimate x64; {cores} core(s) available (decoding on its own thread with 2 or more)");
     for &m in &minutes {
         let path = dir.join(format!("{m}min.mcap"));
         write_file(&path, m);
-        let bytes = std::fs::metadata(&path).unwrap().len();
-        let read_s = plain_read(&path);
-        let opts = PipelineOptions {
-            capture_trials: false,
-            ..PipelineOptions::default()
-        };
-        reset_peak();
-        let hwm0 = status_kb("VmRSS:");
-        let (c0, t0) = (cpu_s(), Instant::now());
-        let report = process_recording(&path, &cfg, opts, false).unwrap();
-        let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_s() - c0);
-        let hwm = status_kb("VmHWM:");
-        let samples = (m * 60) as f64 * RATE * N_CH as f64;
+        let zpath = dir.join(format!("{m}min-zstd.mcap"));
+        let plain = std::fs::read(&path).unwrap();
+        let zbytes = mcap_chunks::recompress_with(&plain, "zstd", 1, |p| {
+            let mut out = vec![0u8; zstd_safe::compress_bound(p.len())];
+            let n = zstd_safe::compress(&mut out[..], p, 3).expect("zstd level 3");
+            out.truncate(n);
+            out
+        });
+        std::fs::write(&zpath, &zbytes).unwrap();
+        drop((plain, zbytes));
         let real_s = (m * 60) as f64;
-        assert_eq!(report.channels.len(), N_CH);
-        println!(
-            "{m:>3} min ({:.0} MB): wall {wall:.3} s, CPU {cpu:.3} s -> {:.1} M channel-samples/s, {:.0}x real time (CPU), {:.0}x (wall); plain read {read_s:.3} s (replay / read = {:.1})",
-            bytes as f64 / 1e6,
-            samples / cpu / 1e6,
-            real_s / cpu,
-            real_s / wall,
-            wall / read_s
-        );
-        println!(
-            "         peak RSS during replay {:.1} MiB (RSS before {:.1} MiB)",
-            hwm as f64 / 1024.0,
-            hwm0 as f64 / 1024.0
-        );
+        let samples = real_s * RATE * N_CH as f64;
+        let mut first: Option<(f64, Vec<f64>)> = None;
+        for (label, p) in [("uncompressed", &path), ("zstd level 3", &zpath)] {
+            let bytes = std::fs::metadata(p).unwrap().len();
+            plain_read(p);
+            let read_s = plain_read(p);
+            let opts = PipelineOptions {
+                capture_trials: false,
+                ..PipelineOptions::default()
+            };
+            reset_peak();
+            let hwm0 = status_kb("VmRSS:");
+            let (c0, t0) = (cpu_s(), Instant::now());
+            let report = process_recording(p, &cfg, opts, false).unwrap();
+            let (wall, cpu) = (t0.elapsed().as_secs_f64(), cpu_s() - c0);
+            let hwm = status_kb("VmHWM:");
+            assert_eq!(report.channels.len(), N_CH);
+            // The same figures from both copies, to the bit.
+            let rms: Vec<f64> = report.channels.iter().map(|c| c.rms_mps2).collect();
+            let versus = match &first {
+                None => {
+                    first = Some((wall, rms));
+                    String::new()
+                }
+                Some((w, r)) => {
+                    assert_eq!(&rms, r, "zstd copy replays differently");
+                    format!("; {:.2}x the uncompressed replay's wall time", wall / w)
+                }
+            };
+            println!(
+                "{m:>3} min {label} ({:.0} MB): wall {wall:.3} s, CPU {cpu:.3} s -> {:.1} M channel-samples/s, {:.0}x real time (wall), {:.0}x (CPU); plain read {read_s:.3} s (replay / read = {:.1}){versus}",
+                bytes as f64 / 1e6,
+                samples / wall / 1e6,
+                real_s / wall,
+                real_s / cpu,
+                wall / read_s
+            );
+            println!(
+                "         peak RSS during replay {:.1} MiB (RSS before {:.1} MiB)",
+                hwm as f64 / 1024.0,
+                hwm0 as f64 / 1024.0
+            );
+        }
         std::fs::remove_file(&path).ok();
+        std::fs::remove_file(&zpath).ok();
     }
     std::fs::remove_dir_all(&dir).ok();
 }

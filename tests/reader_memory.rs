@@ -78,10 +78,22 @@ fn a_decompression_bomb_costs_its_stated_size_not_its_content() {
             }]
         );
         // The stated size, the record read whole, the decoder's own buffers
-        // (zstd: a window of at most 8 MiB plus one step of 1 MiB; lz4: two
-        // 4 MiB blocks at most). Unbounded, it would be 256 MiB.
+        // (lz4: two 4 MiB blocks at most; zstd: none on this heap, see
+        // below). Unbounded, it would be 256 MiB.
         let bound = stated as usize + 2 * file.len() + (10 << 20);
         eprintln!("{c:?}: payload {} B, peak heap {peak} B", payload.len());
         assert!(peak < bound, "{c:?}: peak {peak} B over {bound} B");
+        if c == Compression::Zstd {
+            // libzstd allocates its context with C's malloc, outside this
+            // count: decoding the bomb one-shot into the stated size, as the
+            // reader does, leaves it small (it keeps no window: the output is
+            // the history).
+            let mut dctx = zstd_safe::DCtx::create();
+            let mut out = vec![0u8; stated as usize];
+            assert!(dctx.decompress(&mut out[..], &payload).is_err());
+            let size = dctx.sizeof();
+            eprintln!("libzstd context after the bomb: {size} B");
+            assert!(size < 1 << 20, "libzstd context {size} B");
+        }
     }
 }

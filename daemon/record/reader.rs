@@ -164,13 +164,6 @@ impl Default for ReaderOptions {
     }
 }
 
-/// History a zstd frame may ask for beyond its chunk's stated size.
-/// Streaming encoders (the Rust and Go `mcap` writers) declare their level's
-/// window whatever the chunk's length: at most 8 MiB below the `--ultra`
-/// levels. The decoder reserves the window up front, so a frame asking for
-/// more than this or the chunk's size is refused instead.
-const ZSTD_MIN_WINDOW: u64 = 8 << 20;
-
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {
     Accel,
@@ -211,7 +204,8 @@ pub struct Reader<R: Read> {
     /// File offset of the current chunk's record if it was compressed: the
     /// offset reported for everything inside it.
     compressed_chunk_at: Option<u64>,
-    zstd: ruzstd::decoding::FrameDecoder,
+    /// libzstd's decompression context, made at the first zstd chunk.
+    zstd: Option<zstd_safe::DCtx<'static>>,
     schemas: HashMap<u16, Arc<str>>,
     channels: HashMap<u16, Chan>,
     last_channels: Option<Arc<[String]>>,
@@ -264,7 +258,7 @@ impl<R: Read> Reader<R> {
             chunk_end: 0,
             chunk_base: 0,
             compressed_chunk_at: None,
-            zstd: ruzstd::decoding::FrameDecoder::new(),
+            zstd: None,
             schemas: HashMap::new(),
             channels: HashMap::new(),
             last_channels: None,
@@ -626,31 +620,41 @@ impl<R: Read> Reader<R> {
     }
 }
 
-/// Decompresses a zstd chunk into `out`, whose length is the size the chunk
-/// states: the decoder writes into that slice and fails rather than grow it.
+/// Decompresses a zstd chunk (one or more frames) into `out`, whose length
+/// is the size the chunk states: libzstd's one-shot decoder writes into that
+/// slice and fails rather than grow it, and keeps no window of its own (the
+/// output is the history), so a frame's declared window costs nothing.
 fn unzstd(
-    dec: &mut ruzstd::decoding::FrameDecoder,
+    dec: &mut Option<zstd_safe::DCtx<'static>>,
     src: &[u8],
     out: &mut [u8],
 ) -> Result<(), Damage> {
-    use ruzstd::decoding::errors::FrameDecoderError;
+    use zstd_safe::zstd_sys::ZSTD_ErrorCode;
     let stated = out.len() as u64;
-    dec.set_max_window_size(stated.max(ZSTD_MIN_WINDOW));
-    match dec.decode_all(src, out) {
+    let failed = |reason: &str| Damage::Decompress {
+        compression: "zstd",
+        reason: reason.to_string(),
+    };
+    if dec.is_none() {
+        *dec = zstd_safe::DCtx::try_create();
+    }
+    let Some(d) = dec.as_mut() else {
+        return Err(failed("no memory for a zstd context"));
+    };
+    // libzstd returns an error as minus its code.
+    let too_small = (ZSTD_ErrorCode::ZSTD_error_dstSize_tooSmall as usize).wrapping_neg();
+    match d.decompress(out, src) {
         Ok(n) if n as u64 == stated => Ok(()),
         Ok(n) => Err(Damage::ChunkShort {
             compression: "zstd",
             stated,
             actual: n as u64,
         }),
-        Err(FrameDecoderError::TargetTooSmall) => Err(Damage::ChunkLong {
+        Err(code) if code == too_small => Err(Damage::ChunkLong {
             compression: "zstd",
             stated,
         }),
-        Err(e) => Err(Damage::Decompress {
-            compression: "zstd",
-            reason: e.to_string(),
-        }),
+        Err(code) => Err(failed(zstd_safe::get_error_name(code))),
     }
 }
 

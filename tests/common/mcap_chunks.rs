@@ -151,20 +151,30 @@ pub fn parse_chunk(body: &[u8]) -> (u64, u64, u32, &[u8]) {
 /// dropped: its chunk offsets would be wrong; the file ends DataEnd, an
 /// empty footer, magic, as the spec allows.
 pub fn recompress(file: &[u8], c: Compression, frames_per_chunk: usize) -> Vec<u8> {
+    recompress_with(file, c.name(), frames_per_chunk, |p| c.compress(p))
+}
+
+/// [`recompress`] with another encoder (`compression` names it in the chunk).
+pub fn recompress_with(
+    file: &[u8],
+    compression: &str,
+    frames_per_chunk: usize,
+    compress: impl Fn(&[u8]) -> Vec<u8>,
+) -> Vec<u8> {
     let mut out = file[..8].to_vec();
     for r in top_records(file) {
         match r.opcode {
             OP_CHUNK => {
                 let (start_time, end_time, crc, records) = parse_chunk(&file[r.body.clone()]);
                 let piece = records.len().div_ceil(frames_per_chunk.max(1)).max(1);
-                let payload: Vec<u8> = records.chunks(piece).flat_map(|p| c.compress(p)).collect();
+                let payload: Vec<u8> = records.chunks(piece).flat_map(&compress).collect();
                 out.extend(
                     Chunk {
                         start_time,
                         end_time,
                         uncompressed_size: records.len() as u64,
                         crc,
-                        compression: c.name(),
+                        compression,
                         payload: &payload,
                     }
                     .record(),
