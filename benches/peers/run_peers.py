@@ -17,6 +17,15 @@ Usage:
   python run_peers.py --data DIR [--bench CMD] [--presets a,b,...] [--only pyoma|koma]
 --bench CMD runs the Rust bench first (with SPANWATCH_OMA_EXPORT=DIR) so that
 every figure comes from the same run; otherwise DIR/spanwatch.json is read.
+
+The whole command (issue 12, item 4):
+  python run_peers.py --whole REC.mcap --spanwatch BIN [--config CFG] [--data DIR]
+times `spanwatch oma REC --json` end to end (decode, decimation, three SSI
+settings, selection; best of 3, wall and CPU of the child), then, in the same
+run, the same chain as a plain numpy/scipy script (read the /accel blocks,
+the two-stage Butterworth anti-alias decimation by 64 with sosfilt) and KOMA's
+covssi + clustering on the decimated data that script made, with spanwatch's
+base block rows and orders, one BLAS thread. Prints the ratios.
 """
 import argparse
 import json
@@ -197,6 +206,128 @@ def spanwatch_modes(sw):
              "shape": list(m["shape"].values())} for m in sw["modes"]]
 
 
+def read_accel(path):
+    """All /accel samples of a format-v1 recording, (n, channels) float32,
+    the CDR parsed by hand (the dynamic decoder takes minutes for 55 M floats)."""
+    import struct
+
+    import numpy as np
+    from mcap.reader import make_reader
+
+    blocks, channels, rate = [], None, None
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(topics=["/accel"]):
+            b = message.data
+            p = 4 + 16  # encapsulation, first_sample_ns, seq
+            rate = struct.unpack_from("<d", b, p)[0]
+            p += 8
+            (n,) = struct.unpack_from("<I", b, p)
+            p += 4
+            names = []
+            for _ in range(n):
+                (k,) = struct.unpack_from("<I", b, p)
+                names.append(b[p + 4:p + 4 + k - 1].decode())
+                p = (p + 4 + k + 3) & ~3
+            (m,) = struct.unpack_from("<I", b, p)
+            p += 4
+            blocks.append(np.frombuffer(b, dtype="<f4", count=m, offset=p).reshape(-1, n))
+            channels = names
+    return np.concatenate(blocks), channels, rate
+
+
+def scipy_decimate(x, fs, factor=64):
+    """spanwatch's anti-alias design (dsp::decimate): stages of 8, Butterworth
+    order 6 at the output rate, then order 12 at 0.3375 x the output rate."""
+    import numpy as np
+    from scipy import signal
+
+    y = x.astype(np.float64)
+    fs_out = fs / factor
+    rate = fs
+    stages = [8, 8] if factor == 64 else [factor]
+    for s, m in enumerate(stages):
+        last = s + 1 == len(stages)
+        order, fc = (12, 0.3375 * fs_out) if last else (6, min(fs_out, 0.45 * rate))
+        sos = signal.butter(order, fc, btype="low", fs=rate, output="sos")
+        y = signal.sosfilt(sos, y, axis=0)[::m]
+        rate /= m
+    return y, rate
+
+
+def whole(a):
+    import numpy as np
+
+    runs = []
+    for _ in range(3):
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        w0 = time.perf_counter()
+        p = subprocess.run([a.spanwatch, "oma", a.whole, "--config", a.config, "--json", "--quiet"],
+                           capture_output=True, text=True, check=True)
+        wall = time.perf_counter() - w0
+        c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+        runs.append((wall, cpu, json.loads(p.stdout)))
+    runs.sort(key=lambda r: r[0])
+    sw_wall, sw_cpu, rep = runs[0]
+    st = rep["settings"]
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    raw, channels, fs = read_accel(a.whole)
+    read_s = time.perf_counter() - w0
+    dec, fs_out = scipy_decimate(raw, fs)
+    py_cpu, py_wall = time.process_time() - c0, time.perf_counter() - w0
+    n_raw = raw.shape[0]
+    del raw
+    # The rows spanwatch analyses: the anti-alias start-up (its memory) cut.
+    skip = int(round((n_raw / fs - rep["seconds"]) * fs_out))
+    dec = np.ascontiguousarray(dec[max(skip, 0):])
+
+    os.makedirs(a.data, exist_ok=True)
+    dec.astype("<f8").tofile(os.path.join(a.data, "data.f64"))
+    truth = []
+    tpath = a.whole[:-len(".mcap")] + ".truth.json" if a.whole.endswith(".mcap") else None
+    if tpath and os.path.exists(tpath):
+        with open(tpath) as f:
+            truth = json.load(f).get("modes_at_channels", [])
+    meta = {"sample_rate_hz": fs_out, "n_samples": dec.shape[0], "channels": channels,
+            "block_rows": st["block_rows"], "max_order": st["max_order"],
+            "freq_max_hz": rep["band_hz"][1], "truth": truth}
+    with open(os.path.join(a.data, "meta.json"), "w") as f:
+        json.dump(meta, f)
+    cmd = [sys.executable, os.path.abspath(__file__), "--worker", "koma", "--data", a.data]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, **ONE_THREAD))
+    line = next((l for l in p.stdout.splitlines() if l.startswith("RESULT ")), None)
+    if p.returncode != 0 or line is None:
+        print(f"KOMA: FAILED (exit {p.returncode})\n{p.stderr[-3000:]}")
+        return
+    k = json.loads(line[len("RESULT "):])
+    krun = k["runs"][0]
+    k_cpu = k["ssi_cpu_s"] + krun.get("cpu_s", float("nan"))
+    k_wall = k["ssi_wall_s"] + krun.get("wall_s", float("nan"))
+
+    print(f"\nwhole command on {a.whole}: {n_raw} samples x {len(channels)} channels at {fs} Hz "
+          f"-> {dec.shape[0]} rows at {fs_out} Hz; spanwatch's base setting i = {st['block_rows']}, "
+          f"orders {st['min_order']}..{st['max_order']} step {st['order_step']} "
+          f"(+ {len(rep['cross_check_settings'])} cross-check settings); {os.cpu_count()} cores, "
+          f"one BLAS thread for the peers")
+    hdr = f"{'what':64} {'wall s':>8} {'CPU s':>8} {'peer wall / spanwatch wall':>27}"
+    print(hdr)
+    print("-" * len(hdr))
+    print(f"{'spanwatch oma (decode, decimation, 3 x SSI, selection), best of 3':64} {sw_wall:8.3f} {sw_cpu:8.3f} {1.0:27.2f}")
+    print(f"{'numpy/scipy: read /accel + sosfilt decimation (same design)':64} {py_wall:8.3f} {py_cpu:8.3f} {py_wall / sw_wall:27.2f}")
+    print(f"{'  of which reading the blocks (mcap reader, hand CDR)':64} {read_s:8.3f} {'':8} {'':27}")
+    print(f"{'KOMA covssi + find_stable_poles + PoleClusterer on those rows':64} {k_wall:8.3f} {k_cpu:8.3f} {k_wall / sw_wall:27.2f}")
+    print(f"{'  of which covssi':64} {k['ssi_wall_s']:8.3f} {k['ssi_cpu_s']:8.3f} {'':27}")
+    print(f"spanwatch modes: " + ", ".join(f"{m['frequency_hz']:.3f} Hz {100 * m['damping_ratio']:.2f} %"
+                                          for m in rep["modes"]))
+    if "modes" in krun:
+        near = [m for m in krun["modes"] if any(abs(m["frequency_hz"] - t["frequency_hz"]) < 0.05 * t["frequency_hz"] for t in truth)] if truth else krun["modes"]
+        print(f"KOMA modes ({len(krun['modes'])}, those within 5 % of a true mode): "
+              + ", ".join(f"{m['frequency_hz']:.3f} Hz {100 * m['damping_ratio']:.2f} %" for m in near[:6]))
+    else:
+        print(f"KOMA clustering: {krun.get('error')}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", default="/work/scratch/oma-peer-data")
@@ -204,7 +335,14 @@ def main():
     ap.add_argument("--presets", default=",".join(ALL_PRESETS))
     ap.add_argument("--only", choices=["pyoma", "koma"])
     ap.add_argument("--worker", choices=["pyoma", "koma"], help=argparse.SUPPRESS)
+    ap.add_argument("--whole", help="a recording: time `spanwatch oma` on it against KOMA")
+    ap.add_argument("--spanwatch", default="target/release/spanwatch")
+    ap.add_argument("--config", default="config/frp-footbridge.toml")
     a = ap.parse_args()
+
+    if a.whole:
+        whole(a)
+        return
 
     if a.worker == "pyoma":
         print("RESULT " + json.dumps(worker_pyoma(a.data, a.presets.split(","))))
