@@ -710,7 +710,7 @@ pub struct ReadAhead<R: Read + Send + 'static> {
 pub const READ_AHEAD_ITEMS: usize = 64;
 
 enum Ahead<R: Read + Send + 'static> {
-    Direct(Reader<R>),
+    Direct(Box<Reader<R>>),
     Thread {
         rx: Option<std::sync::mpsc::Receiver<(Item, u64)>>,
         handle: Option<std::thread::JoinHandle<()>>,
@@ -724,7 +724,7 @@ impl<R: Read + Send + 'static> ReadAhead<R> {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
         if cores < 2 {
             return ReadAhead {
-                inner: Ahead::Direct(reader),
+                inner: Ahead::Direct(Box::new(reader)),
             };
         }
         let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD_ITEMS);
@@ -750,11 +750,11 @@ impl<R: Read + Send + 'static> ReadAhead<R> {
                     },
                 },
                 Err(std::sync::mpsc::SendError(reader)) => ReadAhead {
-                    inner: Ahead::Direct(reader),
+                    inner: Ahead::Direct(Box::new(reader)),
                 },
             },
             Err(_) => ReadAhead {
-                inner: Ahead::Direct(reader),
+                inner: Ahead::Direct(Box::new(reader)),
             },
         }
     }
