@@ -164,13 +164,6 @@ impl Default for ReaderOptions {
     }
 }
 
-/// History a zstd frame may ask for beyond its chunk's stated size.
-/// Streaming encoders (the Rust and Go `mcap` writers) declare their level's
-/// window whatever the chunk's length: at most 8 MiB below the `--ultra`
-/// levels. The decoder reserves the window up front, so a frame asking for
-/// more than this or the chunk's size is refused instead.
-const ZSTD_MIN_WINDOW: u64 = 8 << 20;
-
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {
     Accel,
@@ -211,7 +204,8 @@ pub struct Reader<R: Read> {
     /// File offset of the current chunk's record if it was compressed: the
     /// offset reported for everything inside it.
     compressed_chunk_at: Option<u64>,
-    zstd: ruzstd::decoding::FrameDecoder,
+    /// libzstd's decompression context, made at the first zstd chunk.
+    zstd: Option<zstd_safe::DCtx<'static>>,
     schemas: HashMap<u16, Arc<str>>,
     channels: HashMap<u16, Chan>,
     last_channels: Option<Arc<[String]>>,
@@ -264,7 +258,7 @@ impl<R: Read> Reader<R> {
             chunk_end: 0,
             chunk_base: 0,
             compressed_chunk_at: None,
-            zstd: ruzstd::decoding::FrameDecoder::new(),
+            zstd: None,
             schemas: HashMap::new(),
             channels: HashMap::new(),
             last_channels: None,
@@ -626,31 +620,41 @@ impl<R: Read> Reader<R> {
     }
 }
 
-/// Decompresses a zstd chunk into `out`, whose length is the size the chunk
-/// states: the decoder writes into that slice and fails rather than grow it.
+/// Decompresses a zstd chunk (one or more frames) into `out`, whose length
+/// is the size the chunk states: libzstd's one-shot decoder writes into that
+/// slice and fails rather than grow it, and keeps no window of its own (the
+/// output is the history), so a frame's declared window costs nothing.
 fn unzstd(
-    dec: &mut ruzstd::decoding::FrameDecoder,
+    dec: &mut Option<zstd_safe::DCtx<'static>>,
     src: &[u8],
     out: &mut [u8],
 ) -> Result<(), Damage> {
-    use ruzstd::decoding::errors::FrameDecoderError;
+    use zstd_safe::zstd_sys::ZSTD_ErrorCode;
     let stated = out.len() as u64;
-    dec.set_max_window_size(stated.max(ZSTD_MIN_WINDOW));
-    match dec.decode_all(src, out) {
+    let failed = |reason: &str| Damage::Decompress {
+        compression: "zstd",
+        reason: reason.to_string(),
+    };
+    if dec.is_none() {
+        *dec = zstd_safe::DCtx::try_create();
+    }
+    let Some(d) = dec.as_mut() else {
+        return Err(failed("no memory for a zstd context"));
+    };
+    // libzstd returns an error as minus its code.
+    let too_small = (ZSTD_ErrorCode::ZSTD_error_dstSize_tooSmall as usize).wrapping_neg();
+    match d.decompress(out, src) {
         Ok(n) if n as u64 == stated => Ok(()),
         Ok(n) => Err(Damage::ChunkShort {
             compression: "zstd",
             stated,
             actual: n as u64,
         }),
-        Err(FrameDecoderError::TargetTooSmall) => Err(Damage::ChunkLong {
+        Err(code) if code == too_small => Err(Damage::ChunkLong {
             compression: "zstd",
             stated,
         }),
-        Err(e) => Err(Damage::Decompress {
-            compression: "zstd",
-            reason: e.to_string(),
-        }),
+        Err(code) => Err(failed(zstd_safe::get_error_name(code))),
     }
 }
 
@@ -688,6 +692,92 @@ fn unlz4(src: &[u8], out: &mut [u8]) -> Result<(), Damage> {
                     compression: "lz4",
                     stated,
                 })
+            }
+        }
+    }
+}
+
+/// A reader's items with the byte offset after each, read on a thread of
+/// their own when there is a second core to run it, so that decoding
+/// overlaps the consumer's work; directly otherwise. The same items in the
+/// same order either way; at most [`READ_AHEAD_ITEMS`] wait in between.
+pub struct ReadAhead<R: Read + Send + 'static> {
+    inner: Ahead<R>,
+}
+
+/// Items the reading thread may be ahead of its consumer (as the daemon's
+/// source queue: 64 blocks, about 1.2 MB for 18 channels x 256 samples).
+pub const READ_AHEAD_ITEMS: usize = 64;
+
+enum Ahead<R: Read + Send + 'static> {
+    Direct(Box<Reader<R>>),
+    Thread {
+        rx: Option<std::sync::mpsc::Receiver<(Item, u64)>>,
+        handle: Option<std::thread::JoinHandle<()>>,
+    },
+}
+
+impl<R: Read + Send + 'static> ReadAhead<R> {
+    /// On a thread if `std::thread::available_parallelism` (which follows
+    /// the CPU affinity: `taskset -c 0` gives 1) is at least 2.
+    pub fn new(reader: Reader<R>) -> ReadAhead<R> {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        if cores < 2 {
+            return ReadAhead {
+                inner: Ahead::Direct(Box::new(reader)),
+            };
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD_ITEMS);
+        // The reader is handed over once the thread runs, so that it is
+        // still here to be read directly if no thread can be started.
+        let (give, take) = std::sync::mpsc::channel::<Reader<R>>();
+        let spawned = std::thread::Builder::new()
+            .name("read-ahead".into())
+            .spawn(move || {
+                let Ok(mut reader) = take.recv() else { return };
+                while let Some(item) = reader.next() {
+                    if tx.send((item, reader.byte_offset())).is_err() {
+                        return; // the consumer is gone
+                    }
+                }
+            });
+        match spawned {
+            Ok(handle) => match give.send(reader) {
+                Ok(()) => ReadAhead {
+                    inner: Ahead::Thread {
+                        rx: Some(rx),
+                        handle: Some(handle),
+                    },
+                },
+                Err(std::sync::mpsc::SendError(reader)) => ReadAhead {
+                    inner: Ahead::Direct(Box::new(reader)),
+                },
+            },
+            Err(_) => ReadAhead {
+                inner: Ahead::Direct(Box::new(reader)),
+            },
+        }
+    }
+}
+
+impl<R: Read + Send + 'static> Iterator for ReadAhead<R> {
+    type Item = (Item, u64);
+
+    fn next(&mut self) -> Option<(Item, u64)> {
+        match &mut self.inner {
+            Ahead::Direct(r) => r.next().map(|item| (item, r.byte_offset())),
+            Ahead::Thread { rx, .. } => rx.as_ref()?.recv().ok(),
+        }
+    }
+}
+
+impl<R: Read + Send + 'static> Drop for ReadAhead<R> {
+    fn drop(&mut self) {
+        if let Ahead::Thread { rx, handle } = &mut self.inner {
+            // Hang up first, so a thread blocked on a full queue ends.
+            drop(rx.take());
+            if let Some(h) = handle.take() {
+                let _ = h.join();
             }
         }
     }
