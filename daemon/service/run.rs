@@ -727,7 +727,10 @@ fn oma_worker(
             );
         }
         analysis.ssi = ssi;
-        let r = crate::oma::run_oma(&job.record, &analysis);
+        // One thread: the daemon's OMA already runs beside ingest, and
+        // short-lived scoped threads gave glibc an arena each (the 1 h soak's
+        // RSS rose from 71..83 MB to 85..117 MB and swung with it).
+        let r = crate::oma::run_oma_on(&job.record, &analysis, 1);
         let mut res = match r {
             Ok(r) => r,
             Err(e) => {
