@@ -2,7 +2,9 @@
 //! implements it), stabilization diagram, automated mode selection, free-decay
 //! damping, a sliding window for the daemon and mode tracking over time.
 //!
-//! Pure numerics: no I/O, no threads, no clocks. The daemon feeds an
+//! Pure numerics: no I/O, no clocks; the only threads are [`run_oma`]'s
+//! scoped ones for its independent SSI runs (results independent of their
+//! number). The daemon feeds an
 //! [`OmaWindow`] with decimated blocks, takes a [`Record`] snapshot when
 //! [`OmaWindow::due`] says so, runs [`run_oma`] off the ingest path and hands the
 //! modes to a [`ModeTracker`].
@@ -38,7 +40,7 @@ pub use window::{OmaWindow, PushOutcome, WindowConfig};
 use serde::{Deserialize, Serialize};
 
 /// Everything that can go wrong in this module; no function here panics on bad input.
-#[derive(Debug, thiserror::Error, PartialEq)]
+#[derive(Debug, Clone, thiserror::Error, PartialEq)]
 pub enum OmaError {
     #[error("data length {len} is not a multiple of the channel count {channels}")]
     RaggedData { len: usize, channels: usize },
@@ -288,15 +290,75 @@ fn with_settings(cfg: &SsiConfig, s: &SsiSettings) -> SsiConfig {
     }
 }
 
-fn diagram_and_modes(
+/// SSI-data, stability marks and selection for each of `settings`, in
+/// that order. Settings
+/// with the same block rows share one projection and SVD
+/// (`ssi::ssi_data_shared`: the same numbers as separate runs); the groups
+/// are independent, so they are spread over up to `threads` scoped threads,
+/// largest first. Each group runs sequentially in itself and lands in its
+/// own slots, so the result does not depend on the thread count or on which
+/// thread ran what. The first error in `settings` order is returned.
+fn diagrams_and_modes(
     record: &Record,
-    ssi: &SsiConfig,
+    settings: &[SsiSettings],
     config: &OmaConfig,
-) -> Result<(StabilizationDiagram, Vec<Mode>), OmaError> {
-    let mut diagram = ssi_data(record, ssi)?;
-    diagram.mark_stability(&config.stability);
-    let modes = select_modes(&diagram, &config.stability, &config.selection);
-    Ok((diagram, modes))
+    threads: usize,
+) -> Result<Vec<(StabilizationDiagram, Vec<Mode>)>, OmaError> {
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (k, s) in settings.iter().enumerate() {
+        match groups
+            .iter_mut()
+            .find(|g| settings[g[0]].block_rows == s.block_rows)
+        {
+            Some(g) => g.push(k),
+            None => groups.push(vec![k]),
+        }
+    }
+    let run = |g: &[usize]| -> Vec<Result<(StabilizationDiagram, Vec<Mode>), OmaError>> {
+        let cfgs: Vec<SsiConfig> = g
+            .iter()
+            .map(|&k| with_settings(&config.ssi, &settings[k]))
+            .collect();
+        ssi::ssi_data_shared(record, &cfgs)
+            .into_iter()
+            .map(|d| {
+                let mut diagram = d?;
+                diagram.mark_stability(&config.stability);
+                let modes = select_modes(&diagram, &config.stability, &config.selection);
+                Ok((diagram, modes))
+            })
+            .collect()
+    };
+    let mut slots: Vec<Option<Result<_, OmaError>>> = settings.iter().map(|_| None).collect();
+    let threads = threads.clamp(1, groups.len().max(1));
+    if threads == 1 {
+        for g in &groups {
+            for (&k, r) in g.iter().zip(run(g)) {
+                slots[k] = Some(r);
+            }
+        }
+    } else {
+        groups.sort_by_key(|g| std::cmp::Reverse(settings[g[0]].block_rows));
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let done = std::sync::Mutex::new(&mut slots);
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(|| loop {
+                    let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(g) = groups.get(j) else { break };
+                    let results = run(g);
+                    let mut slots = done.lock().unwrap_or_else(|e| e.into_inner());
+                    for (&k, r) in g.iter().zip(results) {
+                        slots[k] = Some(r);
+                    }
+                });
+            }
+        });
+    }
+    slots
+        .into_iter()
+        .map(|r| r.unwrap_or_else(|| Err(OmaError::Numerical("an SSI run did not finish".into()))))
+        .collect()
 }
 
 /// SSI-data, stabilization, automated selection and the reliability rules of
@@ -307,6 +369,16 @@ fn diagram_and_modes(
 /// record holds one. A record that cannot carry an identification gives no
 /// modes and says why (`reliability.verdict = insufficient`), not an error.
 pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaError> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    run_oma_on(record, config, threads)
+}
+
+/// [`run_oma`] with its SSI runs spread over at most `threads` threads.
+pub(crate) fn run_oma_on(
+    record: &Record,
+    config: &OmaConfig,
+    threads: usize,
+) -> Result<OmaResult, OmaError> {
     let l = record.channels().len();
     let refs = config
         .ssi
@@ -323,16 +395,19 @@ pub fn run_oma(record: &Record, config: &OmaConfig) -> Result<OmaResult, OmaErro
         return Ok(OmaResult::insufficient(record, rel));
     }
     let base = auto.settings;
-    let (diagram, mut modes) = diagram_and_modes(&rec, &with_settings(&config.ssi, &base), config)?;
     let cutoff = config.selection.cutoff_for(&config.stability);
     let variants = if config.selection.cross_check {
         reliability::variants(&base, l, refs, &seg_lens)
     } else {
         Vec::new()
     };
+    let settings: Vec<SsiSettings> = std::iter::once(base)
+        .chain(variants.iter().copied())
+        .collect();
+    let mut runs = diagrams_and_modes(&rec, &settings, config, threads)?.into_iter();
+    let (diagram, mut modes) = runs.next().expect("the base setting runs");
     let mut found = vec![1usize; modes.len()];
-    for v in &variants {
-        let (_, other) = diagram_and_modes(&rec, &with_settings(&config.ssi, v), config)?;
+    for (_, other) in runs {
         for (m, n) in modes.iter().zip(found.iter_mut()) {
             if reliability::found_in(m, &other, cutoff) {
                 *n += 1;
@@ -556,6 +631,30 @@ mod accuracy {
             );
             assert!(mac >= mac_min, "{} Hz: MAC {mac}", t.frequency_hz);
             assert!(m.frequency_std_hz > 0.0 && m.damping_std > 0.0);
+        }
+    }
+
+    /// The base setting and its cross-checks on 1, 2 and 3 threads: the
+    /// same result to the last bit (its JSON, every pole included).
+    #[test]
+    fn the_result_does_not_depend_on_the_thread_count() {
+        let (ids, pos) = layout();
+        let truth = synthetic::paper_modes(&pos, 9.7);
+        let d = synthetic::ambient(&truth, 80.0, 3 * 60 * 80, 0.08, 7);
+        let rec = Record::from_interleaved(80.0, ids, &d).unwrap();
+        let c = cfg(60);
+        let one = run_oma_on(&rec, &c, 1).unwrap();
+        assert_eq!(
+            one.cross_check_settings.len(),
+            2,
+            "{:?}",
+            one.cross_check_settings
+        );
+        assert!(!one.modes.is_empty());
+        let want = serde_json::to_string(&one).unwrap();
+        for threads in [2, 3] {
+            let got = serde_json::to_string(&run_oma_on(&rec, &c, threads).unwrap()).unwrap();
+            assert!(got == want, "{threads} threads changed the result");
         }
     }
 
