@@ -14,6 +14,7 @@ pub mod fe;
 /// Entry points shared by the fuzz targets (`fuzz/`) and `tests/fuzz_regressions.rs`.
 #[doc(hidden)]
 pub mod fuzzing;
+pub mod history;
 pub mod identify;
 pub mod ingest;
 pub mod model;
@@ -23,3 +24,4 @@ pub mod record;
 pub mod report;
 pub mod service;
 pub mod synth;
+pub mod utc;

@@ -92,6 +92,27 @@ enum Command {
         #[arg(long)]
         candump: Option<PathBuf>,
     },
+    /// What the daemon's history database holds: OMA results per mode,
+    /// temperatures, crossings, alerts (tables, JSON or a report page).
+    History {
+        /// The database (default: `[history] db` of the configuration).
+        #[arg(long)]
+        db: Option<PathBuf>,
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        /// From this time (UTC: YYYY-MM-DD, YYYY-MM-DDTHH:MM[:SS]Z, or Unix seconds).
+        #[arg(long)]
+        from: Option<String>,
+        /// Up to this time (inclusive; same forms as --from).
+        #[arg(long)]
+        to: Option<String>,
+        /// One JSON document on stdout instead of tables (every row).
+        #[arg(long)]
+        json: bool,
+        /// Write an HTML report to DIR/index.html.
+        #[arg(long)]
+        report: Option<PathBuf>,
+    },
     /// Operational modal analysis (SSI-data, automated mode selection).
     Oma {
         file: PathBuf,
@@ -228,6 +249,21 @@ fn main() -> ExitCode {
             output,
             seed,
             candump,
+        }),
+        Command::History {
+            db,
+            config,
+            from,
+            to,
+            json,
+            report,
+        } => cli::history::history(&cli::history::HistoryArgs {
+            db: db.as_deref(),
+            config: &config,
+            from: from.as_deref(),
+            to: to.as_deref(),
+            json,
+            report: report.as_deref(),
         }),
         Command::Oma {
             file,

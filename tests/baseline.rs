@@ -1,4 +1,5 @@
-//! Temperature-compensated `modal_shift` end to end (issue 13, items 3 and 5):
+//! Temperature-compensated `modal_shift` and the history database end to
+//! end (issue 13, items 2, 3 and 5):
 //! a SYNTHETIC 6-hour ambient recording of 6 channels at 256 Hz whose
 //! frequencies follow a lagged deck temperature (an accelerated 3-hour
 //! "day", so that a training period and a change fit in a test) and whose
@@ -12,6 +13,7 @@
 
 mod common;
 use common::daemon::*;
+use common::spanwatch;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 
@@ -92,7 +94,7 @@ fn daemon_config(dir: &Path, rec: &Path, hooks: &str, baseline: &str) -> PathBuf
     )
 }
 
-const BASELINE: &str = "[oma.selection]\ncross_check = false\n[baseline]\ntraining_s = 14400.0\nlag_candidates_h = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.75, 1.0]\nstate_file = \"baseline.json\"\n";
+const BASELINE: &str = "[oma.selection]\ncross_check = false\n[baseline]\ntraining_s = 14400.0\nlag_candidates_h = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.75, 1.0]\n";
 
 /// Runs the daemon on `rec` to the end; the modal_shift alerts and the
 /// recorded mode rows.
@@ -113,6 +115,17 @@ fn replay(dir: &Path, rec: &Path, extra: &str, baseline: &str) -> (Vec<Value>, S
     let log = d.log();
     stop(d);
     (alerts_of(&alerts, "modal_shift"), log)
+}
+
+/// `spanwatch history --db DB --json`.
+fn history_json(db: &Path) -> Value {
+    let out = spanwatch(&["history", "--db", db.to_str().unwrap(), "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 fn t_s(alert: &Value, start_ns: u64) -> f64 {
@@ -145,13 +158,94 @@ fn a_hidden_stiffness_loss_is_found_once_against_the_temperature_swing() {
     assert!(a["detail"]["temperature_c"].as_f64().is_some(), "{a}");
     let limits = a["detail"]["limits"].as_array().unwrap();
     assert!(limits[1].as_f64().unwrap() < 0.01, "{limits:?}");
-    // The baseline was kept.
-    let state: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("baseline.json")).unwrap()).unwrap();
+    // The history database holds every analysis, the alert, and the baseline.
+    let db = dir.join("history.sqlite");
+    let h = history_json(&db);
+    let analyses = h["history"]["analyses"].as_array().unwrap();
+    let oma_runs = analyses.len();
+    assert!(oma_runs >= 170, "{oma_runs} analyses in the history");
+    let db_alerts: Vec<&Value> = h["history"]["alerts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|a| a["kind"] == "modal_shift")
+        .collect();
+    assert_eq!(db_alerts.len(), 1, "{db_alerts:#?}");
+    assert_eq!(db_alerts[0]["t_ns"], a["t_ns"]);
+    assert_eq!(db_alerts[0]["detail"]["compensated"], true);
+    let mode1: Vec<&Value> = analyses
+        .iter()
+        .flat_map(|a| a["modes"].as_array().unwrap())
+        .filter(|m| m["mode"] == 0)
+        .collect();
+    let compensated = mode1
+        .iter()
+        .filter(|m| m["baseline_state"] == "compensated")
+        .count();
+    assert!(compensated > 20, "{compensated} compensated mode-1 rows");
     assert!(
-        state["modes"].as_array().is_some_and(|m| !m.is_empty()),
-        "{state}"
+        mode1.iter().filter(|m| m["alert"] == true).count() == 1,
+        "one mode-1 row carries the alert"
     );
+    // Each mode row: spread, MAC to the configured (sine) shape, the shape.
+    let m = mode1.last().unwrap();
+    assert!(m["frequency_std_hz"].as_f64().is_some(), "{m}");
+    assert!(m["mac_reference"].as_f64().unwrap() > 0.9, "{m}");
+    assert_eq!(m["shape"].as_array().unwrap().len(), 6, "{m}");
+    assert!(analyses.last().unwrap()["air_c"].as_f64().is_some());
+    assert!(
+        h["history"]["environment"].as_array().unwrap().len() >= 300,
+        "the air readings (one a minute)"
+    );
+    assert!(h["baseline"]["epoch"] == 0, "{}", h["baseline"]);
+    // The report: frequency against temperature with the model, the control chart.
+    let out = spanwatch(&[
+        "history",
+        "--db",
+        db.to_str().unwrap(),
+        "--report",
+        dir.join("report").to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page = std::fs::read_to_string(dir.join("report/index.html")).unwrap();
+    for want in [
+        "frequency against the structure",
+        "model fitted in training",
+        "compensated residual (control chart)",
+        "modal_shift",
+    ] {
+        assert!(page.contains(want), "the report lacks {want:?}");
+    }
+    assert!(
+        page.matches("<svg").count() >= 4 * 3,
+        "figures for each mode"
+    );
+    // The tables: a range with only the change's hour.
+    let text = spanwatch(&[
+        "history",
+        "--db",
+        db.to_str().unwrap(),
+        "--from",
+        &((start_ns / 1_000_000_000) + CHANGE_S as u64).to_string(),
+        "--to",
+        &((start_ns / 1_000_000_000) + CHANGE_S as u64 + 3600).to_string(),
+    ]);
+    let text = String::from_utf8_lossy(&text.stdout).to_string();
+    let n: usize = text
+        .split(" OMA analyses")
+        .next()
+        .and_then(|h| h.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(
+        (29..=31).contains(&n),
+        "an hour of 2-minute analyses: {n}\n{text}"
+    );
+    assert!(text.contains("modal_shift/frequency"), "{text}");
 
     // A restart with the kept baseline: compensated from the first analysis.
     let (url, _alerts) = webhook_server();
@@ -166,6 +260,12 @@ fn a_hidden_stiffness_loss_is_found_once_against_the_temperature_swing() {
     let log = d.log();
     stop(d);
     assert!(log.contains("loaded"), "{log}");
+    // The history survived the restart and goes on.
+    let after = history_json(&db);
+    assert!(
+        after["history"]["analyses"].as_array().unwrap().len() > oma_runs,
+        "the restarted daemon appends to the history"
+    );
     let m1 = st["modes"]
         .as_array()
         .unwrap()

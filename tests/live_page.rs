@@ -370,6 +370,8 @@ fn the_live_page_draws_the_rms_history_and_the_tables_in_chromium() {
                             m["reference_frequency_hz"].as_f64().unwrap(),
                             m["reference"].as_str().unwrap()
                         )
+                    // The temperature-compensated view: its state first.
+                    && r[6].starts_with(m["baseline"]["state"].as_str().unwrap_or("off"))
             })
     };
     assert!(

@@ -5,6 +5,7 @@ use crate::config::{Config, ConfigError, EXIT_CONFIG};
 use std::path::{Path, PathBuf};
 
 pub mod diagnose;
+pub mod history;
 pub mod identify;
 pub mod oma;
 pub mod predict;

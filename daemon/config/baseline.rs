@@ -24,9 +24,13 @@ pub struct BaselineSection {
     pub min_limit_rel: f64,
     /// Consecutive analyses beyond the limit before an alert.
     pub persistence: usize,
-    /// Where the learned baseline is kept across restarts (JSON, replaced
-    /// atomically), relative to the configuration file; unset = not kept.
+    /// A JSON file (replaced atomically, relative to the configuration file)
+    /// to keep the learned baseline in instead of the history database;
+    /// unset = in the history database (not kept if `[history]` is off).
     pub state_file: Option<std::path::PathBuf>,
+    /// Change it (a reload or a restart) to discard the learned baseline and
+    /// train anew, e.g. after a repair that changed the structure.
+    pub epoch: u64,
 }
 
 impl Default for BaselineSection {
@@ -44,6 +48,7 @@ impl Default for BaselineSection {
             min_limit_rel: n.min_limit_rel,
             persistence: n.persistence,
             state_file: None,
+            epoch: 0,
         }
     }
 }

@@ -16,6 +16,7 @@ mod comfort;
 mod environment;
 mod fit;
 mod health;
+mod history;
 mod http;
 mod live;
 mod locate;
@@ -32,6 +33,7 @@ pub use comfort::ComfortConfig;
 pub use environment::EnvironmentConfig;
 pub use fit::{Fitted, UnknownChannel};
 pub use health::HealthConfig;
+pub use history::HistoryConfig;
 pub use http::HttpConfig;
 pub use live::LiveConfig;
 pub use oma::{OmaSection, MAX_BLOCK_ROWS, MAX_WINDOW_S};
@@ -110,6 +112,10 @@ pub struct Config {
     /// Temperature-compensated `modal_shift` (`oma::baseline`).
     #[serde(default)]
     pub baseline: BaselineSection,
+    /// The history database: OMA results, environment, crossings, alerts
+    /// and the baseline, kept across restarts.
+    #[serde(default)]
+    pub history: HistoryConfig,
     /// The daemon's live crossing comparison, OMA and modal-shift alerts.
     #[serde(default)]
     pub live: LiveConfig,
@@ -137,6 +143,22 @@ impl Config {
         cfg.http.address_file.as_mut().map(resolve);
         resolve(&mut cfg.recording.dir);
         cfg.baseline.state_file.as_mut().map(resolve);
+        if cfg.history.db.is_relative() {
+            // systemd's StateDirectory= says where state belongs; else beside the file.
+            cfg.history.db = match std::env::var_os("STATE_DIRECTORY") {
+                // A colon-separated list when the unit names several; ours is the first.
+                Some(d) if !d.is_empty() => {
+                    let d = d
+                        .to_string_lossy()
+                        .split(':')
+                        .next()
+                        .unwrap_or("")
+                        .to_string();
+                    PathBuf::from(d).join(&cfg.history.db)
+                }
+                _ => base.join(&cfg.history.db),
+            };
+        }
         Ok(cfg)
     }
 
@@ -260,6 +282,7 @@ impl Config {
         self.health.check()?;
         self.environment.check()?;
         self.baseline.check()?;
+        self.history.check()?;
         self.live.check()
     }
 }
@@ -393,6 +416,9 @@ shape = { kind = "bending", half_waves = 1 }
             ("[health]\nclip_run = 1\n", "health.clip_run"),
             ("[environment]\nstale_s = 0.0\n", "environment.stale_s"),
             ("[baseline]\ntraining_s = 0.0\n", "baseline.training_s"),
+            ("[history]\nkeep_days = -1.0\n", "history.keep_days"),
+            ("[history]\nqueue = 1\n", "history.queue"),
+            ("[history]\ndb = \"\"\n", "history.db"),
             ("[baseline]\nlag_candidates_h = [-1.0]\n", "baseline.lag_candidates_h[0]"),
             ("[baseline]\nlimit_sigma = 0.5\n", "baseline.limit_sigma"),
             (

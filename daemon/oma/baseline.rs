@@ -165,6 +165,11 @@ impl LagBank {
     pub fn latest_ns(&self) -> Option<u64> {
         self.last.map(|(t, _)| t)
     }
+
+    /// The last air temperature read (degC).
+    pub fn latest_c(&self) -> Option<f64> {
+        self.last.map(|(_, c)| c)
+    }
 }
 
 /// One mode's fitted temperature model.
@@ -255,6 +260,10 @@ pub struct Assessment {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Baseline {
     cfg: BaselineConfig,
+    /// Which training this is (`[baseline] epoch`): a baseline of another
+    /// epoch is discarded, which is how an operator resets it.
+    #[serde(default)]
+    epoch: u64,
     lags: LagBank,
     /// Data time of the first analysis: the training window starts here.
     start_ns: Option<u64>,
@@ -266,10 +275,23 @@ impl Baseline {
         let lags = LagBank::new(&cfg.lag_candidates_s);
         Baseline {
             cfg,
+            epoch: 0,
             lags,
             start_ns: None,
             modes: Vec::new(),
         }
+    }
+
+    /// A new baseline of training `epoch`.
+    pub fn with_epoch(cfg: BaselineConfig, epoch: u64) -> Baseline {
+        Baseline {
+            epoch,
+            ..Baseline::new(cfg)
+        }
+    }
+
+    pub fn epoch(&self) -> u64 {
+        self.epoch
     }
 
     pub fn config(&self) -> &BaselineConfig {
@@ -280,7 +302,7 @@ impl Baseline {
     /// length applies to modes still training.
     pub fn set_config(&mut self, cfg: BaselineConfig) {
         if cfg.lag_candidates_s != self.cfg.lag_candidates_s {
-            *self = Baseline::new(cfg);
+            *self = Baseline::with_epoch(cfg, self.epoch);
             return;
         }
         self.cfg = cfg;
@@ -289,6 +311,11 @@ impl Baseline {
     /// When the training window started (data time).
     pub fn training_started_ns(&self) -> Option<u64> {
         self.start_ns
+    }
+
+    /// The last air temperature the baseline was given (degC).
+    pub fn last_air_c(&self) -> Option<f64> {
+        self.lags.latest_c()
     }
 
     /// An air-temperature reading.

@@ -7,9 +7,11 @@
 //! Pages carry everything inline (CSS, SVG; no scripts, fonts or links to
 //! fetch), so a report opens the same from a USB stick as from a mail.
 
+pub mod history_page;
 pub mod html;
 pub mod pages;
 pub mod plot;
+pub mod xy;
 
 pub use html::{Page, Table};
 pub use pages::{

@@ -41,7 +41,7 @@ impl Curve {
 }
 
 /// Line colours, in order; the measured data are always black.
-const PALETTE: [RGBColor; 6] = [
+pub(super) const PALETTE: [RGBColor; 6] = [
     RGBColor(214, 39, 40),
     RGBColor(31, 119, 180),
     RGBColor(44, 160, 44),
@@ -58,12 +58,12 @@ const ZONES: [RGBColor; 4] = [
     RGBColor(250, 214, 214),
 ];
 
-fn pe<E: std::fmt::Display>(e: E) -> ReportError {
+pub(super) fn pe<E: std::fmt::Display>(e: E) -> ReportError {
     ReportError::Plot(e.to_string())
 }
 
 /// Draws into a fresh SVG of `w` x `h` and returns the document.
-fn svg(
+pub(super) fn svg(
     w: u32,
     h: u32,
     draw: impl FnOnce(&DrawingArea<SVGBackend, Shift>) -> Result<(), ReportError>,
@@ -79,7 +79,7 @@ fn svg(
 }
 
 /// A range holding every finite value, padded, never empty.
-fn span(values: impl Iterator<Item = f64>, from_zero: bool) -> Range<f64> {
+pub(super) fn span(values: impl Iterator<Item = f64>, from_zero: bool) -> Range<f64> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in values.filter(|v| v.is_finite()) {
         lo = lo.min(v);
@@ -104,7 +104,7 @@ fn span(values: impl Iterator<Item = f64>, from_zero: bool) -> Range<f64> {
 }
 
 /// Tick label with as many decimals as the axis step needs.
-fn tick_fmt(range: &Range<f64>) -> impl Fn(&f64) -> String {
+pub(super) fn tick_fmt(range: &Range<f64>) -> impl Fn(&f64) -> String {
     let step = (range.end - range.start).abs() / 8.0;
     let decimals = if step >= 1.0 {
         0
@@ -118,7 +118,7 @@ fn tick_fmt(range: &Range<f64>) -> impl Fn(&f64) -> String {
     }
 }
 
-fn text_style(size: u32) -> TextStyle<'static> {
+pub(super) fn text_style(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().color(&BLACK)
 }
 
@@ -150,7 +150,7 @@ where
 }
 
 /// The legend box, the same on every chart.
-fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+pub(super) fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
     pos: SeriesLabelPosition,
     font_size: u32,
@@ -168,7 +168,7 @@ fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
 /// Width and height (px) of the legend box of `labels`, as plotters lays
 /// it out (a row per entry, the sample before the text); text width is
 /// estimated from the character count, like plotters' own naive font.
-fn legend_size(labels: &[&str], font_size: u32) -> (f64, f64) {
+pub(super) fn legend_size(labels: &[&str], font_size: u32) -> (f64, f64) {
     let chars = labels.iter().map(|l| l.chars().count()).max().unwrap_or(0);
     let f = font_size as f64;
     (
@@ -181,7 +181,7 @@ fn legend_size(labels: &[&str], font_size: u32) -> (f64, f64) {
 /// it. `covered_max` is the largest value within the box's horizontal
 /// extent; `box_h` and `plot_h` are the box's and the plotting area's
 /// heights (px).
-fn room_for_legend(y: &mut Range<f64>, covered_max: f64, box_h: f64, plot_h: f64) {
+pub(super) fn room_for_legend(y: &mut Range<f64>, covered_max: f64, box_h: f64, plot_h: f64) {
     let free = 1.0 - (box_h + 8.0) / plot_h;
     if !(covered_max.is_finite() && free > 0.2) {
         return;

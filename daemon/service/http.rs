@@ -225,6 +225,12 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "recorder_down": l.recorder_down,
         "recorded_blocks": Counters::get(&c.recorded_blocks),
         "recorder_lost_blocks": Counters::get(&c.recorder_lost_blocks),
+        "history": shared.history.get().map(|h| json!({
+            "written": Counters::get(&h.written),
+            "dropped": Counters::get(&h.dropped),
+            "failed": Counters::get(&h.failed),
+            "pruned": Counters::get(&h.pruned),
+        })),
         "config": l.config,
         "threads": super::liveness::Part::ALL.iter().map(|p| json!({"thread": p.name(), "heartbeat_age_s": shared.liveness.age_s(*p)})).collect::<Vec<_>>(),
         "comfort_limits": l.comfort_limits,

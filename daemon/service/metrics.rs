@@ -163,6 +163,34 @@ pub fn render(s: &Shared) -> String {
         head(&mut out, name, "counter", help);
         let _ = writeln!(out, "{name} {}", Counters::get(v));
     }
+    // Zero while the history is off, so the series exist for the rules.
+    let none = crate::history::WriterStats::default();
+    let h = s.history.get().map_or(&none, |h| h.as_ref());
+    for (name, v, help) in [
+        (
+            "spanwatch_history_written_total",
+            &h.written,
+            "Entries committed to the history database.",
+        ),
+        (
+            "spanwatch_history_dropped_total",
+            &h.dropped,
+            "History entries dropped: the writer's queue was full.",
+        ),
+        (
+            "spanwatch_history_failed_total",
+            &h.failed,
+            "History entries lost: their transaction failed (disk full, I/O).",
+        ),
+        (
+            "spanwatch_history_pruned_total",
+            &h.pruned,
+            "History rows deleted by retention (history.keep_days).",
+        ),
+    ] {
+        head(&mut out, name, "counter", help);
+        let _ = writeln!(out, "{name} {}", Counters::get(v));
+    }
     let l = s.live();
     head(&mut out, "spanwatch_faults_total", "counter", "Data faults by kind (gaps, non-finite samples, stuck/dead/clipped channels, source faults).");
     for (k, n) in &l.faults_by_kind {

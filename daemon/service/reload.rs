@@ -7,7 +7,7 @@
 //!
 //! | changes live | needs a restart |
 //! | --- | --- |
-//! | `[[alerts.hooks]]`, `[comfort]`, `[live]`, `[health]`, `[environment]`, `[baseline]` chart and training settings, `[http]`, `[walker]`, `[oma.ssi]`, `[oma.stability]`, `[oma.selection]`, `[recording]` rotation, flush, `rms_hz` and retention | `[bridge]`, `[sensors]`, `[processing]`, `[source]`, `[oma.window]`, `[oma.tracker]`, `recording.enabled`, `recording.dir`, `baseline.enabled`, `baseline.state_file`, `baseline.temperature_sensor` |
+//! | `[[alerts.hooks]]`, `[comfort]`, `[live]`, `[health]`, `[environment]`, `[baseline]` chart and training settings and `epoch` (a reset), `[http]`, `[walker]`, `[oma.ssi]`, `[oma.stability]`, `[oma.selection]`, `[recording]` rotation, flush, `rms_hz` and retention | `[bridge]`, `[sensors]`, `[processing]`, `[source]`, `[oma.window]`, `[oma.tracker]`, `recording.enabled`, `recording.dir`, `baseline.enabled`, `baseline.state_file`, `baseline.temperature_sensor`, `[history]` |
 
 use crate::config::Config;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -82,6 +82,7 @@ pub fn merge(old: &Config, mut new: Config) -> (Config, Merge) {
     fixed!("baseline.enabled", baseline.enabled);
     fixed!("baseline.state_file", baseline.state_file);
     fixed!("baseline.temperature_sensor", baseline.temperature_sensor);
+    fixed!("history", history);
     live!("alerts", alerts);
     live!("comfort", comfort);
     live!("live", live);

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! source thread --(bounded, 64 blocks)--> pipeline thread --> recorder thread (bounded, 256)
+//!                                                           --> history writer (bounded, [history] queue; drop)
 //!   mcap / candump: blocking send        Pipeline (the one replay uses),  --> hooks (tokio tasks, 64 each)
 //!     (backpressure on a replay)         health, crossing detector,       --> OMA worker (1 job; skip if busy)
 //!   socketcan: try_send, drop + count    OMA window push                  --> prediction worker (8 jobs)
@@ -27,6 +28,7 @@ use crate::block::AccelBlock;
 use crate::campaign::{CampaignInfo, Sensor, Trial};
 use crate::comfort::ComfortClass;
 use crate::config::{Config, SourceConfig};
+use crate::history::{AlertRow, BaselineRow, CrossingRow, EnvRow, HistoryTx, ModeEntry, OmaEntry};
 use crate::ingest::can::CanLayout;
 use crate::ingest::mcap_source::McapSource;
 use crate::ingest::source::{Sink, SourceItem};
@@ -154,6 +156,8 @@ pub fn fault_kind(f: &Fault) -> &'static str {
 struct OmaJob {
     record: Record,
     t_ns: u64,
+    /// Every environmental sensor's latest reading when the window closed.
+    environment: serde_json::Value,
     /// Air-temperature readings (data time, degC) since the last job sent.
     air: Vec<(u64, f64)>,
 }
@@ -207,6 +211,7 @@ struct Stages {
     /// first sensor reporting) and its readings for the next OMA job.
     air_sensor: Option<String>,
     air_pending: Vec<(u64, f64)>,
+    history: Option<HistoryTx>,
 }
 
 impl Stages {
@@ -322,6 +327,15 @@ impl Stages {
                 }
                 self.air_pending.push((r.time_ns, r.temperature_c));
             }
+        }
+        if let Some(h) = &self.history {
+            h.send(crate::history::Entry::Environment(EnvRow {
+                t_ns: r.time_ns,
+                sensor: r.sensor.clone(),
+                temperature_c: r.temperature_c,
+                humidity_pct: r.humidity_pct,
+                wind_mps: r.wind_mps,
+            }));
         }
         if let Some(rec) = &self.recorder {
             rec.json(
@@ -561,9 +575,11 @@ impl Stages {
         if let Some(tx) = &self.oma_tx {
             self.oma_busy.store(true, Ordering::Release);
             let air = std::mem::take(&mut self.air_pending);
+            let environment = json!(self.shared.live().environment);
             if let Err(e) = tx.try_send(OmaJob {
                 record,
                 t_ns: end_ns,
+                environment,
                 air,
             }) {
                 // The readings wait for the next job.
@@ -680,14 +696,28 @@ fn next_job<T>(rx: &Receiver<T>, shared: &Shared, part: Part, depth: &QueueDepth
     }
 }
 
+/// Where the OMA worker's results go besides the live snapshot.
+struct OmaOutputs {
+    rec: Option<RecorderTx>,
+    alerts: Arc<AlertBus>,
+    history: Option<HistoryTx>,
+    /// The history database's baseline row, read when it was opened.
+    stored_baseline: Option<BaselineRow>,
+}
+
 fn oma_worker(
     cell: Arc<ConfigCell>,
     rx: Receiver<OmaJob>,
     busy: Arc<AtomicBool>,
     shared: Arc<Shared>,
-    rec: Option<RecorderTx>,
-    alerts: Arc<AlertBus>,
+    out: OmaOutputs,
 ) {
+    let OmaOutputs {
+        rec,
+        alerts,
+        history,
+        stored_baseline,
+    } = out;
     let _alive = shared.liveness.enter(Part::Oma);
     let cfg = cell.get();
     let mut tracker = ModeTracker::new(cfg.oma.tracker.clone());
@@ -696,16 +726,34 @@ fn oma_worker(
         cfg.live.tracked_mode_rel,
         cfg.live.modal_shift_rel,
     );
+    let keeper = super::baseline::Keeper::new(&cfg.baseline, history.as_ref());
     let mut baseline = cfg
         .baseline
         .enabled
-        .then(|| super::baseline::load(&cfg.baseline));
+        .then(|| keeper.load(&cfg.baseline, stored_baseline));
+    let mut last_t_ns = 0u64;
     let mut since_saved = 0usize;
     let mut said_sized = false;
     while let Some(job) = next_job(&rx, &shared, Part::Oma, &shared.queues.oma) {
         let cfg = cell.get();
         watch.set_thresholds(cfg.live.tracked_mode_rel, cfg.live.modal_shift_rel);
         if let Some(b) = baseline.as_mut() {
+            if b.epoch() != cfg.baseline.epoch {
+                let _ = super::log::events().write(
+                    "baseline",
+                    super::log::Level::Notice,
+                    format_args!(
+                        "baseline reset ([baseline] epoch {} -> {}): training anew",
+                        b.epoch(),
+                        cfg.baseline.epoch
+                    ),
+                );
+                *b = crate::oma::baseline::Baseline::with_epoch(
+                    cfg.baseline.numerics(),
+                    cfg.baseline.epoch,
+                );
+                keeper.save(b, job.t_ns);
+            }
             b.set_config(cfg.baseline.numerics());
             for &(t, c) in &job.air {
                 b.temperature(t, c);
@@ -745,8 +793,10 @@ fn oma_worker(
             }
         };
         Counters::inc(&shared.counters.oma_runs);
+        last_t_ns = job.t_ns;
         tracker.update(job.t_ns, &mut res.modes);
         let mut rows = Vec::new();
+        let mut entries = Vec::new();
         let mut phase_changed = false;
         for t in tracker.tracks() {
             let Some(p) = t.latest() else { continue };
@@ -780,6 +830,30 @@ fn oma_worker(
             } else {
                 None
             };
+            if seen {
+                let m = res.modes.iter().find(|m| m.track_id == Some(t.id));
+                entries.push(ModeEntry {
+                    track: t.id,
+                    mode: (key < 1000).then_some(key),
+                    frequency_hz: p.frequency_hz,
+                    damping_ratio: p.damping_ratio,
+                    frequency_std_hz: m.map(|m| m.frequency_std_hz),
+                    damping_std: m.map(|m| m.damping_std),
+                    mac_reference: m.and_then(|m| mac_to_configured(&cfg, key, &m.shape)),
+                    shape: m.map(|m| m.shape.0.clone()).unwrap_or_default(),
+                    baseline_state: assessed.as_ref().map(|a| a.state.to_string()),
+                    expected_hz: assessed.as_ref().and_then(|a| a.expected_hz),
+                    structure_c: assessed.as_ref().and_then(|a| a.structure_temperature_c),
+                    residual_rel: assessed.as_ref().and_then(|a| a.residual_rel),
+                    shift_rel: assessed.as_ref().and_then(|a| a.shift_rel),
+                    ewma_rel: assessed.as_ref().and_then(|a| a.ewma_rel),
+                    limit_rel: assessed.as_ref().and_then(|a| a.limit_rel),
+                    alert: assessed
+                        .as_ref()
+                        .is_some_and(|a| a.alert && a.state == "compensated")
+                        || absolute.is_some(),
+                });
+            }
             rows.push(ModeRow {
                 track: t.id,
                 frequency_hz: p.frequency_hz,
@@ -834,10 +908,24 @@ fn oma_worker(
             );
         }
         shared.live().modes = rows;
+        if let Some(h) = &history {
+            h.send(crate::history::Entry::Oma(OmaEntry {
+                t_ns: job.t_ns,
+                window_s: job.record.n_samples() as f64 / job.record.sample_rate_hz(),
+                channels: job.record.channels().len() as u32,
+                air_c: job
+                    .air
+                    .last()
+                    .map(|a| a.1)
+                    .or_else(|| baseline.as_ref().and_then(|b| b.last_air_c())),
+                environment: job.environment,
+                modes: entries,
+            }));
+        }
         if let Some(b) = baseline.as_ref() {
             since_saved += 1;
             if phase_changed || since_saved >= super::baseline::SAVE_EVERY {
-                super::baseline::save(&cfg.baseline, b);
+                keeper.save(b, job.t_ns);
                 since_saved = 0;
             }
         }
@@ -845,8 +933,26 @@ fn oma_worker(
         busy.store(false, Ordering::Release);
     }
     if let Some(b) = baseline.as_ref() {
-        super::baseline::save(&cell.get().baseline, b);
+        keeper.save(b, last_t_ns);
     }
+}
+
+/// MAC of an identified shape with configured mode `key`'s shape at the
+/// vertical sensors the shape has (None: not a configured mode, a layout
+/// taken from the recording, or fewer than two such sensors).
+fn mac_to_configured(cfg: &Config, key: u64, shape: &crate::oma::Shape) -> Option<f64> {
+    let mode = cfg.bridge.modes.get(usize::try_from(key).ok()?)?;
+    let layout = cfg.sensors.layout(cfg.bridge.span_m)?;
+    let (mut got, mut want) = (Vec::new(), Vec::new());
+    for (id, v) in &shape.0 {
+        if let Some(s) = layout.iter().find(|s| &s.id == id && s.axis == "z") {
+            got.push(*v);
+            want.push(mode.shape.value(cfg.bridge.span_m, s.x_m, s.y_m));
+        }
+    }
+    (got.len() >= 2)
+        .then(|| crate::oma::mac_real(&got, &want))
+        .filter(|m| m.is_finite())
 }
 
 /// A `modal_shift` alert (compensated or by the absolute rule).
@@ -867,6 +973,7 @@ fn predict_worker(
     shared: Arc<Shared>,
     rec: Option<RecorderTx>,
     alerts: Arc<AlertBus>,
+    history: Option<HistoryTx>,
 ) {
     let _alive = shared.liveness.enter(Part::Predict);
     while let Some(PredictJob { input, tracked }) =
@@ -877,6 +984,18 @@ fn predict_worker(
         match compare(&cfg, input, &tracked) {
             Ok(c) => {
                 Counters::inc(&shared.counters.predictions);
+                if let Some(h) = &history {
+                    h.send(crate::history::Entry::Crossing(CrossingRow {
+                        t_ns,
+                        crossing: c.input.id.clone(),
+                        source: c.input.source.to_string(),
+                        measured_mtvv_mps2: Some(c.input.measured_mtvv_mps2),
+                        predicted_mtvv_mps2: Some(c.predicted_mtvv_mps2),
+                        ratio: Some(c.ratio),
+                        exceeded: c.exceeded,
+                        detail: serde_json::to_value(&c).unwrap_or_default(),
+                    }));
+                }
                 if let Some(r) = &rec {
                     r.json(
                         "/spanwatch/crossings",
@@ -1020,6 +1139,59 @@ fn recorder_event(e: RecorderEvent, shared: &Shared, bus: &LateBus) {
         RecorderEvent::PruneFailed(e) => {
             Counters::inc(&shared.counters.recorder_errors);
             crate::log_warn!("recorder: {e}");
+        }
+    }
+}
+
+/// Opens `[history] db` and starts its writer thread: the sender, the
+/// stored baseline, the thread. Nothing (and a logged error) when it is
+/// off or the file cannot be used.
+fn start_history(
+    cfg: &Config,
+    shared: &Arc<Shared>,
+) -> (
+    Option<HistoryTx>,
+    Option<BaselineRow>,
+    Option<std::thread::JoinHandle<()>>,
+) {
+    if !cfg.history.enabled {
+        return (None, None, None);
+    }
+    let store = match crate::history::Store::open(&cfg.history.db) {
+        Ok(s) => s,
+        Err(e) => {
+            crate::log_err!("history: {e}; monitoring goes on without a history");
+            return (None, None, None);
+        }
+    };
+    let stored = match store.baseline() {
+        Ok(b) => b,
+        Err(e) => {
+            crate::log_warn!("history: baseline not readable: {e}");
+            None
+        }
+    };
+    let (tx, rx) = crate::history::writer::channel(cfg.history.queue);
+    let _ = shared.history.set(tx.stats().clone());
+    let stats = tx.stats().clone();
+    let keep = (cfg.history.keep_days > 0.0).then_some((cfg.history.keep_days * 86_400e9) as u64);
+    let join = std::thread::Builder::new()
+        .name("history".into())
+        .spawn(move || {
+            let mut last_said: Option<Instant> = None;
+            crate::history::writer::run(store, rx, stats, keep, |e| {
+                // At most one line a minute: a full disk fails every commit.
+                if last_said.is_none_or(|t| t.elapsed() >= Duration::from_secs(60)) {
+                    last_said = Some(Instant::now());
+                    crate::log_warn!("history: not written: {e}; monitoring goes on");
+                }
+            });
+        });
+    match join {
+        Ok(j) => (Some(tx), stored, Some(j)),
+        Err(e) => {
+            crate::log_err!("history: writer thread: {e}; monitoring goes on without a history");
+            (None, None, None)
         }
     }
 }
@@ -1427,20 +1599,40 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
         None
     };
 
+    // History database: opened before any data, so that a bad file is said
+    // at start; a database that cannot be opened costs the history, never
+    // the monitoring.
+    let (history, stored_baseline, history_join) = start_history(&cfg, &shared);
+
     let rec_for_alerts = recorder.clone();
-    let record_alert: Option<super::hooks::RecordAlert> = rec_for_alerts.map(|r| {
-        let r = std::sync::Mutex::new(r);
-        Box::new(move |a: &Alert| {
-            if let Ok(r) = r.lock() {
-                r.json(
-                    "/spanwatch/alerts",
-                    "spanwatch.Alert",
-                    a.t_ns,
-                    serde_json::to_value(a).unwrap_or_default(),
-                );
-            }
-        }) as super::hooks::RecordAlert
-    });
+    let history_for_alerts = history.clone();
+    let record_alert: Option<super::hooks::RecordAlert> =
+        (rec_for_alerts.is_some() || history_for_alerts.is_some()).then(|| {
+            let r = std::sync::Mutex::new(rec_for_alerts);
+            Box::new(move |a: &Alert| {
+                let detail = serde_json::to_value(&a.detail).unwrap_or_default();
+                if let Some(h) = &history_for_alerts {
+                    h.send(crate::history::Entry::Alert(AlertRow {
+                        t_ns: a.t_ns,
+                        kind: a.kind.to_string(),
+                        subkind: a.subkind.clone(),
+                        channel: a.channel.clone(),
+                        message: a.message.clone(),
+                        detail,
+                    }));
+                }
+                if let Ok(r) = r.lock() {
+                    if let Some(r) = r.as_ref() {
+                        r.json(
+                            "/spanwatch/alerts",
+                            "spanwatch.Alert",
+                            a.t_ns,
+                            serde_json::to_value(a).unwrap_or_default(),
+                        );
+                    }
+                }
+            }) as super::hooks::RecordAlert
+        });
     let alerts = Arc::new(AlertBus::start(
         &cfg.alerts.hooks,
         shared.clone(),
@@ -1453,16 +1645,16 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     let oma_busy = Arc::new(AtomicBool::new(false));
     let oma_tx = if cfg.live.oma {
         let (tx, rx) = sync_channel(1);
-        let (c, b, s, r, a) = (
-            cell.clone(),
-            oma_busy.clone(),
-            shared.clone(),
-            recorder.clone(),
-            alerts.clone(),
-        );
+        let (c, b, s) = (cell.clone(), oma_busy.clone(), shared.clone());
+        let out = OmaOutputs {
+            rec: recorder.clone(),
+            alerts: alerts.clone(),
+            history: history.clone(),
+            stored_baseline,
+        };
         std::thread::Builder::new()
             .name("oma".into())
-            .spawn(move || oma_worker(c, rx, b, s, r, a))
+            .spawn(move || oma_worker(c, rx, b, s, out))
             .map_err(|e| RunError::Internal(e.to_string()))?;
         Some(tx)
     } else {
@@ -1470,28 +1662,34 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     };
     let (predict_tx, prx) = sync_channel(PREDICT_QUEUE);
     {
-        let (c, s, r, a) = (
+        let (c, s, r, a, h) = (
             cell.clone(),
             shared.clone(),
             recorder.clone(),
             alerts.clone(),
+            history.clone(),
         );
         std::thread::Builder::new()
             .name("predict".into())
-            .spawn(move || predict_worker(c, prx, s, r, a))
+            .spawn(move || predict_worker(c, prx, s, r, a, h))
             .map_err(|e| RunError::Internal(e.to_string()))?;
     }
 
     // HTTP before the source, so that a port in use fails before any data.
     let (http_task, addr) = start_http(&cfg, &shared).await?;
     crate::log_notice!(
-        "spanwatch {} starting: configuration {}, bridge {:?}, source {}, recording {}, {} hook(s), listening on http://{addr}",
+        "spanwatch {} starting: configuration {}, bridge {:?}, source {}, recording {}, history {}, {} hook(s), listening on http://{addr}",
         env!("CARGO_PKG_VERSION"),
         file.display(),
         cfg.bridge.name,
         shared.live().source,
         if cfg.recording.enabled {
             cfg.recording.dir.display().to_string()
+        } else {
+            "off".into()
+        },
+        if history.is_some() {
+            cfg.history.db.display().to_string()
         } else {
             "off".into()
         },
@@ -1555,6 +1753,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             predict_tx,
             air_sensor: None,
             air_pending: Vec::new(),
+            history,
             generation: cell.generation(),
             cell: cell.clone(),
             cfg: cfg.clone(),
@@ -1665,6 +1864,16 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     // that the recorder sees its queue close once the workers are done.
     drop(reloadable);
     drop(alerts);
+    if let Some(j) = history_join {
+        // The last senders (the OMA worker saving the baseline) end once the
+        // pipeline has: the writer commits what they sent and stops.
+        if tokio::task::spawn_blocking(move || j.join())
+            .await
+            .map_or(true, |r| r.is_err())
+        {
+            crate::log_err!("the history writer panicked; the database holds what it committed");
+        }
+    }
     if let Some(j) = recorder_join {
         match tokio::task::spawn_blocking(move || j.join()).await {
             Ok(Ok(files)) => {

@@ -6,7 +6,7 @@ use super::compare::Comparison;
 use serde::Serialize;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Mutex, MutexGuard};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Instant;
 
 /// Monotonic counters, exported as `spanwatch_*_total`.
@@ -387,6 +387,8 @@ pub struct Shared {
     pub liveness: super::liveness::Liveness,
     live: Mutex<Live>,
     pub started: Instant,
+    /// The history writer's counters, once it runs.
+    pub history: std::sync::OnceLock<Arc<crate::history::WriterStats>>,
 }
 
 impl Default for Shared {
@@ -407,6 +409,7 @@ impl Shared {
             liveness: super::liveness::Liveness::new(started),
             live: Mutex::new(Live::default()),
             started,
+            history: std::sync::OnceLock::new(),
         }
     }
 
