@@ -322,3 +322,54 @@ fn without_compensation_the_same_data_alarm_falsely_or_miss() {
         "the temperature swing alone crosses 1 %"
     );
 }
+
+/// No temperature sensor (the configured one never reports): the
+/// output-only fallback (PCA of the tracked frequencies) takes over after
+/// the training and finds the same hidden change, names the mode that
+/// changed (not the others its residual leaks into) and says which method
+/// it used.
+#[test]
+fn without_a_temperature_sensor_the_output_only_fallback_finds_the_change() {
+    let (rec, truth) = recording("pca");
+    let start_ns = truth["start_ns"].as_u64().unwrap();
+    let dir = fresh_dir("baseline-pca");
+    let cfg = BASELINE.replace(
+        "[baseline]\n",
+        "[baseline]\ntemperature_sensor = \"deck-probe\"\n",
+    );
+    let (alerts, log) = replay(&dir, &rec, "", &cfg);
+    assert!(log.contains("output-only baseline (PCA"), "{log}");
+    assert!(
+        log.contains("output-only (PCA) compensation instead"),
+        "{log}"
+    );
+    let found: Vec<(f64, u64, f64, String)> = alerts
+        .iter()
+        .map(|a| {
+            (
+                t_s(a, start_ns),
+                a["detail"]["mode"].as_u64().unwrap_or(u64::MAX),
+                a["detail"]["relative_shift"].as_f64().unwrap_or(f64::NAN),
+                a["detail"]["method"].as_str().unwrap_or("").to_string(),
+            )
+        })
+        .collect();
+    eprintln!(
+        "SYNTHETIC, no temperature, PCA fallback: modal_shift (t_s, mode, shift, method) {found:?}"
+    );
+    assert!(
+        found.iter().all(|a| a.0 > CHANGE_S && a.3 == "pca"),
+        "none before the change, all output-only: {found:?}"
+    );
+    // One alert, on mode 1 (the others only see its leak), and its shift
+    // estimated from all three modes' residuals.
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert_eq!(found[0].1, 0, "{found:?}");
+    assert!(found[0].0 < CHANGE_S + 1200.0, "{found:?}");
+    let truth_shift = FACTOR.sqrt() - 1.0;
+    assert!(
+        (found[0].2 - truth_shift).abs() < 0.004,
+        "shift {} against the truth {truth_shift}",
+        found[0].2
+    );
+}

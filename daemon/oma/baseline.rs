@@ -254,6 +254,10 @@ pub struct Assessment {
     pub limit_rel: Option<f64>,
     /// This analysis raises a (compensated) modal shift.
     pub alert: bool,
+    /// What compensated it: `temperature` (the regression on the structure's
+    /// temperature) or `pca` (output-only, [`super::pca`], when no
+    /// temperature is measured).
+    pub method: &'static str,
 }
 
 /// Baselines of every mode, their shared lag filters and the training window.
@@ -268,6 +272,9 @@ pub struct Baseline {
     /// Data time of the first analysis: the training window starts here.
     start_ns: Option<u64>,
     modes: Vec<ModeState>,
+    /// The output-only fallback for modes without a temperature model.
+    #[serde(default)]
+    output_only: super::pca::OutputOnly,
 }
 
 impl Baseline {
@@ -279,6 +286,7 @@ impl Baseline {
             lags,
             start_ns: None,
             modes: Vec::new(),
+            output_only: Default::default(),
         }
     }
 
@@ -342,6 +350,19 @@ impl Baseline {
             .is_none_or(|m| matches!(m.phase, Phase::Training { .. }))
     }
 
+    /// One analysis's frequencies of the configured modes (`(key, Hz)`) into
+    /// the output-only fallback ([`super::pca`]); its assessments, which the
+    /// caller uses for a mode whose temperature model could not be fitted.
+    pub fn output_only(&mut self, t_ns: u64, freqs: &[(u64, f64)]) -> Vec<Assessment> {
+        let cfg = self.cfg.clone();
+        self.output_only.analysis(t_ns, freqs, &cfg)
+    }
+
+    /// The output-only model, once trained.
+    pub fn output_only_model(&self) -> Option<&super::pca::PcaModel> {
+        self.output_only.model()
+    }
+
     /// A new frequency estimate of mode `key` at data time `t_ns`.
     pub fn assess(&mut self, key: u64, t_ns: u64, f_hz: f64) -> Assessment {
         let start = *self.start_ns.get_or_insert(t_ns);
@@ -372,6 +393,7 @@ impl Baseline {
             ewma_rel: None,
             limit_rel: None,
             alert: false,
+            method: "temperature",
         };
         if let Phase::Training { samples } = &mut mode.phase {
             if f_hz.is_finite() && ts.iter().all(|v| v.is_finite()) {
@@ -420,23 +442,17 @@ impl Baseline {
                 }
                 let expected = model.predict(t);
                 let r = (f_hz - expected) / expected;
-                let clip = CLIP_LIMITS * model.limit_rel;
-                *ewma = cfg.ewma_lambda * r.clamp(-clip, clip) + (1.0 - cfg.ewma_lambda) * *ewma;
-                if recent.len() == RECENT {
-                    recent.remove(0);
-                }
-                recent.push(r);
-                if ewma.abs() > model.limit_rel {
-                    *beyond += 1;
-                } else {
-                    *beyond = 0;
-                }
-                if !*raised && *beyond >= cfg.persistence.max(1) {
-                    *raised = true;
-                    out.alert = true;
-                } else if *raised && ewma.abs() < cfg.rearm_fraction * model.limit_rel {
-                    *raised = false;
-                }
+                out.alert = chart_step(
+                    ChartState {
+                        ewma: &mut *ewma,
+                        beyond: &mut *beyond,
+                        raised: &mut *raised,
+                        recent: &mut *recent,
+                    },
+                    r,
+                    model.limit_rel,
+                    &cfg,
+                );
                 out.expected_hz = Some(expected);
                 out.structure_temperature_c = Some(t);
                 out.residual_rel = Some(r);
@@ -499,18 +515,7 @@ fn fit(samples: &[Sample], cfg: &BaselineConfig) -> Result<ModeModel, String> {
         })
         .collect();
     let sigma = robust_std(&residuals);
-    // The chart's own scatter over the training: the EWMA of the training
-    // residuals in order, so serial correlation is in the limit.
-    let mut z = 0.0;
-    let mut zs = Vec::with_capacity(residuals.len());
-    for r in &residuals {
-        z = cfg.ewma_lambda * r + (1.0 - cfg.ewma_lambda) * z;
-        zs.push(z);
-    }
-    // The first values carry the EWMA's start from zero.
-    let settle = ((3.0 / cfg.ewma_lambda.max(1e-3)).ceil() as usize).min(zs.len() / 2);
-    let sigma_z = robust_std(&zs[settle..]);
-    let limit = (cfg.limit_sigma * sigma_z).max(cfg.min_limit_rel);
+    let limit = chart_limit(&residuals, cfg);
     let mean_t = samples.iter().map(|s| s.ts_c[k]).sum::<f64>() / samples.len() as f64;
     let f_mean = model_value(&c, mean_t, cfg.freeze_c);
     Ok(ModeModel {
@@ -523,6 +528,55 @@ fn fit(samples: &[Sample], cfg: &BaselineConfig) -> Result<ModeModel, String> {
         training_points: samples.len(),
         slope_rel_per_c: c[1] / f_mean,
     })
+}
+
+/// The chart's limit from the training residuals (in time order): the
+/// scatter of their EWMA, so serial correlation (overlapping OMA windows) is
+/// in the limit, times `limit_sigma`, at least `min_limit_rel`.
+pub(super) fn chart_limit(residuals: &[f64], cfg: &BaselineConfig) -> f64 {
+    let mut z = 0.0;
+    let mut zs = Vec::with_capacity(residuals.len());
+    for r in residuals {
+        z = cfg.ewma_lambda * r + (1.0 - cfg.ewma_lambda) * z;
+        zs.push(z);
+    }
+    // The first values carry the EWMA's start from zero.
+    let settle = ((3.0 / cfg.ewma_lambda.max(1e-3)).ceil() as usize).min(zs.len() / 2);
+    (cfg.limit_sigma * robust_std(&zs[settle..])).max(cfg.min_limit_rel)
+}
+
+/// A chart's running state (borrowed from wherever it is kept).
+pub(super) struct ChartState<'a> {
+    pub ewma: &'a mut f64,
+    pub beyond: &'a mut usize,
+    pub raised: &'a mut bool,
+    pub recent: &'a mut Vec<f64>,
+}
+
+/// One residual `r` into the chart: the clipped EWMA, the persistence count,
+/// one alert per change (true when this analysis raises it), re-armed inside
+/// `rearm_fraction` of the limit; `recent` keeps the last `RECENT` residuals.
+pub(super) fn chart_step(c: ChartState, r: f64, limit: f64, cfg: &BaselineConfig) -> bool {
+    let clip = CLIP_LIMITS * limit;
+    *c.ewma = cfg.ewma_lambda * r.clamp(-clip, clip) + (1.0 - cfg.ewma_lambda) * *c.ewma;
+    if c.recent.len() == RECENT {
+        c.recent.remove(0);
+    }
+    c.recent.push(r);
+    if c.ewma.abs() > limit {
+        *c.beyond += 1;
+    } else {
+        *c.beyond = 0;
+    }
+    if !*c.raised && *c.beyond >= cfg.persistence.max(1) {
+        *c.raised = true;
+        true
+    } else {
+        if *c.raised && c.ewma.abs() < cfg.rearm_fraction * limit {
+            *c.raised = false;
+        }
+        false
+    }
 }
 
 fn model_value(c: &[f64; 3], t: f64, freeze: f64) -> f64 {
@@ -573,7 +627,7 @@ fn least_squares(samples: &[Sample], k: usize, freeze: f64, with_freeze: bool) -
 
 /// 1.4826 x the median absolute deviation: the std of the bulk, not of the
 /// outliers a bad window makes.
-fn robust_std(x: &[f64]) -> f64 {
+pub(super) fn robust_std(x: &[f64]) -> f64 {
     if x.is_empty() {
         return 0.0;
     }
@@ -581,7 +635,7 @@ fn robust_std(x: &[f64]) -> f64 {
     1.4826 * median(x.iter().map(|v| (v - med).abs()).collect())
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub(super) fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     if n % 2 == 1 {

@@ -14,6 +14,7 @@
 
 pub mod baseline;
 mod decay;
+pub mod pca;
 pub mod prep;
 pub mod reliability;
 mod select;

@@ -135,7 +135,12 @@ impl Keeper {
 }
 
 /// Says that mode `key` finished training: its model, or why there is none.
-pub fn trained(key: u64, model: Option<&crate::oma::baseline::ModeModel>, reason: Option<&str>) {
+pub fn trained(
+    key: u64,
+    model: Option<&crate::oma::baseline::ModeModel>,
+    reason: Option<&str>,
+    output_only: bool,
+) {
     let events = super::log::events();
     let _ = match model {
         Some(m) => events.write(
@@ -155,11 +160,35 @@ pub fn trained(key: u64, model: Option<&crate::oma::baseline::ModeModel>, reason
             "baseline",
             super::log::Level::Warning,
             format_args!(
-                "mode {key}: no baseline ({}): modal_shift stays on the absolute rule",
-                reason.unwrap_or("training failed")
+                "mode {key}: no temperature baseline ({}): {}",
+                reason.unwrap_or("training failed"),
+                if output_only {
+                    "output-only (PCA) compensation instead"
+                } else {
+                    "modal_shift stays on the absolute rule"
+                }
             ),
         ),
     };
+}
+
+/// Says that the output-only fallback finished training.
+pub fn output_only_trained(m: &crate::oma::pca::PcaModel) {
+    let _ = super::log::events().write(
+        "baseline",
+        super::log::Level::Notice,
+        format_args!(
+            "output-only baseline (PCA of modes {:?}) trained on {} analyses: the environment's component carries {:.1} % of the variance, limits +-{} %; used for a mode without a temperature model",
+            m.keys,
+            m.training_points,
+            m.explained * 100.0,
+            m.limit_rel
+                .iter()
+                .map(|l| format!("{:.3}", l * 100.0))
+                .collect::<Vec<_>>()
+                .join("/")
+        ),
+    );
 }
 
 fn log(args: std::fmt::Arguments) {

@@ -798,6 +798,34 @@ fn oma_worker(
         let mut rows = Vec::new();
         let mut entries = Vec::new();
         let mut phase_changed = false;
+        // The output-only fallback sees every configured mode of the analysis at once.
+        let pca_view = match baseline.as_mut() {
+            Some(b) => {
+                let freqs: Vec<(u64, f64)> = tracker
+                    .tracks()
+                    .iter()
+                    .filter_map(|t| {
+                        let p = t.latest().filter(|p| p.time_ns == job.t_ns)?;
+                        let (r, kind) = watch.reference(t.id, p.frequency_hz);
+                        let i = cfg
+                            .bridge
+                            .modes
+                            .iter()
+                            .position(|m| m.frequency_hz == r && kind == "config")?;
+                        Some((i as u64, p.frequency_hz))
+                    })
+                    .collect();
+                let was = b.output_only_model().is_none();
+                let view = b.output_only(job.t_ns, &freqs);
+                if was {
+                    if let Some(m) = b.output_only_model() {
+                        super::baseline::output_only_trained(m);
+                    }
+                }
+                view
+            }
+            None => Vec::new(),
+        };
         for t in tracker.tracks() {
             let Some(p) = t.latest() else { continue };
             let seen = p.time_ns == job.t_ns;
@@ -816,11 +844,19 @@ fn oma_worker(
                     let a = b.assess(key, job.t_ns, p.frequency_hz);
                     if was && !b.training(key) {
                         phase_changed = true;
-                        super::baseline::trained(key, b.model(key), a.reason.as_deref());
+                        let fallback = b.output_only_model().is_some_and(|m| m.keys.contains(&key));
+                        super::baseline::trained(key, b.model(key), a.reason.as_deref(), fallback);
                     }
                     Some(a)
                 }
                 _ => None,
+            };
+            // No temperature model: the output-only view, when it has one.
+            let assessed = match (assessed, pca_view.iter().find(|a| a.key == key)) {
+                (Some(a), Some(p)) if a.state == "uncompensated" && p.state != "training" => {
+                    Some(p.clone())
+                }
+                (a, _) => a,
             };
             let compensated = assessed.as_ref().filter(|a| a.state == "compensated");
             // Only tracks this analysis saw feed the watch; the others keep
@@ -868,18 +904,25 @@ fn oma_worker(
                 if a.alert {
                     let shift = a.shift_rel.unwrap_or(f64::NAN);
                     let limit = a.limit_rel.unwrap_or(f64::NAN);
+                    let basis = if a.method == "pca" {
+                        "output-only (PCA) baseline, no temperature measured,".to_string()
+                    } else {
+                        format!(
+                            "temperature-compensated baseline at {:.1} degC",
+                            a.structure_temperature_c.unwrap_or(f64::NAN)
+                        )
+                    };
                     alerts.raise(modal_shift(
                         job.t_ns,
                         format!(
-                            "mode track {}: {:.3} Hz, {:+.2} % from its temperature-compensated baseline {:.3} Hz at {:.1} degC (limits +-{:.2} %)",
+                            "mode track {}: {:.3} Hz, {:+.2} % from its {basis} {:.3} Hz (limits +-{:.2} %)",
                             t.id,
                             a.frequency_hz,
                             shift * 100.0,
                             a.expected_hz.unwrap_or(f64::NAN),
-                            a.structure_temperature_c.unwrap_or(f64::NAN),
                             limit * 100.0
                         ),
-                        json!({"track": t.id, "mode": key, "frequency_hz": a.frequency_hz, "relative_shift": shift, "residual_rel": a.residual_rel, "expected_frequency_hz": a.expected_hz, "compensated": true, "temperature_c": a.structure_temperature_c, "limits": [-limit, limit]}),
+                        json!({"track": t.id, "mode": key, "frequency_hz": a.frequency_hz, "relative_shift": shift, "residual_rel": a.residual_rel, "expected_frequency_hz": a.expected_hz, "compensated": true, "method": a.method, "note": if a.method == "pca" { a.reason.clone() } else { None }, "temperature_c": a.structure_temperature_c, "limits": [-limit, limit]}),
                     ));
                 }
                 continue;
