@@ -373,3 +373,37 @@ fn without_a_temperature_sensor_the_output_only_fallback_finds_the_change() {
         found[0].2
     );
 }
+
+/// Issue 13 item 4: a replay at speed 0 waits for every analysis, so two
+/// runs of the same recording give the same analyses, to the bit, and the
+/// same alerts, with none skipped.
+#[test]
+fn a_replay_at_speed_zero_is_the_same_on_every_run() {
+    let (rec, _) = recording("twice");
+    let run = |name: &str| {
+        let dir = fresh_dir(&format!("baseline-twice-{name}"));
+        let (url, alerts) = webhook_server();
+        let cfg = daemon_config(&dir, &rec, &hook(&url, "\"modal_shift\""), BASELINE);
+        let d = start(&cfg);
+        wait_for("the replay to end", 600.0, || {
+            status(d.addr)["source_done"] == true
+        });
+        let skipped = metric(&get(d.addr, "/metrics").1, "spanwatch_oma_skipped_total");
+        stop(d);
+        let h = history_json(&dir.join("history.sqlite"));
+        let alerts: Vec<Value> = alerts_of(&alerts, "modal_shift")
+            .into_iter()
+            .map(|a| serde_json::json!([a["t_ns"], a["detail"]]))
+            .collect();
+        (h["history"]["analyses"].clone(), alerts, skipped)
+    };
+    let (a1, al1, s1) = run("a");
+    let (a2, al2, s2) = run("b");
+    assert_eq!(s1, Some(0.0), "no analysis skipped");
+    assert_eq!(s2, Some(0.0));
+    let n = a1.as_array().unwrap().len();
+    assert!(n >= 170, "{n} analyses");
+    assert!(a1 == a2, "the analyses differ between two runs");
+    assert_eq!(al1, al2);
+    assert_eq!(al1.len(), 1);
+}
