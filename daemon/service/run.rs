@@ -159,7 +159,7 @@ struct OmaJob {
     /// Every environmental sensor's latest reading when the window closed.
     environment: serde_json::Value,
     /// Air-temperature readings (data time, degC) since the last job sent.
-    air: Vec<(u64, f64)>,
+    air: std::collections::VecDeque<(u64, f64)>,
 }
 
 /// Most air-temperature readings held for the next OMA job (a week at one
@@ -210,7 +210,7 @@ struct Stages {
     /// The air temperature sensor (`[baseline] temperature_sensor`, else the
     /// first sensor reporting) and its readings for the next OMA job.
     air_sensor: Option<String>,
-    air_pending: Vec<(u64, f64)>,
+    air_pending: std::collections::VecDeque<(u64, f64)>,
     history: Option<HistoryTx>,
 }
 
@@ -323,9 +323,9 @@ impl Stages {
             });
             if *sensor == r.sensor {
                 if self.air_pending.len() >= MAX_PENDING_AIR {
-                    self.air_pending.remove(0);
+                    self.air_pending.pop_front();
                 }
-                self.air_pending.push((r.time_ns, r.temperature_c));
+                self.air_pending.push_back((r.time_ns, r.temperature_c));
             }
         }
         if let Some(h) = &self.history {
@@ -958,7 +958,7 @@ fn oma_worker(
                 channels: job.record.channels().len() as u32,
                 air_c: job
                     .air
-                    .last()
+                    .back()
                     .map(|a| a.1)
                     .or_else(|| baseline.as_ref().and_then(|b| b.last_air_c())),
                 environment: job.environment,
@@ -1795,7 +1795,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             oma_wait,
             predict_tx,
             air_sensor: None,
-            air_pending: Vec::new(),
+            air_pending: std::collections::VecDeque::new(),
             history,
             generation: cell.generation(),
             cell: cell.clone(),
