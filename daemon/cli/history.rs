@@ -67,6 +67,24 @@ pub fn history(a: &HistoryArgs) -> Result<(), CliError> {
         }
     }
     let store = Store::open_read_only(&db).map_err(|e| open_error(&db, e))?;
+    // Without bounds, the last week of data: a year of 1-minute analyses is
+    // 1.7 GB in memory, more than a site's box may have to spare.
+    let mut range = range;
+    let mut defaulted = None;
+    if range.from_ns.is_none() && range.to_ns.is_none() {
+        if let Some(latest) = store.latest_ns().map_err(|e| open_error(&db, e))? {
+            let from = latest.saturating_sub(DEFAULT_SPAN_NS);
+            range.from_ns = Some(from);
+            defaulted = Some(from);
+        }
+    }
+    if let Some(from) = defaulted {
+        eprintln!(
+            "{}: the last 7 days of data (from {}); --from/--to for another range",
+            db.display(),
+            utc(from)
+        );
+    }
     let h = store.read(range).map_err(|e| open_error(&db, e))?;
     let baseline = store.baseline().map_err(|e| open_error(&db, e))?;
     let summary = Summary::of(&h);
@@ -200,6 +218,9 @@ impl Summary {
         }
     }
 }
+
+/// The range shown when neither --from nor --to is given: the last week.
+const DEFAULT_SPAN_NS: u64 = 7 * 86_400 * 1_000_000_000;
 
 /// Most rows of each list printed; `--json` has them all.
 const SHOWN: usize = 20;

@@ -308,6 +308,18 @@ impl Store {
         })
     }
 
+    /// The latest data time in the file (any table but the baseline).
+    pub fn latest_ns(&self) -> Result<Option<u64>, HistoryError> {
+        let t: Option<i64> = self.conn.query_row(
+            "SELECT max(t) FROM (SELECT max(t_ns) AS t FROM oma_runs UNION ALL
+                SELECT max(t_ns) FROM environment UNION ALL SELECT max(t_ns) FROM crossings
+                UNION ALL SELECT max(t_ns) FROM alerts)",
+            [],
+            |r| r.get(0),
+        )?;
+        Ok(t.map(to_u64))
+    }
+
     /// Rows per table (for the summary line and the tests).
     pub fn counts(&self) -> Result<Vec<(&'static str, u64)>, HistoryError> {
         let mut out = Vec::new();
