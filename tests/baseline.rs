@@ -120,11 +120,10 @@ fn replay(dir: &Path, rec: &Path, extra: &str, baseline: &str) -> (Vec<Value>, S
 /// `spanwatch history --db DB --json`.
 fn history_json(db: &Path) -> Value {
     let out = spanwatch(&["history", "--db", db.to_str().unwrap(), "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // No range given: the last week of data, and it says so.
+    assert!(err.contains("the last 7 days of data"), "{err}");
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
