@@ -50,15 +50,16 @@ enum Command {
     Predict {
         #[arg(long, value_enum, default_value = "msda")]
         model: ModelKind,
-        /// Walker's total mass (kg).
-        #[arg(long, default_value_t = 70.8)]
+        /// Walker's total mass (kg, 20-200).
+        #[arg(long, default_value_t = 70.8, allow_negative_numbers = true)]
         mass: f64,
-        #[arg(long, default_value_t = 1.9)]
+        /// Step frequency (Hz, 1.0-3.5).
+        #[arg(long, default_value_t = 1.9, allow_negative_numbers = true)]
         step_hz: f64,
-        /// Walking speed (m/s).
-        #[arg(long, default_value_t = 1.3)]
+        /// Walking speed (m/s, 0.3-6).
+        #[arg(long, default_value_t = 1.3, allow_negative_numbers = true)]
         speed: f64,
-        /// Transverse position of the walking line (m, 0 = centre).
+        /// Transverse position of the walking line (m, 0 = centre, within the deck's half width).
         #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
         lane: f64,
         /// Walk from x = L towards x = 0.

@@ -75,6 +75,34 @@ fn time_history_is_written_on_request() {
 }
 
 #[test]
+fn arguments_out_of_range_are_usage_errors_with_the_range() {
+    for (args, flag, range) in [
+        (&["--step-hz", "0"][..], "--step-hz", "[1, 3.5] Hz"),
+        (&["--speed", "100"][..], "--speed", "[0.3, 6] m/s"),
+        (&["--lane", "5"][..], "--lane", "[-0.75, 0.75] m"),
+        (&["--mass", "1e9"][..], "--mass", "[20, 200] kg"),
+        (&["--mass", "-70"][..], "--mass", "[20, 200] kg"),
+        (&["--speed", "nan"][..], "--speed", "[0.3, 6] m/s"),
+    ] {
+        let mut a = vec!["predict", "--model", "msda"];
+        a.extend_from_slice(args);
+        let out = spanwatch(&a);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(64), "{args:?}: {err}");
+        assert!(err.contains(flag) && err.contains(range), "{args:?}: {err}");
+    }
+    // The edges are allowed.
+    let out = spanwatch(&[
+        "predict", "--model", "msda", "--lane", "-0.75", "--mass", "200",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
 fn step_frequency_outside_iso_range_is_a_usage_error() {
     let out = spanwatch(&["predict", "--model", "mf", "--step-hz", "3.0"]);
     assert_eq!(out.status.code(), Some(64));

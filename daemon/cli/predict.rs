@@ -99,8 +99,43 @@ pub fn walker_model(
     })
 }
 
+/// What a crossing can be: a pedestrian's mass, a walking or jogging step
+/// frequency and speed, a walking line on the deck. Outside them the models
+/// are not valid (and `--mass 1e9` gave a 170-digit acceleration).
+pub const MASS_KG: (f64, f64) = (20.0, 200.0);
+pub const STEP_HZ: (f64, f64) = (1.0, 3.5);
+pub const SPEED_MPS: (f64, f64) = (0.3, 6.0);
+
+fn in_range(flag: &str, v: f64, (lo, hi): (f64, f64), unit: &str) -> Result<(), CliError> {
+    if v.is_finite() && (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(CliError::Usage(format!(
+            "{flag} {v}: must be in [{lo}, {hi}] {unit}"
+        )))
+    }
+}
+
+/// The arguments' ranges (exit 64 with the allowed range); the lane is
+/// checked against the deck's half width (`[bridge] width_m`, else the
+/// sensors' outermost line).
+pub fn check_args(a: &PredictArgs, cfg: &Config) -> Result<(), CliError> {
+    in_range("--mass", a.mass_kg, MASS_KG, "kg")?;
+    in_range("--step-hz", a.step_hz, STEP_HZ, "Hz")?;
+    in_range("--speed", a.speed_mps, SPEED_MPS, "m/s")?;
+    let half = cfg.bridge.width_m.map(|w| w / 2.0).unwrap_or_else(|| {
+        cfg.sensor_layout()
+            .unwrap_or_else(|| crate::campaign::reference_layout(cfg.bridge.span_m))
+            .iter()
+            .map(|s| s.y_m.abs())
+            .fold(0.0, f64::max)
+    });
+    in_range("--lane", a.lane_y_m, (-half, half), "m (the deck's width)")
+}
+
 pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
     let cfg = Config::load(&a.config)?;
+    check_args(a, &cfg)?;
     let structure = if a.all_modes {
         cfg.structural_model()
     } else {
