@@ -223,3 +223,27 @@ fn missing_recording_is_exit_66() {
     let out = spanwatch(&["replay", "/nonexistent/x.mcap"]);
     assert_eq!(out.status.code(), Some(66));
 }
+
+#[test]
+fn a_directory_is_missing_input_and_another_file_is_not_a_recording() {
+    let dir = common::daemon::fresh_dir("replay-not-a-recording");
+    for cmd in ["replay", "oma"] {
+        let out = spanwatch(&[cmd, dir.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(66), "{cmd}: {err}");
+        assert!(err.contains("is a directory, not a recording"), "{err}");
+        assert!(out.stdout.is_empty(), "no empty table for a directory");
+    }
+    let text = dir.join("notes.txt");
+    std::fs::write(&text, "a README, a CSV: anything but MCAP\n").unwrap();
+    let out = spanwatch(&["replay", text.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(65), "{err}");
+    assert!(err.contains("not an MCAP recording"), "{err}");
+    assert!(!err.contains("damaged at byte 0"), "{err}");
+    // A recording cut before its magic ends is still a truncated recording.
+    let short = dir.join("short.mcap");
+    std::fs::write(&short, [0x89u8, b'M', b'C']).unwrap();
+    let out = spanwatch(&["replay", short.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(65));
+}

@@ -114,13 +114,40 @@ pub fn ensure_recording(file: &Path) -> Result<PathBuf, CliError> {
             reason: format!("regenerating from {}: {e}", recipe.display()),
         });
     }
+    if file.is_dir() {
+        return Err(CliError::NoInput {
+            path: file.to_path_buf(),
+            reason: "is a directory, not a recording".into(),
+        });
+    }
     if file.exists() {
+        not_a_recording(file)?;
         return Ok(file.to_path_buf());
     }
     Err(CliError::NoInput {
         path: file.to_path_buf(),
         reason: "no such recording".into(),
     })
+}
+
+/// A file that does not start with the MCAP magic is some other file (a
+/// README, a CSV), not a damaged recording: say that rather than "damaged at
+/// byte 0". A file shorter than the magic is left to the reader (truncated).
+fn not_a_recording(file: &Path) -> Result<(), CliError> {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    let read = std::fs::File::open(file).and_then(|mut f| f.read(&mut head));
+    match read {
+        Ok(n) if n == head.len() && head != crate::record::reader::MAGIC => Err(CliError::Data {
+            path: file.to_path_buf(),
+            reason: "not an MCAP recording (its first bytes are not the MCAP magic)".into(),
+        }),
+        Err(e) => Err(CliError::NoInput {
+            path: file.to_path_buf(),
+            reason: format!("cannot read: {e}"),
+        }),
+        _ => Ok(()),
+    }
 }
 
 pub fn check_config(file: &Path) -> Result<(), CliError> {

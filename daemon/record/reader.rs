@@ -33,7 +33,8 @@ use super::{
     ENV_TOPIC, SENSORS_METADATA, TRIAL_TOPIC,
 };
 
-const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
+/// The 8 bytes an MCAP file (format 0) starts and ends with.
+pub const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
 
 mod op {
     pub const HEADER: u8 = 0x01;
