@@ -260,6 +260,26 @@ pub struct Assessment {
     pub method: &'static str,
 }
 
+impl Assessment {
+    /// Mode `key` at `f_hz`, still training (the start every method fills in).
+    pub fn training(key: u64, f_hz: f64, method: &'static str) -> Assessment {
+        Assessment {
+            key,
+            state: "training",
+            reason: None,
+            frequency_hz: f_hz,
+            expected_hz: None,
+            structure_temperature_c: None,
+            residual_rel: None,
+            shift_rel: None,
+            ewma_rel: None,
+            limit_rel: None,
+            alert: false,
+            method,
+        }
+    }
+}
+
 /// Baselines of every mode, their shared lag filters and the training window.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Baseline {
@@ -381,20 +401,7 @@ impl Baseline {
             }
         };
         let mode = &mut self.modes[idx];
-        let mut out = Assessment {
-            key,
-            state: "training",
-            reason: None,
-            frequency_hz: f_hz,
-            expected_hz: None,
-            structure_temperature_c: None,
-            residual_rel: None,
-            shift_rel: None,
-            ewma_rel: None,
-            limit_rel: None,
-            alert: false,
-            method: "temperature",
-        };
+        let mut out = Assessment::training(key, f_hz, "temperature");
         if let Phase::Training { samples } = &mut mode.phase {
             if f_hz.is_finite() && ts.iter().all(|v| v.is_finite()) {
                 samples.push(Sample {

@@ -194,7 +194,7 @@ impl OutputOnly {
                     reason: Some(format!(
                         "{NOTE}: not every mode was identified in this analysis"
                     )),
-                    ..blank(key, f)
+                    ..Assessment::training(key, f, "pca")
                 })
                 .collect();
         };
@@ -229,7 +229,7 @@ impl OutputOnly {
                 shift_rel: Some(median(c.recent.clone())),
                 ewma_rel: Some(c.ewma),
                 limit_rel: Some(model.limit_rel[i]),
-                ..blank(key, f[i])
+                ..Assessment::training(key, f[i], "pca")
             });
         }
         if crossed && !*raised {
@@ -255,23 +255,6 @@ impl OutputOnly {
             *raised = false;
         }
         out
-    }
-}
-
-fn blank(key: u64, f_hz: f64) -> Assessment {
-    Assessment {
-        key,
-        state: "training",
-        reason: None,
-        frequency_hz: f_hz,
-        expected_hz: None,
-        structure_temperature_c: None,
-        residual_rel: None,
-        shift_rel: None,
-        ewma_rel: None,
-        limit_rel: None,
-        alert: false,
-        method: "pca",
     }
 }
 

@@ -807,12 +807,7 @@ fn oma_worker(
                     .filter_map(|t| {
                         let p = t.latest().filter(|p| p.time_ns == job.t_ns)?;
                         let (r, kind) = watch.reference(t.id, p.frequency_hz);
-                        let i = cfg
-                            .bridge
-                            .modes
-                            .iter()
-                            .position(|m| m.frequency_hz == r && kind == "config")?;
-                        Some((i as u64, p.frequency_hz))
+                        Some((configured_mode(&cfg, r, kind)?, p.frequency_hz))
                     })
                     .collect();
                 let was = b.output_only_model().is_none();
@@ -832,12 +827,7 @@ fn oma_worker(
             let (reference_hz, reference) = watch.reference(t.id, p.frequency_hz);
             // The baseline is kept per configured mode (it survives a restart
             // that renumbers tracks); a track near none keeps its own.
-            let key = cfg
-                .bridge
-                .modes
-                .iter()
-                .position(|m| m.frequency_hz == reference_hz && reference == "config")
-                .map_or(1000 + t.id, |i| i as u64);
+            let key = configured_mode(&cfg, reference_hz, reference).unwrap_or(1000 + t.id);
             let assessed = match baseline.as_mut() {
                 Some(b) if seen => {
                     let was = b.training(key);
@@ -978,6 +968,20 @@ fn oma_worker(
     if let Some(b) = baseline.as_ref() {
         keeper.save(b, last_t_ns);
     }
+}
+
+/// The index of the configured mode a track's reference is (`watch.reference`),
+/// if it is one.
+fn configured_mode(cfg: &Config, reference_hz: f64, reference: &str) -> Option<u64> {
+    if reference != "config" {
+        return None;
+    }
+    let i = cfg
+        .bridge
+        .modes
+        .iter()
+        .position(|m| m.frequency_hz == reference_hz)?;
+    Some(i as u64)
 }
 
 /// MAC of an identified shape with configured mode `key`'s shape at the
