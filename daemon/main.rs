@@ -19,13 +19,28 @@ struct Args {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Validate a configuration file (exit 78 with file, key, line and reason).
-    CheckConfig { file: PathBuf },
+    /// Validate a configuration file and check what `run` will need (exit 78
+    /// with file, key, line and reason).
+    CheckConfig {
+        /// The file [default: $SPANWATCH_CONFIG, else /etc/spanwatch/spanwatch.toml]
+        file: Option<PathBuf>,
+    },
+    /// Which configuration the commands use, or (`--print-default`) a
+    /// commented configuration with every key, for a live site.
+    Config {
+        /// Write the commented site template to stdout.
+        #[arg(long)]
+        print_default: bool,
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
+    },
     /// Run the pipeline over a recording as fast as possible and report.
     Replay {
         file: PathBuf,
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
@@ -43,8 +58,10 @@ enum Command {
     },
     /// Run the monitoring daemon (source, pipeline, recorder, hooks, HTTP).
     Run {
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml; the daemon needs a file]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
     },
     /// Simulate one walker crossing; peak, MTVV and comfort class per sensor.
     Predict {
@@ -68,8 +85,10 @@ enum Command {
         /// Simulate all of bridge.modes instead of the prediction model.
         #[arg(long)]
         all_modes: bool,
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         #[arg(long)]
         json: bool,
         /// Write the time history as CSV to this file.
@@ -99,8 +118,10 @@ enum Command {
         /// The database (default: `[history] db` of the configuration).
         #[arg(long)]
         db: Option<PathBuf>,
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         /// From this time (UTC: YYYY-MM-DD, YYYY-MM-DDTHH:MM[:SS]Z, or Unix seconds).
         #[arg(long)]
         from: Option<String>,
@@ -117,8 +138,10 @@ enum Command {
     /// Operational modal analysis (SSI-data, automated mode selection).
     Oma {
         file: PathBuf,
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         #[arg(long)]
         json: bool,
         #[arg(long)]
@@ -137,8 +160,10 @@ enum Command {
     /// Identify the MSDA walker (HSI model) from a walking campaign (sec. 4.6).
     Identify {
         file: PathBuf,
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         #[arg(long)]
         json: bool,
         /// Optimiser runs (default: the paper's 100).
@@ -155,8 +180,10 @@ enum Command {
     },
     /// Parametric analysis of the identified walker (sec. 5.3).
     Parametric {
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         #[arg(long)]
         json: bool,
         #[arg(long, default_value_t = 1000)]
@@ -174,8 +201,10 @@ enum Command {
         /// Embedded walker to start from (mf = ISO moving force).
         #[arg(long, value_enum, default_value = "msda")]
         model: ModelKind,
-        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
-        config: PathBuf,
+        /// Configuration file [default: $SPANWATCH_CONFIG, else
+        /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         #[arg(long)]
         json: bool,
         /// Write an HTML report to DIR/index.html.
@@ -184,22 +213,35 @@ enum Command {
     },
 }
 
-fn main() -> ExitCode {
-    let args = Args::parse();
-    if !matches!(args.command, Command::Run { .. }) {
-        // Die quietly on a closed pipe (`spanwatch replay ... | head`) like
-        // other command-line tools, instead of panicking in println!. Not the
-        // daemon: a hook that exits without reading its stdin, or a closed
-        // log pipe, must give it EPIPE on that write, not kill it (systemd
-        // would count the signal death as clean and not restart it).
-        // SAFETY: called before any thread starts; resets one signal disposition.
-        unsafe {
-            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-        }
+/// The configuration file a command reads ([`spanwatch::config::discover`]),
+/// said on stderr when it was not named with `--config`.
+fn config_file(flag: Option<PathBuf>, built_in_ok: bool) -> Result<PathBuf, cli::CliError> {
+    let (path, found) = spanwatch::config::discover::locate(flag.as_deref(), built_in_ok)?;
+    if let Some(note) = spanwatch::config::discover::note(&path, found) {
+        spanwatch::log_notice!("{note}");
     }
-    let result = match args.command {
-        Command::CheckConfig { file } => cli::check_config(&file),
-        Command::Run { config } => cli::run::run(&config),
+    Ok(path)
+}
+
+fn dispatch(command: Command) -> Result<(), cli::CliError> {
+    use spanwatch::config::discover;
+    match command {
+        Command::CheckConfig { file } => cli::check_config(&config_file(file, false)?),
+        Command::Run { config } => cli::run::run(&config_file(config, false)?),
+        Command::Config {
+            print_default,
+            config,
+        } => {
+            if print_default {
+                print!("{}", discover::SITE_TEMPLATE_TEXT);
+            } else {
+                let (path, found) = discover::locate(config.as_deref(), true)?;
+                let note = discover::note(&path, found)
+                    .unwrap_or_else(|| format!("configuration {} (from --config)", path.display()));
+                println!("{note}");
+            }
+            Ok(())
+        }
         Command::Replay {
             file,
             config,
@@ -209,7 +251,7 @@ fn main() -> ExitCode {
             channel,
         } => cli::replay::replay_with_report(
             &file,
-            &config,
+            &config_file(config, true)?,
             json,
             quiet,
             report.as_deref(),
@@ -235,7 +277,7 @@ fn main() -> ExitCode {
             lane_y_m: lane,
             backward,
             all_modes,
-            config,
+            config: config_file(config, true)?,
             json,
             history,
             report,
@@ -260,7 +302,7 @@ fn main() -> ExitCode {
             report,
         } => cli::history::history(&cli::history::HistoryArgs {
             db: db.as_deref(),
-            config: &config,
+            config: &config_file(config, true)?,
             from: from.as_deref(),
             to: to.as_deref(),
             json,
@@ -276,7 +318,7 @@ fn main() -> ExitCode {
             band,
         } => cli::oma::oma(
             &file,
-            &config,
+            &config_file(config, true)?,
             json,
             quiet,
             svg.as_deref(),
@@ -293,7 +335,7 @@ fn main() -> ExitCode {
             report,
         } => cli::identify::identify(
             &file,
-            &config,
+            &config_file(config, true)?,
             json,
             runs,
             seed,
@@ -306,15 +348,43 @@ fn main() -> ExitCode {
             samples,
             seed,
             report,
-        } => cli::identify::parametric_cmd(&config, json, samples, seed, report.as_deref()),
+        } => cli::identify::parametric_cmd(
+            &config_file(config, true)?,
+            json,
+            samples,
+            seed,
+            report.as_deref(),
+        ),
         Command::Diagnose {
             file,
             model,
             config,
             json,
             report,
-        } => cli::diagnose(&file, &config, model, json, report.as_deref()),
-    };
+        } => cli::diagnose(
+            &file,
+            &config_file(config, true)?,
+            model,
+            json,
+            report.as_deref(),
+        ),
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    if !matches!(args.command, Command::Run { .. }) {
+        // Die quietly on a closed pipe (`spanwatch replay ... | head`) like
+        // other command-line tools, instead of panicking in println!. Not the
+        // daemon: a hook that exits without reading its stdin, or a closed
+        // log pipe, must give it EPIPE on that write, not kill it (systemd
+        // would count the signal death as clean and not restart it).
+        // SAFETY: called before any thread starts; resets one signal disposition.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
+    let result = dispatch(args.command);
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -4,6 +4,7 @@
 use crate::config::{Config, ConfigError, EXIT_CONFIG};
 use std::path::{Path, PathBuf};
 
+pub mod check;
 pub mod diagnose;
 pub mod history;
 pub mod identify;
@@ -12,11 +13,13 @@ pub mod predict;
 pub mod replay;
 pub mod run;
 pub mod synth;
+pub use check::check_config;
 pub use diagnose::diagnose;
 pub use predict::predict;
 pub use replay::replay;
 
-/// The configuration used when `--config` is not given.
+/// The reference configuration of a source checkout (what the tests load;
+/// the binary discovers its configuration with `config::discover`).
 pub const DEFAULT_CONFIG: &str = "config/frp-footbridge.toml";
 
 /// `replay` read its input to the end and wrote its whole output, which
@@ -148,17 +151,4 @@ fn not_a_recording(file: &Path) -> Result<(), CliError> {
         }),
         _ => Ok(()),
     }
-}
-
-pub fn check_config(file: &Path) -> Result<(), CliError> {
-    let cfg = Config::load(file)?;
-    println!(
-        "{}: ok ({}, {} modes, {} prediction mode(s), {} alert hook(s))",
-        file.display(),
-        cfg.bridge.name,
-        cfg.bridge.modes.len(),
-        cfg.prediction_modes().len(),
-        cfg.alerts.hooks.len()
-    );
-    Ok(())
 }

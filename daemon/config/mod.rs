@@ -13,6 +13,7 @@ mod baseline;
 mod bridge;
 pub mod check;
 mod comfort;
+pub mod discover;
 mod environment;
 mod fit;
 mod health;
@@ -125,12 +126,12 @@ impl Config {
     /// Reads, parses and validates a configuration file. Relative paths in it
     /// are resolved against the file's directory.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+        let text = discover::read(path).map_err(|e| ConfigError::Read {
             file: path.to_path_buf(),
             reason: e.to_string(),
         })?;
         let mut cfg = Config::parse(&text, path)?;
-        let base = path.parent().unwrap_or(Path::new("."));
+        let base = discover::base_dir(path);
         let resolve = |p: &mut PathBuf| {
             if p.is_relative() {
                 *p = base.join(&*p);
@@ -190,7 +191,7 @@ impl Config {
             .check_rate(fs)
             .map_err(|Bad { key, reason }| ConfigError::Invalid {
                 file: file.to_path_buf(),
-                line: std::fs::read_to_string(file)
+                line: discover::read(file)
                     .ok()
                     .and_then(|t| locate::line_of_key(&t, &key)),
                 key,

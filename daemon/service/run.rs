@@ -1315,7 +1315,7 @@ fn recorder_thread(
     files
 }
 
-fn can_layout(s: &SourceConfig) -> Result<CanLayout, RunError> {
+pub(crate) fn can_layout(s: &SourceConfig) -> Result<CanLayout, RunError> {
     match &s.can_layout {
         None => Ok(CanLayout::reference(s.can_scale)),
         Some(p) => {
