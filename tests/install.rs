@@ -120,8 +120,12 @@ fn installed_into_a_root_the_unit_runs_it_without_editing_paths() {
         stderr(&check)
     );
 
-    // The unit's ExecStart as the unit runs it.
+    // The unit's ExecStart as the unit runs it, with a notification socket.
+    let sock_path = root.join("notify.sock");
+    let sock = std::os::unix::net::UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_nonblocking(true).unwrap();
     let run = Command::new(&bin)
+        .env("NOTIFY_SOCKET", &sock_path)
         .args(&exec[1..3])
         .arg(&etc_file)
         .current_dir(&state)
@@ -141,6 +145,25 @@ fn installed_into_a_root_the_unit_runs_it_without_editing_paths() {
         "{start}"
     );
     assert!(start.contains(&etc_file.display().to_string()), "{start}");
+    // One line per alert and per crossing (the burst on A11 is one, found
+    // from the response), at their priorities.
+    assert!(
+        log.lines().any(|l| l.starts_with("<5>alert comfort/")),
+        "{log}"
+    );
+    assert!(log.lines().any(|l| l.starts_with("<6>crossing ")), "{log}");
+    let mut notes = Vec::new();
+    let mut buf = [0u8; 4096];
+    while let Ok(n) = sock.recv(&mut buf) {
+        notes.push(String::from_utf8_lossy(&buf[..n]).into_owned());
+    }
+    assert!(notes.iter().any(|n| n.starts_with("READY=1")), "{notes:?}");
+    assert!(
+        notes
+            .iter()
+            .any(|n| n.starts_with("STATUS=comfort") && n.contains("lag")),
+        "{notes:?}"
+    );
     // History under StateDirectory=, recordings where the file says.
     assert!(state.join("history.sqlite").is_file(), "{log}");
     let recorded: Vec<_> = std::fs::read_dir(rebase("/var/lib/spanwatch/recordings"))

@@ -108,6 +108,14 @@ impl AlertBus {
 
     pub fn raise(&self, a: Alert) {
         Counters::inc(&self.shared.counters.alerts);
+        // Faults are logged where they are found (`Stages::fault`).
+        if a.kind != "fault" {
+            super::log::events().write(
+                "alert",
+                super::log::Level::Notice,
+                format_args!("alert {}/{}: {}", a.kind, a.subkind, a.message),
+            );
+        }
         if let Some(r) = &self.record {
             r(&a);
         }

@@ -24,6 +24,11 @@ pub fn notify(state: &str) -> io::Result<bool> {
     Ok(true)
 }
 
+/// Whether a notification socket is configured (running under systemd).
+pub fn enabled() -> bool {
+    std::env::var_os("NOTIFY_SOCKET").is_some()
+}
+
 /// CLOCK_MONOTONIC in microseconds, for `RELOADING=1`'s `MONOTONIC_USEC=`.
 pub fn monotonic_usec() -> u64 {
     let mut ts = libc::timespec {

@@ -795,6 +795,25 @@ fn oma_worker(
         Counters::inc(&shared.counters.oma_runs);
         last_t_ns = job.t_ns;
         tracker.update(job.t_ns, &mut res.modes);
+        super::log::events().write(
+            "oma-result",
+            super::log::Level::Info,
+            format_args!(
+                "OMA of {:.0} s: {}",
+                job.record.n_samples() as f64 / job.record.sample_rate_hz(),
+                if res.modes.is_empty() {
+                    format!("no mode ({:?})", res.reliability.verdict)
+                } else {
+                    res.modes
+                        .iter()
+                        .map(|m| {
+                            format!("{:.3} Hz {:.2} %", m.frequency_hz, m.damping_ratio * 100.0)
+                        })
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                }
+            ),
+        );
         let mut rows = Vec::new();
         let mut entries = Vec::new();
         let mut phase_changed = false;
@@ -1069,6 +1088,21 @@ fn predict_worker(
                         detail: serde_json::to_value(&c).unwrap_or_default(),
                     });
                 }
+                super::log::events().write(
+                    "crossing",
+                    super::log::Level::Info,
+                    format_args!(
+                        "crossing {} ({}): measured {:.3} m/s^2, predicted {:.3} m/s^2 (x{:.2}{}), mode 1 at {:.2} Hz{}",
+                        c.input.id,
+                        c.input.source,
+                        c.input.measured_mtvv_mps2,
+                        c.predicted_mtvv_mps2,
+                        c.ratio,
+                        if c.exceeded { ", exceeded" } else { "" },
+                        c.model_frequency_hz,
+                        if c.model_from_oma { " (OMA)" } else { "" }
+                    ),
+                );
                 shared.live().push_crossing(c);
             }
             Err(e) => {
@@ -1845,6 +1879,18 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
         http: http_task,
     };
     let _ = notify::notify("READY=1\nSTATUS=running");
+    if notify::enabled() {
+        // `systemctl status` shows the last STATUS=: comfort, last crossing, lag.
+        let sh = shared.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(5));
+            loop {
+                tick.tick().await;
+                let line = sh.live().status_line();
+                let _ = notify::notify(&format!("STATUS={line}"));
+            }
+        });
+    }
     if let Some(iv) = notify::watchdog_interval() {
         let sh = shared.clone();
         tokio::spawn(async move {

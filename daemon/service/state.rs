@@ -322,6 +322,41 @@ impl Live {
         }
         self.alerts.push_back(a);
     }
+    /// One line for `systemctl status` (sd_notify `STATUS=`): the comfort
+    /// channel's class and running RMS, the last crossing measured against
+    /// predicted, the pipeline's lag, and what is wrong.
+    pub fn status_line(&self) -> String {
+        let mut parts = Vec::new();
+        let comfort = self.comfort_limits.as_ref().and_then(|l| {
+            let i = self.channels.iter().position(|c| *c == l.channel)?;
+            let class = *self.comfort_class.get(i)?;
+            let rms = self.rms.get(i).copied().filter(|v| v.is_finite())?;
+            Some(format!(
+                "comfort CL{class} at {} ({rms:.3} m/s^2)",
+                l.channel
+            ))
+        });
+        parts.push(comfort.unwrap_or_else(|| "comfort: no data yet".into()));
+        parts.push(match self.crossings.back() {
+            Some(c) => format!(
+                "last crossing {} at {}: {:.3} m/s^2 measured, {:.3} predicted",
+                c.input.id,
+                crate::utc::datetime(c.input.t_ns),
+                c.input.measured_mtvv_mps2,
+                c.predicted_mtvv_mps2
+            ),
+            None => "no crossing yet".into(),
+        });
+        parts.push(format!("lag {:.1} s", self.lag_s));
+        if self.source_done {
+            parts.push("source finished".into());
+        }
+        if let Some(d) = &self.recorder_down {
+            parts.push(format!("recording down: {}", d.error));
+        }
+        parts.join(", ")
+    }
+
     pub fn push_crossing(&mut self, c: Comparison) {
         if self.crossings.len() == 20 {
             self.crossings.pop_front();
@@ -452,6 +487,57 @@ impl Shared {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_status_line_says_class_last_crossing_lag_and_trouble() {
+        let mut l = Live::default();
+        assert_eq!(
+            l.status_line(),
+            "comfort: no data yet, no crossing yet, lag 0.0 s"
+        );
+        l.channels = vec!["A10".into(), "A11".into()];
+        l.comfort_class = vec![1, 2];
+        l.rms = vec![0.1, 0.62];
+        l.lag_s = 0.25;
+        l.comfort_limits = Some(ComfortLimitsInfo {
+            channel: "A11".into(),
+            class_limits_mps2: vec![0.5, 1.0, 2.5],
+            en1990_limit_mps2: 0.7,
+            crossing_metric: "mtvv".into(),
+            rms_window_s: 1.0,
+        });
+        l.push_crossing(Comparison {
+            input: super::super::compare::CrossingInput {
+                source: "trial",
+                id: "S01-T03".into(),
+                t_ns: 1_767_225_600_000_000_000,
+                mass_kg: 70.0,
+                step_hz: 1.9,
+                speed_mps: 1.3,
+                lane_y_m: 0.0,
+                forward: true,
+                measured_peak_mps2: 1.0,
+                measured_mtvv_mps2: 0.42,
+            },
+            predicted_peak_mps2: 1.0,
+            predicted_mtvv_mps2: 0.4,
+            model_frequency_hz: 7.6,
+            model_damping_ratio: 0.015,
+            model_from_oma: false,
+            ratio: 1.05,
+            exceeded: false,
+        });
+        l.source_done = true;
+        l.recorder_down = Some(RecorderDown {
+            error: "disk full".into(),
+            since_uptime_s: 3.0,
+        });
+        assert_eq!(
+            l.status_line(),
+            "comfort CL2 at A11 (0.620 m/s^2), last crossing S01-T03 at 2026-01-01 00:00:00Z: \
+             0.420 m/s^2 measured, 0.400 predicted, lag 0.2 s, source finished, recording down: disk full"
+        );
+    }
+
     use super::*;
 
     #[test]
