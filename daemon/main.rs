@@ -156,6 +156,10 @@ enum Command {
         /// freq_min_hz / freq_max_hz; its low edge also sets the derived block rows.
         #[arg(long)]
         band: Option<String>,
+        /// Keep the walking trials (/campaign/trial) in the analysis; by
+        /// default they are cut out with 5 s either side, as the daemon does.
+        #[arg(long)]
+        include_forced: bool,
     },
     /// Identify the MSDA walker (HSI model) from a walking campaign (sec. 4.6).
     Identify {
@@ -316,15 +320,17 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             svg,
             report,
             band,
-        } => cli::oma::oma(
-            &file,
-            &config_file(config, true)?,
+            include_forced,
+        } => cli::oma::oma(&cli::oma::OmaArgs {
+            file: &file,
+            config: &config_file(config, true)?,
             json,
             quiet,
-            svg.as_deref(),
-            report.as_deref(),
-            band.as_deref(),
-        ),
+            svg: svg.as_deref(),
+            report: report.as_deref(),
+            band: band.as_deref(),
+            include_forced,
+        }),
         Command::Identify {
             file,
             config,

@@ -247,3 +247,65 @@ fn a_directory_is_missing_input_and_another_file_is_not_a_recording() {
     let out = spanwatch(&["replay", short.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(65));
 }
+
+/// A walker's 4th step harmonic (7.6 Hz, a pure sinusoid: zero damping)
+/// during a logged trial of a hand-made SYNTHETIC recording: `oma` cuts the
+/// trial out by default and says so, as the daemon keeps forced response out
+/// of its window; `--include-forced` keeps it, and the harmonic comes out as
+/// a "mode" of almost no damping, which is why it is not the default.
+#[test]
+fn oma_leaves_walking_trials_out_unless_asked() {
+    let path = tmp("oma-forced.mcap");
+    let signal = |c: usize, t: f64| {
+        let shape = ((c % 6) as f64 + 1.0) / 6.0;
+        let forced = if (10.0..170.0).contains(&t) {
+            sine(0.3 * shape, 7.6, t)
+        } else {
+            0.0
+        };
+        forced + sine(0.002, 2.0 + 0.37 * c as f64, t)
+    };
+    write(
+        &path,
+        &Recipe {
+            seconds: 180.0,
+            signal: &signal,
+            trials: vec![trial("S1-T1", 10.0, 170.0)],
+            drop_blocks: vec![],
+            nan_runs: vec![],
+        },
+    );
+    let run = |extra: &[&str]| {
+        let mut args = vec!["oma", path.to_str().unwrap(), "--json", "--quiet"];
+        args.extend(extra);
+        let o = spanwatch(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json(&o)
+    };
+    let near_harmonic = |v: &serde_json::Value| {
+        v["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|m| (m["frequency_hz"].as_f64().unwrap() - 7.6).abs() < 0.05)
+            .count()
+    };
+    let default = run(&[]);
+    let warnings = default["reliability"]["warnings"].to_string();
+    assert!(warnings.contains("forced_response_excluded"), "{warnings}");
+    assert_eq!(near_harmonic(&default), 0, "{}", default["modes"]);
+    let forced = run(&["--include-forced"]);
+    assert!(!forced["reliability"]["warnings"]
+        .to_string()
+        .contains("forced_response_excluded"));
+    assert!(near_harmonic(&forced) >= 1, "{}", forced["modes"]);
+    let zeta = forced["modes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| (m["frequency_hz"].as_f64().unwrap() - 7.6).abs() < 0.05)
+        .unwrap()["damping_ratio"]
+        .as_f64()
+        .unwrap();
+    assert!(zeta < 0.005, "the harmonic's damping {zeta}");
+}

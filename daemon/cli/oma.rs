@@ -57,7 +57,14 @@ pub struct DecimatedRecording {
     pub decimation: usize,
     pub clips: Vec<Vec<ClipRun>>,
     pub faults: u64,
+    /// The walking trials' windows (`/campaign/trial`: enter, exit), ns.
+    pub trials: Vec<(String, u64, u64)>,
 }
+
+/// Forced response kept out around a walking trial, before its entry and
+/// after its exit (the daemon's window starts 5 s before a crossing's onset,
+/// `service::detect`; the deck still rings for a few seconds after).
+pub const FORCED_GUARD_S: f64 = 5.0;
 
 /// Decimated segments of a recording, split at every gap, and the clipped
 /// runs of the raw samples.
@@ -94,7 +101,7 @@ pub fn decimated_recording(
             b.first_sample_ns + (b.n_samples() as f64 * 1e9 / b.sample_rate_hz).round() as u64,
         );
     };
-    process_recording_tapped(
+    let report = process_recording_tapped(
         file,
         cfg,
         opts,
@@ -115,6 +122,7 @@ pub fn decimated_recording(
                     decimation: 1,
                     clips: Vec::new(),
                     faults: 0,
+                    trials: Vec::new(),
                 });
                 if *fresh || r.segments.is_empty() {
                     r.segments.push(TimedSegment {
@@ -140,6 +148,11 @@ pub fn decimated_recording(
     out.raw_rate_hz = raw_rate;
     out.decimation = cfg.decimation_for(raw_rate);
     out.faults = faults;
+    out.trials = report
+        .trial_messages
+        .iter()
+        .map(|t| (t.trial.clone(), t.enter_ns, t.exit_ns))
+        .collect();
     Ok(out)
 }
 
@@ -167,7 +180,15 @@ pub fn passband_top_hz(decimation: usize, fs_out: f64) -> f64 {
 }
 
 /// The OMA record of a decimated recording and the warnings of its cleaning.
-pub fn prepared_record(d: &DecimatedRecording) -> Result<(Record, Vec<Warning>), CliError> {
+/// Unless `include_forced`, the walking trials are cut out as the daemon
+/// keeps forced response out of its window (`live.oma_ambient_only`): SSI
+/// assumes broadband excitation, and a walker's step harmonics are
+/// sinusoids it reports as lightly damped modes (the 4th at 7.6 Hz beside
+/// mode 1).
+pub fn prepared_record(
+    d: &DecimatedRecording,
+    include_forced: bool,
+) -> Result<(Record, Vec<Warning>), CliError> {
     let other = |e: crate::oma::OmaError| CliError::Other(e.to_string());
     let fs = d.sample_rate_hz;
     let memory = decimator_memory_s(d.decimation, fs);
@@ -219,6 +240,25 @@ pub fn prepared_record(d: &DecimatedRecording) -> Result<(Record, Vec<Warning>),
             ));
         }
     }
+    if !include_forced && !d.trials.is_empty() {
+        let guard = (FORCED_GUARD_S * 1e9) as u64;
+        let mut forced = Exclusions::default();
+        for &(_, enter, exit) in &d.trials {
+            forced.add(enter.saturating_sub(guard), exit.saturating_add(guard));
+        }
+        let cut_s = forced.total_ns() as f64 * 1e-9;
+        for &(a, b) in &forced.merged() {
+            exclude.add(a, b);
+        }
+        warnings.push(Warning::new(
+            "forced_response_excluded",
+            format!(
+                "{} walking trial(s) left out ({cut_s:.0} s with {FORCED_GUARD_S} s either side, of {total_s:.0} s): \
+                 forced response is not ambient (--include-forced keeps it)",
+                d.trials.len()
+            ),
+        ));
+    }
     let mut rec = record_from_segments(fs, d.channels.clone(), &d.segments, memory, &exclude)
         .map_err(other)?;
     drop.sort_unstable();
@@ -250,7 +290,7 @@ pub fn decimated_record(
 
 pub fn run(file: &Path, cfg: &Config, progress: bool) -> Result<OmaReport, CliError> {
     let d = decimated_recording(file, cfg, progress)?;
-    let (record, warnings) = prepared_record(&d)?;
+    let (record, warnings) = prepared_record(&d, false)?;
     analyse(file, &record, cfg, &d, warnings)
 }
 
@@ -356,16 +396,31 @@ pub fn mean_psd(record: &Record) -> Option<crate::dsp::WelchPsd> {
     Some(acc)
 }
 
-pub fn oma(
-    file: &Path,
-    config: &Path,
-    json: bool,
-    quiet: bool,
-    svg: Option<&Path>,
-    report: Option<&Path>,
-    band: Option<&str>,
-) -> Result<(), CliError> {
+/// What `spanwatch oma` was asked.
+pub struct OmaArgs<'a> {
+    pub file: &'a Path,
+    pub config: &'a Path,
+    pub json: bool,
+    pub quiet: bool,
+    pub svg: Option<&'a Path>,
+    pub report: Option<&'a Path>,
+    pub band: Option<&'a str>,
+    /// Keep the walking trials (forced response) in the analysis.
+    pub include_forced: bool,
+}
+
+pub fn oma(a: &OmaArgs) -> Result<(), CliError> {
     use std::io::IsTerminal;
+    let OmaArgs {
+        file,
+        config,
+        json,
+        quiet,
+        svg,
+        report,
+        band,
+        include_forced,
+    } = *a;
     let mut cfg = Config::load(config)?;
     if let Some(b) = band {
         let (lo, hi) = parse_band(b)?;
@@ -375,7 +430,7 @@ pub fn oma(
     let file = super::ensure_recording(file)?;
     let cfg = super::fitted_config(cfg, &file, None)?;
     let d = decimated_recording(&file, &cfg, !quiet && std::io::stderr().is_terminal())?;
-    let (record, warnings) = prepared_record(&d)?;
+    let (record, warnings) = prepared_record(&d, include_forced)?;
     let r = analyse(&file, &record, &cfg, &d, warnings)?;
     if svg.is_some() || report.is_some() {
         let psd = mean_psd(&record);

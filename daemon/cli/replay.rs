@@ -16,6 +16,9 @@ use std::path::Path;
 #[derive(Debug, Serialize)]
 pub struct ReplayReport {
     pub file: String,
+    /// The `/campaign/trial` messages read (the walking trials' windows).
+    #[serde(skip)]
+    pub trial_messages: Vec<crate::campaign::Trial>,
     pub campaign: Option<CampaignInfo>,
     pub blocks: u64,
     /// The channel of the comfort verdicts (configured, asked for with
@@ -270,6 +273,7 @@ pub fn process_recording_tapped(
     let bar = progress.then(|| progress_bar(file_len));
     let mut report = ReplayReport {
         file: path.display().to_string(),
+        trial_messages: Vec::new(),
         campaign: reader.campaign(),
         blocks: 0,
         comfort_channel: cfg.sensors.comfort_channel.clone(),
@@ -302,7 +306,10 @@ pub fn process_recording_tapped(
                 report.blocks += 1;
                 pipeline.push(&b, &mut events);
             }
-            Item::Trial(t) => pipeline.trial(t),
+            Item::Trial(t) => {
+                report.trial_messages.push(t.clone());
+                pipeline.trial(t)
+            }
             Item::Environment(r) => pipeline.environment_reading(r, &mut events),
             Item::BadMessage {
                 byte_offset,

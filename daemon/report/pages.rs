@@ -1085,6 +1085,7 @@ mod tests {
             .collect();
         ReplayReport {
             file: "walking <test>.mcap".into(),
+            trial_messages: Vec::new(),
             campaign: None,
             blocks: 1234,
             comfort_channel: "A11".into(),
