@@ -339,6 +339,19 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
     );
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
     assert!(html.contains("Tracked modes over time"), "no tracks figure");
+    // The page says what it was made from: the input's SHA-256 as
+    // sha256sum prints it, the command, the configuration and the version.
+    let sum = std::process::Command::new("sha256sum")
+        .arg(&recorded[0])
+        .output()
+        .unwrap();
+    let sum = String::from_utf8_lossy(&sum.stdout);
+    let sum = sum.split_whitespace().next().unwrap();
+    assert_eq!(sum.len(), 64);
+    assert!(html.contains(&format!("SHA-256 {sum}")), "input hash");
+    assert!(html.contains("replay --quiet --json"), "command line");
+    assert!(html.contains(&format!("spanwatch {}", env!("CARGO_PKG_VERSION"))));
+    assert!(html.contains("<th>configuration</th>"));
     assert!(
         html.contains(&format!("{} track(s)", modes.len())),
         "track count"

@@ -224,7 +224,8 @@ fn check_report_page(r: DiagnoseReport) {
     };
     let dir = std::env::temp_dir().join(format!("spanwatch-diagnose-{}", std::process::id()));
     let html = spanwatch::report::diagnose_page(&out, &cfg).unwrap();
-    let path = spanwatch::report::write_report(&dir, &html).unwrap();
+    let made = spanwatch::cli::provenance(&[], None);
+    let path = spanwatch::report::write_report(&dir, &html, &made).unwrap();
     let page = std::fs::read_to_string(&path).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(page.starts_with("<!DOCTYPE html>") && page.trim_end().ends_with("</html>"));

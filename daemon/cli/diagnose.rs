@@ -111,7 +111,9 @@ pub fn diagnose(
         let cfg = Config::load(config)?;
         let err = |e: String| CliError::Other(format!("report {}: {e}", dir.display()));
         let html = crate::report::diagnose_page(&out, &cfg).map_err(|e| err(e.to_string()))?;
-        let path = crate::report::write_report(dir, &html).map_err(|e| err(e.to_string()))?;
+        let path =
+            crate::report::write_report(dir, &html, &super::provenance(&[file], Some(config)))
+                .map_err(|e| err(e.to_string()))?;
         eprintln!("report: {}", path.display());
     }
     if json {

@@ -109,8 +109,9 @@ pub fn history(a: &HistoryArgs) -> Result<(), CliError> {
             },
         )
         .map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
-        let out = crate::report::write_report(dir, &page)
-            .map_err(|e| CliError::CantCreate(e.to_string()))?;
+        let out =
+            crate::report::write_report(dir, &page, &super::provenance(&[&db], Some(a.config)))
+                .map_err(|e| CliError::CantCreate(e.to_string()))?;
         eprintln!("report: {}", out.display());
     }
     if a.json {

@@ -160,9 +160,10 @@ pub fn at_common_step_frequency(trials: Vec<MeasuredTrial>) -> Vec<MeasuredTrial
 fn write_page(
     dir: &Path,
     html: Result<String, crate::report::ReportError>,
+    made: &crate::report::Provenance,
 ) -> Result<(), CliError> {
     let err = |e: String| CliError::Other(format!("{}: {e}", dir.display()));
-    let out = crate::report::write_report(dir, &html.map_err(|e| err(e.to_string()))?)
+    let out = crate::report::write_report(dir, &html.map_err(|e| err(e.to_string()))?, made)
         .map_err(|e| err(e.to_string()))?;
     eprintln!("report: {}", out.display());
     Ok(())
@@ -318,6 +319,7 @@ pub fn identify(
         write_page(
             dir,
             crate::report::pages::identify_page(&out.report, &curves),
+            &super::provenance(&[&file], Some(config)),
         )?;
     }
     if json {
@@ -404,7 +406,11 @@ pub fn parametric_cmd(
     let r = run_parametric(config, samples, seed)?;
     if let Some(dir) = report_dir {
         let cfg = Config::load(config)?;
-        write_page(dir, crate::report::pages::parametric_page(&r, &cfg))?;
+        write_page(
+            dir,
+            crate::report::pages::parametric_page(&r, &cfg),
+            &super::provenance(&[], Some(config)),
+        )?;
     }
     if json {
         println!(

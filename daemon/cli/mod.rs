@@ -77,6 +77,59 @@ impl CliError {
     }
 }
 
+/// What a report is made from ([`crate::report::Provenance`]): this
+/// process's command line, the configuration file, and each input with its
+/// size and SHA-256 (read once more, only when a report is written). An
+/// input that cannot be read is named with its error instead of a hash.
+pub fn provenance(inputs: &[&Path], config: Option<&Path>) -> crate::report::Provenance {
+    use sha2::{Digest, Sha256};
+    use std::io::Read;
+    let quote = |a: String| {
+        if a.is_empty() || a.contains(|c: char| c.is_whitespace() || "'\"\\$`".contains(c)) {
+            format!("'{}'", a.replace('\'', "'\\''"))
+        } else {
+            a
+        }
+    };
+    let inputs = inputs
+        .iter()
+        .map(|p| {
+            let hash = || -> std::io::Result<(u64, String)> {
+                let mut f = std::fs::File::open(p)?;
+                let mut h = Sha256::new();
+                let mut buf = vec![0u8; 1 << 20];
+                let mut n = 0u64;
+                loop {
+                    let k = f.read(&mut buf)?;
+                    if k == 0 {
+                        break;
+                    }
+                    n += k as u64;
+                    h.update(&buf[..k]);
+                }
+                let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+                Ok((n, hex))
+            };
+            let (bytes, sha256) = hash().unwrap_or_else(|e| (0, format!("(not readable: {e})")));
+            crate::report::provenance::Input {
+                path: p.display().to_string(),
+                bytes,
+                sha256,
+            }
+        })
+        .collect();
+    let now_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+    crate::report::Provenance {
+        command: std::env::args().map(quote).collect::<Vec<_>>().join(" "),
+        configuration: config.map_or("(none)".into(), |c| c.display().to_string()),
+        inputs,
+        version: env!("CARGO_PKG_VERSION").into(),
+        made_utc: crate::utc::datetime(now_ns),
+    }
+}
+
 /// `cfg` fitted to the recording `file` (`Config::fit_to`: another bridge's
 /// layout, a comfort channel asked for with `--channel` or chosen); the note
 /// of what changed goes to stderr as one line. A recording that cannot be

@@ -449,7 +449,8 @@ pub fn oma(a: &OmaArgs) -> Result<(), CliError> {
             let html = crate::report::pages::oma_page(&r.result, psd.as_ref(), &sensors, &[])
                 .map_err(|e| io(dir, e.to_string()))?;
             let out =
-                crate::report::write_report(dir, &html).map_err(|e| io(dir, e.to_string()))?;
+                crate::report::write_report(dir, &html, &super::provenance(&[&file], Some(config)))
+                    .map_err(|e| io(dir, e.to_string()))?;
             eprintln!("report: {}", out.display());
         }
     }

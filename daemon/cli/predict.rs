@@ -264,8 +264,9 @@ pub fn predict(a: &PredictArgs) -> Result<(), CliError> {
         let cfg = Config::load(&a.config)?;
         let html = crate::report::predict_page(&r, &cfg)
             .map_err(|e| CliError::Other(format!("report: {e}")))?;
-        let path = crate::report::write_report(dir, &html)
-            .map_err(|e| CliError::Other(format!("report: {e}")))?;
+        let path =
+            crate::report::write_report(dir, &html, &super::provenance(&[], Some(&a.config)))
+                .map_err(|e| CliError::Other(format!("report: {e}")))?;
         eprintln!("report written to {}", path.display());
     }
     if a.json {

@@ -505,8 +505,9 @@ pub fn replay_with_report(
         // is the one a reader most needs.
         let html = crate::report::replay_page(&report, &cfg)
             .map_err(|e| CliError::Other(format!("report: {e}")))?;
-        let path = crate::report::write_report(dir, &html)
-            .map_err(|e| CliError::Other(format!("report: {e}")))?;
+        let path =
+            crate::report::write_report(dir, &html, &super::provenance(&[&file], Some(config)))
+                .map_err(|e| CliError::Other(format!("report: {e}")))?;
         if !quiet {
             eprintln!("report written to {}", path.display());
         }

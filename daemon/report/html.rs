@@ -21,6 +21,8 @@ figure{margin:1.5em 0}
 figure svg{max-width:100%;height:auto;border:1px solid #eee}
 figcaption{font-size:.92em;color:#444;margin-top:.3em}
 footer{margin-top:3em;font-size:.85em;color:#777}
+table.made{font-size:.8em;color:#444;margin:.5em 0 1.5em}
+table.made td{word-break:break-all}
 ";
 
 /// Escapes text for HTML element content and attribute values.

@@ -11,6 +11,7 @@ pub mod history_page;
 pub mod html;
 pub mod pages;
 pub mod plot;
+pub mod provenance;
 pub mod xy;
 
 pub use html::{Page, Table};
@@ -19,6 +20,7 @@ pub use pages::{
     replay_page, ComparisonPage, IdentifyCurves,
 };
 pub use plot::Curve;
+pub use provenance::Provenance;
 
 use std::path::{Path, PathBuf};
 
@@ -35,8 +37,10 @@ pub enum ReportError {
     },
 }
 
-/// Writes `html` to `dir/index.html`, creating `dir`; returns the file's path.
-pub fn write_report(dir: &Path, html: &str) -> Result<PathBuf, ReportError> {
+/// Writes `html` with its provenance below the title to `dir/index.html`,
+/// creating `dir`; returns the file's path.
+pub fn write_report(dir: &Path, html: &str, made: &Provenance) -> Result<PathBuf, ReportError> {
+    let html = provenance::stamp(html, made);
     std::fs::create_dir_all(dir).map_err(|source| ReportError::Io {
         path: dir.to_path_buf(),
         source,
@@ -57,13 +61,23 @@ mod tests {
     fn write_report_creates_the_directory_and_reports_failure() {
         let base = std::env::temp_dir().join(format!("spanwatch-report-{}", std::process::id()));
         let dir = base.join("a/b");
-        let p = write_report(&dir, "<html></html>").unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "<html></html>");
+        let made = Provenance {
+            command: "spanwatch test".into(),
+            configuration: "c.toml".into(),
+            inputs: Vec::new(),
+            version: "0".into(),
+            made_utc: "2026-01-01 00:00:00Z".into(),
+        };
+        let p = write_report(&dir, "<html></html>", &made).unwrap();
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            format!("{}<html></html>", made.html())
+        );
         // A file where the directory should be is an I/O error, not a panic.
         let blocked = base.join("file");
         std::fs::write(&blocked, "x").unwrap();
         assert!(matches!(
-            write_report(&blocked.join("sub"), "x"),
+            write_report(&blocked.join("sub"), "x", &made),
             Err(ReportError::Io { .. })
         ));
         std::fs::remove_dir_all(&base).unwrap();

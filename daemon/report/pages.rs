@@ -1510,14 +1510,17 @@ mod tests {
             reliability: Default::default(),
             rejected: Vec::new(),
         };
+        let made = crate::cli::provenance(&[], None);
         crate::report::write_report(
             &dir.join("oma"),
             &oma_page(&r, Some(&psd()), &layout, &[]).unwrap(),
+            &made,
         )
         .unwrap();
         crate::report::write_report(
             &dir.join("replay"),
             &replay_page(&replay_report(), &cfg()).unwrap(),
+            &made,
         )
         .unwrap();
     }
