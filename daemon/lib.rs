@@ -24,4 +24,5 @@ pub mod record;
 pub mod report;
 pub mod service;
 pub mod synth;
+pub mod updating;
 pub mod utc;

@@ -167,6 +167,28 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+    /// Global sensitivity of the FE model to table 3's parameters (sec. 4.3.1,
+    /// Latin hypercube, Spearman matrix of fig. 8).
+    Sensitivity {
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        #[arg(long)]
+        json: bool,
+        /// Latin-hypercube samples (10-100000).
+        #[arg(long, default_value_t = 1000)]
+        samples: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// |rho| at or above which a parameter is influential (0-1; the paper's 0.2).
+        #[arg(long, default_value_t = 0.2, allow_negative_numbers = true)]
+        threshold: f64,
+        /// Threads for the solves (0 = every core); the output does not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Write an HTML report (heat map, tables) to DIR/index.html.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
+    },
     /// What the embedded model gets wrong on a walking campaign, the cause,
     /// the extended model and its held-out gain.
     Diagnose {
@@ -307,6 +329,23 @@ fn main() -> ExitCode {
             seed,
             report,
         } => cli::identify::parametric_cmd(&config, json, samples, seed, report.as_deref()),
+        Command::Sensitivity {
+            config,
+            json,
+            samples,
+            seed,
+            threshold,
+            threads,
+            report,
+        } => cli::update::sensitivity(&cli::update::SensitivityArgs {
+            config,
+            samples,
+            seed,
+            threshold,
+            threads,
+            json,
+            report,
+        }),
         Command::Diagnose {
             file,
             model,

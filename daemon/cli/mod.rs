@@ -12,6 +12,7 @@ pub mod predict;
 pub mod replay;
 pub mod run;
 pub mod synth;
+pub mod update;
 pub use diagnose::diagnose;
 pub use predict::predict;
 pub use replay::replay;

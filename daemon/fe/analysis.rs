@@ -106,12 +106,20 @@ impl FeModel {
 
     /// Assembles K and M for `p` into `ws` (exposed for tests and benches).
     pub fn assemble(&self, p: &FeParams, ws: &mut Workspace) {
+        self.assemble_with_slip(p, 1.0, ws)
+    }
+
+    /// [`FeModel::assemble`] with the clamps' slip stiffness (along x and y)
+    /// times `slip_factor`, bearing and contact unchanged: the deck-to-stringer
+    /// connection as an updating parameter (not one of table 3's).
+    pub fn assemble_with_slip(&self, p: &FeParams, slip_factor: f64, ws: &mut Workspace) {
         assemble(
             &self.spec,
             &self.mesh,
             &self.maps,
             p,
             self.nominal.get(ParamId::RhoGfrp),
+            slip_factor,
             &mut ws.k,
             &mut ws.m,
             &mut ws.loads,
@@ -129,7 +137,19 @@ impl FeModel {
         n_modes: usize,
         ws: &mut Workspace,
     ) -> Result<Analysis, FeError> {
-        self.assemble(p, ws);
+        self.analyse_with_slip(p, 1.0, n_modes, ws)
+    }
+
+    /// [`FeModel::analyse`] with the clamp slip stiffness times `slip_factor`
+    /// (see [`FeModel::assemble_with_slip`]).
+    pub fn analyse_with_slip(
+        &self,
+        p: &FeParams,
+        slip_factor: f64,
+        n_modes: usize,
+        ws: &mut Workspace,
+    ) -> Result<Analysis, FeError> {
+        self.assemble_with_slip(p, slip_factor, ws);
         let f = BandLdlt::new(&ws.k)?;
         let cfg = EigenConfig {
             n_modes,

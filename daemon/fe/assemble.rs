@@ -131,6 +131,7 @@ pub fn assemble(
     maps: &ElementMaps,
     p: &FeParams,
     nominal_rho_gfrp: f64,
+    slip_factor: f64,
     k: &mut BandMatrix,
     m: &mut BandMatrix,
     loads: &mut Loads,
@@ -189,7 +190,7 @@ pub fn assemble(
     }
     let slip = clamp_slip_per_m(spec, p);
     for c in &mesh.connectors {
-        let kc = connector_matrix(spec, c, slip);
+        let kc = connector_matrix(spec, c, slip, slip_factor);
         scatter(&maps.maps[e], &kc, k);
         e += 1;
     }
@@ -217,10 +218,16 @@ pub fn clamp_slip_per_m(spec: &StructureSpec, p: &FeParams) -> f64 {
 /// Spring between the stringer's deck-level point (rigid link from its
 /// axis) and the deck node: slip along x and y, stiff bearing along z and
 /// stiff contact against relative rotation about the stringer axis over
-/// the flange width.
-fn connector_matrix(spec: &StructureSpec, c: &super::mesh::Connector, slip: f64) -> Mat12 {
-    let kx = slip * c.length;
-    let kz = spec.connection.rigid_factor * kx;
+/// the flange width. `slip_factor` scales the slip (x, y) only: the bearing
+/// and contact stay `rigid_factor` times the unscaled slip stiffness.
+fn connector_matrix(
+    spec: &StructureSpec,
+    c: &super::mesh::Connector,
+    slip: f64,
+    slip_factor: f64,
+) -> Mat12 {
+    let kx = slip * slip_factor * c.length;
+    let kz = spec.connection.rigid_factor * slip * c.length;
     let bf = spec.stringers[c.stringer].profile.b_mm * 1e-3;
     let kd = [kx, kx, kz, kz * bf * bf / 12.0, 0.0, 0.0];
     // Relative motion d = u_deck - T u_stringer.

@@ -11,6 +11,7 @@ pub mod history_page;
 pub mod html;
 pub mod pages;
 pub mod plot;
+pub mod updating_page;
 pub mod xy;
 
 pub use html::{Page, Table};

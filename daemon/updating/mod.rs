@@ -1,0 +1,24 @@
+//! FE model updating (issue 14 items 2-3, sec. 4.3 of the paper), pure
+//! numerics: table 3's distributions ([`dist`]), the measured targets and
+//! mode matching by MAC ([`modes`], [`eval`]), the Latin-hypercube Spearman
+//! sensitivity analysis ([`sensitivity`]).
+
+pub mod dist;
+pub mod eval;
+pub mod modes;
+pub mod sensitivity;
+
+pub use eval::{Evaluator, Response, Targets};
+pub use modes::{mac, match_modes, MeasuredMode};
+pub use sensitivity::{run_sensitivity, SensitivityConfig, SensitivityResult};
+
+/// What can go wrong setting up or running an updating.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum UpdatingError {
+    #[error("FE model: {0}")]
+    Fe(#[from] crate::fe::FeError),
+    #[error("{0}")]
+    Config(String),
+    #[error("targets: {0}")]
+    Targets(String),
+}
