@@ -189,6 +189,54 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
     },
+    /// Update the FE model to the measured modes and sag (sec. 4.3.2, J1 of
+    /// eqs. 2-4): tables 4-6, what the data pin down, the updated modal model.
+    Update {
+        #[arg(long, default_value = cli::DEFAULT_CONFIG)]
+        config: PathBuf,
+        /// Measured modes: an `oma --json` result or {modes: [{frequency_hz, shape: {ID: v}}], sag_mm}
+        /// (default: the configuration's [[bridge.modes]] at its sensors, table 1).
+        #[arg(long, value_name = "FILE")]
+        targets: Option<PathBuf>,
+        /// Measured midspan sag (mm; default the static test's 12.8).
+        #[arg(long = "sag", value_name = "MM", allow_negative_numbers = true)]
+        sag_mm: Option<f64>,
+        /// Parameters to update, comma-separated keys (table 3's and clamp_slip;
+        /// default the paper's seven and clamp_slip).
+        #[arg(long, value_name = "A,B,C")]
+        parameters: Option<String>,
+        /// The influential parameters of a `sensitivity --json` file (and clamp_slip).
+        #[arg(long, value_name = "FILE")]
+        parameters_from: Option<PathBuf>,
+        /// Without the deck connection (clamp_slip): the paper's parameters alone.
+        #[arg(long)]
+        no_connection: bool,
+        /// J1 weights wf,wm,wd (default the paper's 0.6,0.1,0.3).
+        #[arg(long, value_name = "WF,WM,WD")]
+        weights: Option<String>,
+        /// Seeded runs (1-100; the paper's GA1-GA4: 4).
+        #[arg(long, default_value_t = 4)]
+        runs: usize,
+        #[arg(long, default_value_t = 20)]
+        population: usize,
+        #[arg(long, default_value_t = 100)]
+        generations: usize,
+        #[arg(long, value_enum, default_value = "ga")]
+        method: MethodArg,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Threads (0 = every core); the output does not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        #[arg(long)]
+        json: bool,
+        /// Write an HTML report to DIR/index.html.
+        #[arg(long, value_name = "DIR")]
+        report: Option<PathBuf>,
+        /// Write the updated modal model (JSON) to FILE.
+        #[arg(long, value_name = "FILE")]
+        output: Option<PathBuf>,
+    },
     /// What the embedded model gets wrong on a walking campaign, the cause,
     /// the extended model and its held-out gain.
     Diagnose {
@@ -204,6 +252,12 @@ enum Command {
         #[arg(long)]
         report: Option<PathBuf>,
     },
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    Ga,
+    De,
 }
 
 fn main() -> ExitCode {
@@ -345,6 +399,44 @@ fn main() -> ExitCode {
             threads,
             json,
             report,
+        }),
+        Command::Update {
+            config,
+            targets,
+            sag_mm,
+            parameters,
+            parameters_from,
+            no_connection,
+            weights,
+            runs,
+            population,
+            generations,
+            method,
+            seed,
+            threads,
+            json,
+            report,
+            output,
+        } => cli::update::update(&cli::update::UpdateArgs {
+            config,
+            targets,
+            sag_mm,
+            parameters,
+            parameters_from,
+            no_connection,
+            weights,
+            runs,
+            population,
+            generations,
+            method: match method {
+                MethodArg::Ga => spanwatch::identify::optim::Method::Ga,
+                MethodArg::De => spanwatch::identify::optim::Method::De,
+            },
+            seed,
+            threads,
+            json,
+            report,
+            output,
         }),
         Command::Diagnose {
             file,

@@ -17,7 +17,16 @@ fn ok(args: &[&str]) -> serde_json::Value {
 #[test]
 fn sensitivity_is_the_same_whatever_the_thread_count_and_writes_the_heat_map() {
     let report = tmp("sensitivity-report");
-    let a = ok(&["sensitivity", "--samples", "40", "--seed", "5", "--threads", "1", "--json"]);
+    let a = ok(&[
+        "sensitivity",
+        "--samples",
+        "40",
+        "--seed",
+        "5",
+        "--threads",
+        "1",
+        "--json",
+    ]);
     let b = ok(&[
         "sensitivity",
         "--samples",
@@ -32,7 +41,10 @@ fn sensitivity_is_the_same_whatever_the_thread_count_and_writes_the_heat_map() {
     ]);
     assert_eq!(a, b);
     let c = ok(&["sensitivity", "--samples", "40", "--seed", "6", "--json"]);
-    assert_ne!(a["parameters"], c["parameters"], "another seed, another design");
+    assert_ne!(
+        a["parameters"], c["parameters"],
+        "another seed, another design"
+    );
     assert_eq!(a["parameters"].as_array().unwrap().len(), 19);
     assert_eq!(a["responses"].as_array().unwrap().len(), 7);
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
@@ -51,4 +63,176 @@ fn sensitivity_arguments_out_of_range_are_exit_64_with_the_range() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains("allowed"), "{args:?}: {err}");
     }
+}
+
+const SMALL: [&str; 6] = ["--runs", "2", "--population", "6", "--generations", "3"];
+
+fn update(extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["update"];
+    args.extend_from_slice(&SMALL);
+    args.extend_from_slice(extra);
+    spanwatch(&args)
+}
+
+#[test]
+fn update_is_deterministic_and_reports_tables_4_to_6() {
+    let model = tmp("updated-model.json");
+    let report = tmp("update-report");
+    let a = update(&["--threads", "1", "--json"]);
+    let b = update(&[
+        "--threads",
+        "2",
+        "--json",
+        "--output",
+        model.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert!(a.status.success(), "{}", String::from_utf8_lossy(&a.stderr));
+    let (a, b) = (json(&a), json(&b));
+    assert_eq!(a, b);
+    let modes = a["modes"].as_array().unwrap();
+    assert_eq!(modes.len(), 3);
+    for k in [
+        "measured_hz",
+        "before_hz",
+        "after_hz",
+        "mac_before",
+        "mac_after",
+    ] {
+        assert!(modes[0][k].is_number(), "{k}");
+    }
+    // The paper's table 1 targets and the reference deck before updating.
+    assert_eq!(modes[1]["measured_hz"].as_f64(), Some(10.96));
+    assert!((modes[0]["before_hz"].as_f64().unwrap() - 7.81).abs() < 0.01);
+    assert_eq!(a["sag_mm"]["measured"].as_f64(), Some(12.8));
+    let params = a["parameters"].as_array().unwrap();
+    let names: Vec<&str> = params.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "rho_gfrp",
+            "e1_st",
+            "g12_st",
+            "e2_d",
+            "g12_d",
+            "e1_c",
+            "e_c",
+            "clamp_slip"
+        ]
+    );
+    assert_eq!(params[7]["beyond_paper"], serde_json::Value::Bool(true));
+    for p in params {
+        for k in ["initial", "updated", "change_pct"] {
+            assert!(p[k].is_number(), "{k}");
+        }
+    }
+    assert!(a["j1_after"].as_f64().unwrap() <= a["j1_before"].as_f64().unwrap());
+    // The modal model file is one `predict` reads (ModalModel).
+    let text = std::fs::read_to_string(&model).unwrap();
+    let mm: spanwatch::model::ModalModel = serde_json::from_str(&text).unwrap();
+    assert_eq!(mm.modes.len(), 3);
+    mm.validate().unwrap();
+    assert!(mm.modes[0].modal_mass_kg > 300.0 && mm.modes[0].modal_mass_kg < 500.0);
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    assert!(html.contains("Table 6") && html.contains("<svg"));
+    // Without the connection: the paper's seven.
+    let c = json(&update(&["--no-connection", "--json"]));
+    assert_eq!(c["parameters"].as_array().unwrap().len(), 7);
+}
+
+#[test]
+fn update_takes_targets_from_a_file_and_parameters_from_a_sensitivity() {
+    // Measured modes as `oma --json` gives them: shapes keyed by channel.
+    let targets = tmp("targets.json");
+    let cfg = spanwatch::config::Config::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/frp-footbridge.toml"
+    )))
+    .unwrap();
+    let m = cfg.structural_model();
+    let sensors = cfg.sensor_layout().unwrap();
+    let modes: Vec<serde_json::Value> = (0..3)
+        .map(|j| {
+            let shape: serde_json::Map<String, serde_json::Value> = sensors
+                .iter()
+                .map(|s| (s.id.clone(), serde_json::json!(m.phi(j, s.x_m, s.y_m))))
+                .collect();
+            serde_json::json!({"frequency_hz": m.modes[j].frequency_hz, "damping_ratio": 0.01, "shape": shape})
+        })
+        .collect();
+    std::fs::write(&targets, serde_json::json!({"modes": modes}).to_string()).unwrap();
+    let from_file = json(&update(&["--targets", targets.to_str().unwrap(), "--json"]));
+    let default = json(&update(&["--json"]));
+    // The same targets (the shapes through JSON: MACs equal to rounding).
+    for (a, b) in from_file["modes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(default["modes"].as_array().unwrap())
+    {
+        for k in [
+            "measured_hz",
+            "before_hz",
+            "after_hz",
+            "mac_before",
+            "mac_after",
+        ] {
+            let (x, y) = (a[k].as_f64().unwrap(), b[k].as_f64().unwrap());
+            assert!((x - y).abs() < 1e-9, "{k}: {x} vs {y}");
+        }
+    }
+    let sens = tmp("sens.json");
+    std::fs::write(&sens, r#"{"influential": ["e1_c", "rho_gfrp"]}"#).unwrap();
+    let r = json(&update(&[
+        "--parameters-from",
+        sens.to_str().unwrap(),
+        "--json",
+    ]));
+    let names: Vec<&str> = r["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["e1_c", "rho_gfrp", "clamp_slip"]);
+}
+
+#[test]
+fn update_exit_codes() {
+    for (args, code) in [
+        (vec!["--runs", "0"], 64),
+        (vec!["--weights", "0.5,0.5,0.5"], 64),
+        (vec!["--parameters", "e1_c,bogus"], 64),
+        (vec!["--sag", "-3"], 64),
+        (vec!["--targets", "/nonexistent/targets.json"], 66),
+    ] {
+        let mut a = vec!["update"];
+        a.extend_from_slice(&args);
+        let out = spanwatch(&a);
+        assert_eq!(
+            out.status.code(),
+            Some(code),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let err = String::from_utf8_lossy(&spanwatch(&["update", "--runs", "0"]).stderr).to_string();
+    assert!(err.contains("allowed 1..=100"), "{err}");
+    let bad = tmp("bad-targets.json");
+    std::fs::write(&bad, "{\"modes\": 3}").unwrap();
+    let out = spanwatch(&["update", "--targets", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(65));
+}
+
+#[test]
+#[ignore = "the paper's case with the full budget (4 runs x 20 x 100): about 35 s on two cores in the dev profile; run with --ignored"]
+fn the_papers_case_is_reproduced_better_than_the_paper() {
+    let r = json(&spanwatch(&["update", "--json"]));
+    for m in r["modes"].as_array().unwrap() {
+        let e = m["error_after_pct"].as_f64().unwrap();
+        assert!(e.abs() < 2.0, "{m}");
+        assert!(m["mac_after"].as_f64().unwrap() >= 0.97, "{m}");
+    }
+    assert!(r["sag_mm"]["error_after_pct"].as_f64().unwrap().abs() < 2.0);
 }

@@ -90,7 +90,9 @@
 //!   through the webs in bending; and clamps slip at their hole clearance.
 //!   An updating of this model should therefore carry the connection (slip
 //!   per metre) as a parameter with a wide range; the paper's seven cannot
-//!   bring modes 2 and 3 down.
+//!   bring modes 2 and 3 down. `spanwatch update` does so
+//!   ([`FeModel::analyse_with_slip`], `crate::updating::UParam::ClampSlip`):
+//!   figures in the README, "FE model updating".
 //!
 //! The paper's Abaqus shell model is one reference, not the truth: its
 //! mode 2 error (8.7 % before, 4.3 % after updating) is the same

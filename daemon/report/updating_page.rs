@@ -157,6 +157,137 @@ pub fn sensitivity_page(r: &SensitivityResult) -> Result<String, ReportError> {
     Ok(p.render())
 }
 
+/// The `update` page: tables 4-6 and the convergence of every run.
+pub fn update_page(r: &crate::updating::UpdateResult, source: &str) -> Result<String, ReportError> {
+    use super::xy::{chart, Chart, Draw, Series};
+    let mut p = Page::new("FE model updating (sec. 4.3.2, tables 4-6)");
+    p.paragraph(format!(
+        "J1 of eqs. 2-4 (weights f {} / MAC {} / sag {}) minimised over table 3's limits by {} seeded {:?} runs \
+         (population {}, {} generations); the run with the lowest J1 is the solution. Targets: {}. \
+         The sag is the model's under self weight plus the test's 0.70 kN/m², as the paper's figures read.",
+        r.config.weights.frequency,
+        r.config.weights.mac,
+        r.config.weights.sag,
+        r.config.runs,
+        r.config.optim.method,
+        r.config.optim.population,
+        r.config.optim.generations,
+        source
+    ));
+    if r.parameters.iter().any(|q| q.beyond_paper) {
+        p.note(
+            "clamp_slip is spanwatch's addition beyond the paper: the deck-to-stringer clamps' slip stiffness \
+             times a factor searched in x0.01..x1 (log scale). Table 3 has no parameter that can soften the deck \
+             diaphragm that keeps modes 2 and 3 35-38 % too stiff (see the fe module documentation).",
+        );
+    }
+    let mut t = Table::new(
+        "Table 4: modal analysis before and after updating",
+        &[
+            "mode",
+            "OMA (Hz)",
+            "initial FE (Hz)",
+            "updated FE (Hz)",
+            "error before (%)",
+            "error after (%)",
+            "MAC before",
+            "MAC after",
+        ],
+    );
+    for (k, m) in r.modes.iter().enumerate() {
+        t.row(vec![
+            (k + 1).to_string(),
+            format!("{:.2}", m.measured_hz),
+            format!("{:.2}", m.before_hz),
+            format!("{:.2}", m.after_hz),
+            format!("{:.1}", m.error_before_pct),
+            format!("{:.1}", m.error_after_pct),
+            format!("{:.3}", m.mac_before),
+            format!("{:.3}", m.mac_after),
+        ]);
+    }
+    p.table(t);
+    let s = &r.sag_mm;
+    let mut t = Table::new(
+        "Table 5: static analysis before and after updating",
+        &[
+            "",
+            "test (mm)",
+            "initial FE (mm)",
+            "updated FE (mm)",
+            "error before (%)",
+            "error after (%)",
+        ],
+    );
+    t.row(vec![
+        "midspan".into(),
+        format!("{:.2}", s.measured),
+        format!("{:.2}", s.before),
+        format!("{:.2}", s.after),
+        format!("{:.1}", s.error_before_pct),
+        format!("{:.1}", s.error_after_pct),
+    ]);
+    p.table(t);
+    let mut t = Table::new(
+        "Table 6: parameters before and after updating",
+        &[
+            "parameter",
+            "limits",
+            "initial",
+            "updated",
+            "change (%)",
+            "spread of the runs (% of box)",
+            "posterior / prior std",
+            "identified",
+        ],
+    );
+    for q in &r.parameters {
+        t.row(vec![
+            format!(
+                "{} ({}){}",
+                q.symbol,
+                q.unit,
+                if q.beyond_paper { " *" } else { "" }
+            ),
+            format!("{:.4}-{:.4}", q.lower, q.upper),
+            format!("{:.4}", q.initial),
+            format!("{:.4}", q.updated),
+            format!("{:.1}", q.change_pct),
+            format!("{:.1}", q.run_spread_pct_of_box),
+            format!("{:.2}", q.posterior_over_prior),
+            format!(
+                "{}{}",
+                if q.identified { "yes" } else { "no" },
+                if q.at_limit { " (at a limit)" } else { "" }
+            ),
+        ]);
+    }
+    p.table(t);
+    p.paragraph(format!("{}.", r.identifiability_rule));
+    let c = Chart {
+        title: "Convergence of the runs".into(),
+        x_desc: "generation".into(),
+        y_desc: "best J1 (log10)".into(),
+        series: r
+            .runs
+            .iter()
+            .map(|run| Series {
+                label: format!("run {} (J1 {:.4})", run.run + 1, run.j1),
+                points: run
+                    .history
+                    .iter()
+                    .enumerate()
+                    .map(|(g, v)| (g as f64, v.max(1e-12).log10()))
+                    .collect(),
+                draw: Draw::Line,
+            })
+            .collect(),
+        ..Chart::default()
+    };
+    p.figure(chart(&c)?, "Best J1 of each run after each generation.");
+    Ok(p.render())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
