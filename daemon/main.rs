@@ -68,6 +68,10 @@ enum Command {
         /// Simulate all of bridge.modes instead of the prediction model.
         #[arg(long)]
         all_modes: bool,
+        /// The structure from a modal model file (`spanwatch update --output`):
+        /// its first mode, or all of them with --all-modes.
+        #[arg(long, value_name = "FILE")]
+        structure: Option<PathBuf>,
         #[arg(long, default_value = cli::DEFAULT_CONFIG)]
         config: PathBuf,
         #[arg(long)]
@@ -299,6 +303,7 @@ fn main() -> ExitCode {
             lane,
             backward,
             all_modes,
+            structure,
             config,
             json,
             history,
@@ -311,6 +316,7 @@ fn main() -> ExitCode {
             lane_y_m: lane,
             backward,
             all_modes,
+            structure,
             config,
             json,
             history,

@@ -136,6 +136,21 @@ fn update_is_deterministic_and_reports_tables_4_to_6() {
     assert!(mm.modes[0].modal_mass_kg > 300.0 && mm.modes[0].modal_mass_kg < 500.0);
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
     assert!(html.contains("Table 6") && html.contains("<svg"));
+    // `predict` takes it: the first mode by default, all with --all-modes.
+    let p = ok(&["predict", "--structure", model.to_str().unwrap(), "--json"]);
+    assert_eq!(
+        p["structure"]["modes"][0]["frequency_hz"].as_f64(),
+        Some(mm.modes[0].frequency_hz)
+    );
+    assert_eq!(p["structure"]["modes"].as_array().unwrap().len(), 1);
+    let p = ok(&[
+        "predict",
+        "--structure",
+        model.to_str().unwrap(),
+        "--all-modes",
+        "--json",
+    ]);
+    assert_eq!(p["structure"]["modes"].as_array().unwrap().len(), 3);
     // Without the connection: the paper's seven.
     let c = json(&update(&["--no-connection", "--json"]));
     assert_eq!(c["parameters"].as_array().unwrap().len(), 7);
@@ -223,6 +238,10 @@ fn update_exit_codes() {
     std::fs::write(&bad, "{\"modes\": 3}").unwrap();
     let out = spanwatch(&["update", "--targets", bad.to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(65));
+    let out = spanwatch(&["predict", "--structure", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(65));
+    let out = spanwatch(&["predict", "--structure", "/nonexistent/model.json"]);
+    assert_eq!(out.status.code(), Some(66));
 }
 
 #[test]

@@ -32,6 +32,9 @@ pub struct PredictArgs {
     pub backward: bool,
     /// Simulate every mode of `bridge.modes` instead of the prediction model.
     pub all_modes: bool,
+    /// A modal model file (`spanwatch update --output`) instead of the
+    /// configuration's: its first mode, or all with `all_modes`.
+    pub structure: Option<PathBuf>,
     pub config: PathBuf,
     pub json: bool,
     /// Write the time history (CSV: t, x_walker, one column per sensor).
@@ -133,13 +136,40 @@ pub fn check_args(a: &PredictArgs, cfg: &Config) -> Result<(), CliError> {
     in_range("--lane", a.lane_y_m, (-half, half), "m (the deck's width)")
 }
 
+/// A modal model file: `{span_m, modes: [...]}` as `spanwatch update
+/// --output` writes it (other keys ignored). Exit 66 unreadable, 65 not a
+/// valid modal model.
+pub fn read_structure(path: &Path) -> Result<ModalModel, CliError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CliError::NoInput {
+        path: path.to_path_buf(),
+        reason: format!("cannot read: {e}"),
+    })?;
+    let bad = |reason: String| CliError::Data {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let m: ModalModel =
+        serde_json::from_str(&text).map_err(|e| bad(format!("not a modal model file: {e}")))?;
+    if m.modes.is_empty() {
+        return Err(bad("no mode".into()));
+    }
+    m.validate().map_err(|e| bad(e.to_string()))?;
+    Ok(m)
+}
+
 pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
     let cfg = Config::load(&a.config)?;
     check_args(a, &cfg)?;
-    let structure = if a.all_modes {
-        cfg.structural_model()
-    } else {
-        cfg.prediction_model()
+    let structure = match &a.structure {
+        Some(path) => {
+            let mut m = read_structure(path)?;
+            if !a.all_modes {
+                m.modes.truncate(1);
+            }
+            m
+        }
+        None if a.all_modes => cfg.structural_model(),
+        None => cfg.prediction_model(),
     };
     let walker = walker_model(&cfg, a.model, a.mass_kg, a.step_hz)?;
     let layout = cfg

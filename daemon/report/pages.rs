@@ -1176,6 +1176,7 @@ mod tests {
             lane_y_m: 0.0,
             backward: false,
             all_modes: false,
+            structure: None,
             config: crate::cli::DEFAULT_CONFIG.into(),
             json: false,
             history: None,

@@ -211,6 +211,7 @@ mod tests {
             lane_y_m: 0.0,
             backward: false,
             all_modes: false,
+            structure: None,
             config: path,
             json: false,
             history: None,
