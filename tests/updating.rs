@@ -245,7 +245,7 @@ fn update_exit_codes() {
 }
 
 #[test]
-#[ignore = "the paper's case with the full budget (4 runs x 20 x 100): about 35 s on two cores in the dev profile; run with --ignored"]
+#[ignore = "the paper's case with the full budget (4 runs x 20 x 100): 35-70 s on two shared cores in the dev profile; run with --ignored"]
 fn the_papers_case_is_reproduced_better_than_the_paper() {
     let r = json(&spanwatch(&["update", "--json"]));
     for m in r["modes"].as_array().unwrap() {
