@@ -14,6 +14,7 @@ pub mod replay;
 pub mod run;
 pub mod synth;
 pub use check::check_config;
+pub mod update;
 pub use diagnose::diagnose;
 pub use predict::predict;
 pub use replay::replay;

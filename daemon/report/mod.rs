@@ -12,6 +12,7 @@ pub mod html;
 pub mod pages;
 pub mod plot;
 pub mod provenance;
+pub mod updating_page;
 pub mod xy;
 
 pub use html::{Page, Table};
