@@ -10,12 +10,28 @@ use std::process::ExitCode;
 #[command(
     name = "spanwatch",
     version,
-    about = "Footbridge vibration monitor: comfort, OMA, human-structure interaction"
+    about = "Footbridge vibration monitor: comfort, OMA, human-structure interaction",
+    after_help = EXIT_CODES
 )]
 struct Args {
     #[command(subcommand)]
     command: Command,
 }
+
+const EXIT_CODES: &str = "Units: SI throughout (m, s, Hz, kg, m/s^2); damping as a ratio.
+Configuration: --config FILE, else $SPANWATCH_CONFIG, else /etc/spanwatch/spanwatch.toml,
+else the built-in reference bridge (run and check-config need a file).
+
+Exit codes:
+  0   ok
+  3   replay: the recording was read to the end, its output lists data faults
+  64  arguments out of range (the message gives the range)
+  65  damaged input or no usable data (what could be used was used and reported)
+  66  input missing or a directory
+  69  something outside the configuration is missing (no CAN support or interface, HTTP address taken)
+  70  internal error (a dead daemon thread)
+  73  an output file or directory cannot be created
+  78  bad configuration (file, line, key and reason)";
 
 #[derive(Subcommand)]
 enum Command {
@@ -36,6 +52,8 @@ enum Command {
     },
     /// Run the pipeline over a recording as fast as possible and report.
     Replay {
+        /// The recording (MCAP format v1, any writer; a bundled one missing
+        /// beside its recipe is generated first).
         file: PathBuf,
         /// Configuration file [default: $SPANWATCH_CONFIG, else
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
@@ -93,6 +111,7 @@ enum Command {
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         /// Write the time history as CSV to this file.
@@ -105,6 +124,8 @@ enum Command {
     /// Generate a synthetic campaign (the truth simulator) from a recipe or
     /// scenario file, or a bundled recipe name (walking-1.9hz, ambient-10min).
     Synth {
+        /// A recipe (NAME.recipe.toml), a scenario file, or a bundled name
+        /// (walking-1.9hz, ambient-10min).
         scenario: PathBuf,
         /// Output recording (default: the recipe's).
         #[arg(short, long)]
@@ -133,6 +154,7 @@ enum Command {
         #[arg(long)]
         to: Option<String>,
         /// One JSON document on stdout instead of tables (every row).
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         /// Write an HTML report to DIR/index.html.
@@ -141,13 +163,17 @@ enum Command {
     },
     /// Operational modal analysis (SSI-data, automated mode selection).
     Oma {
+        /// The recording (MCAP format v1, any writer; a bundled one missing
+        /// beside its recipe is generated first).
         file: PathBuf,
         /// Configuration file [default: $SPANWATCH_CONFIG, else
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
+        /// No progress bar even on a terminal.
         #[arg(long)]
         quiet: bool,
         /// Write the stabilization diagram over the PSD (fig. 4c) as SVG.
@@ -167,11 +193,14 @@ enum Command {
     },
     /// Identify the MSDA walker (HSI model) from a walking campaign (sec. 4.6).
     Identify {
+        /// The recording (MCAP format v1, any writer; a bundled one missing
+        /// beside its recipe is generated first).
         file: PathBuf,
         /// Configuration file [default: $SPANWATCH_CONFIG, else
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         /// Optimiser runs (default: the paper's 100).
@@ -192,6 +221,7 @@ enum Command {
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         #[arg(long, default_value_t = 1000)]
@@ -209,6 +239,7 @@ enum Command {
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         /// Latin-hypercube samples (10-100000).
@@ -267,6 +298,7 @@ enum Command {
         /// Threads (0 = every core); the output does not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         /// Write an HTML report to DIR/index.html.
@@ -279,6 +311,8 @@ enum Command {
     /// What the embedded model gets wrong on a walking campaign, the cause,
     /// the extended model and its held-out gain.
     Diagnose {
+        /// The recording (MCAP format v1, any writer; a bundled one missing
+        /// beside its recipe is generated first).
         file: PathBuf,
         /// Embedded walker to start from (mf = ISO moving force).
         #[arg(long, value_enum, default_value = "msda")]
@@ -287,6 +321,7 @@ enum Command {
         /// /etc/spanwatch/spanwatch.toml, else the built-in reference bridge]
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
+        /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
         /// Write an HTML report to DIR/index.html.

@@ -108,3 +108,31 @@ fn step_frequency_outside_iso_range_is_a_usage_error() {
     assert_eq!(out.status.code(), Some(64));
     assert!(!String::from_utf8_lossy(&out.stderr).is_empty());
 }
+
+/// `identify --runs 0` is a usage error with the range, before any input is
+/// read (it was exit 65 after reading the whole campaign).
+#[test]
+fn identify_runs_out_of_range_is_a_usage_error() {
+    for runs in ["0", "1001"] {
+        let out = spanwatch(&["identify", "/nonexistent/walking.mcap", "--runs", runs]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(64), "{err}");
+        assert!(err.contains("--runs") && err.contains("1..=1000"), "{err}");
+    }
+}
+
+/// `--help` gives the exit codes and the units; a positional says what it is.
+#[test]
+fn help_documents_exit_codes_units_and_positionals() {
+    let top = spanwatch(&["--help"]);
+    let text = String::from_utf8_lossy(&top.stdout);
+    for code in ["0 ", "3 ", "64", "65", "66", "69", "70", "73", "78"] {
+        assert!(
+            text.contains(&format!("\n  {code}")),
+            "exit code {code}: {text}"
+        );
+    }
+    assert!(text.contains("Units: SI"), "{text}");
+    let oma = spanwatch(&["oma", "--help"]);
+    assert!(String::from_utf8_lossy(&oma.stdout).contains("<FILE>  The recording"));
+}

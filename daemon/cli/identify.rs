@@ -285,6 +285,9 @@ pub fn identify(
     report_dir: Option<&Path>,
 ) -> Result<(), CliError> {
     use std::io::IsTerminal;
+    if let Some(r) = runs {
+        super::usage_range("--runs", r, 1, 1000)?;
+    }
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
     let (all, _) = measured_trials(&file, &cfg, !json && std::io::stderr().is_terminal())?;

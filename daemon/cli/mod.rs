@@ -78,6 +78,21 @@ impl CliError {
     }
 }
 
+/// `v` within `lo..=hi`, else a usage error (exit 64) naming the argument and the range.
+pub(crate) fn usage_range<T: std::fmt::Display + PartialOrd>(
+    name: &str,
+    v: T,
+    lo: T,
+    hi: T,
+) -> Result<(), CliError> {
+    if v < lo || v > hi {
+        return Err(CliError::Usage(format!(
+            "{name} {v} is out of range: allowed {lo}..={hi}"
+        )));
+    }
+    Ok(())
+}
+
 /// What a report is made from ([`crate::report::Provenance`]): this
 /// process's command line, the configuration file, and each input with its
 /// size and SHA-256 (read once more, only when a report is written). An

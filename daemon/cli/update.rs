@@ -2,7 +2,7 @@
 //! sensitivity to table 3 (sec. 4.3.1) and its updating to the measured
 //! modes and sag (sec. 4.3.2). The numerics are in `crate::updating`.
 
-use super::CliError;
+use super::{usage_range, CliError};
 use crate::config::Config;
 use crate::fe::FeModel;
 use crate::updating::{run_sensitivity, Evaluator, SensitivityConfig, Targets};
@@ -20,20 +20,6 @@ pub struct SensitivityArgs {
 
 pub const SAMPLES_RANGE: (usize, usize) = (10, 100_000);
 pub const THREADS_MAX: usize = 256;
-
-fn usage_range<T: std::fmt::Display + PartialOrd>(
-    name: &str,
-    v: T,
-    lo: T,
-    hi: T,
-) -> Result<(), CliError> {
-    if v < lo || v > hi {
-        return Err(CliError::Usage(format!(
-            "{name} {v} is out of range: allowed {lo}..={hi}"
-        )));
-    }
-    Ok(())
-}
 
 /// The reference targets: the configuration's measured modes at its
 /// sensors and the static test's measured sag of the model description.
