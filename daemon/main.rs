@@ -1,7 +1,7 @@
 //! The `spanwatch` command line: parses arguments, runs a command from the
 //! library, and turns its error into a message and an exit code.
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use spanwatch::cli::{self, predict::ModelKind, predict::PredictArgs, synth::SynthArgs};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -41,6 +41,14 @@ enum Command {
         /// The file [default: $SPANWATCH_CONFIG, else /etc/spanwatch/spanwatch.toml]
         file: Option<PathBuf>,
     },
+    /// Shell completions on stdout (e.g. `spanwatch completions bash >
+    /// /etc/bash_completion.d/spanwatch`).
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// The man page (roff) on stdout (`spanwatch man > /usr/local/share/man/man1/spanwatch.1`).
+    Man,
     /// Which configuration the commands use, or (`--print-default`) a
     /// commented configuration with every key, for a live site.
     Config {
@@ -351,6 +359,18 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
     match command {
         Command::CheckConfig { file } => cli::check_config(&config_file(file, false)?),
         Command::Run { config } => cli::run::run(&config_file(config, false)?),
+        Command::Completions { shell } => {
+            clap_complete::generate(
+                shell,
+                &mut Args::command(),
+                "spanwatch",
+                &mut std::io::stdout(),
+            );
+            Ok(())
+        }
+        Command::Man => clap_mangen::Man::new(Args::command())
+            .render(&mut std::io::stdout())
+            .map_err(|e| cli::CliError::Other(format!("man page: {e}"))),
         Command::Config {
             print_default,
             config,

@@ -245,3 +245,51 @@ fn commands_run_from_any_directory() {
     );
     std::fs::remove_dir_all(&elsewhere).ok();
 }
+
+/// Completions and the man page come from the same clap definition as
+/// `--help`: every command is in them, the bash script parses, and the man
+/// page carries the exit codes.
+#[test]
+fn completions_and_man_page_are_generated_from_the_cli() {
+    let bin = env!("CARGO_BIN_EXE_spanwatch");
+    let out = Command::new(bin)
+        .args(["completions", "bash"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let script = String::from_utf8(out.stdout).unwrap();
+    for word in [
+        "check-config",
+        "print-default",
+        "include-forced",
+        "sensitivity",
+        "update",
+    ] {
+        assert!(script.contains(word), "bash completion lacks {word}");
+    }
+    let dir = fresh_dir("install-completions");
+    let f = dir.join("spanwatch.bash");
+    std::fs::write(&f, &script).unwrap();
+    let syntax = Command::new("bash").arg("-n").arg(&f).output().unwrap();
+    assert!(syntax.status.success(), "{}", stderr(&syntax));
+    for shell in ["zsh", "fish"] {
+        let o = Command::new(bin)
+            .args(["completions", shell])
+            .output()
+            .unwrap();
+        assert!(o.status.success() && !o.stdout.is_empty(), "{shell}");
+    }
+    let man = Command::new(bin).arg("man").output().unwrap();
+    assert!(man.status.success());
+    let page = String::from_utf8(man.stdout).unwrap();
+    assert!(
+        page.contains(".TH spanwatch 1"),
+        "{}",
+        &page[..200.min(page.len())]
+    );
+    assert!(
+        page.contains("78") && page.contains("check\\-config"),
+        "man page content"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
