@@ -396,7 +396,20 @@ fn the_live_page_draws_the_rms_history_and_the_tables_in_chromium() {
         dom.contains(&format!("id=\"comfort-class\">{class}</span>")),
         "badge {class}"
     );
-    assert!(element(&dom, "<span id=\"conn\"", "</span>").contains("live"));
+    // The replay has ended: the badge says so (not a green "live").
+    let conn = element(&dom, "<span id=\"conn\"", "</span>");
+    assert!(
+        conn.contains("source finished") && conn.contains("class=\"done\""),
+        "{conn}"
+    );
+    // The count is every alert raised, not the table's buffer.
+    let total = st["alerts_total"].as_u64().unwrap();
+    assert!(total as usize >= st["alerts"].as_array().unwrap().len());
+    let counts = element(&dom, "<div class=\"big\" id=\"counts\"", "</div>");
+    assert!(
+        counts.ends_with(&format!(" {total}")),
+        "{counts} vs {total}"
+    );
 
     // The screenshot: the series spans the plot, the limits and zones show.
     let png = dir.join("live-page.png");

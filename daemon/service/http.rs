@@ -213,6 +213,7 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "faults_by_kind": l.faults_by_kind,
         "health": l.health_active.iter().map(|(c, k)| json!({"channel": c, "state": k})).collect::<Vec<_>>(),
         "alerts": l.alerts,
+        "alerts_total": Counters::get(&c.alerts),
         "hooks": l.hooks,
         "latency_ms": {
             "p50": l.latency.quantile(0.5).map(|v| v * 1e3),
