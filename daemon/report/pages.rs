@@ -542,6 +542,9 @@ pub fn identify_page(r: &IdentifyReport, curves: &IdentifyCurves) -> Result<Stri
     if !curves.measured.is_empty() || !curves.predicted.is_empty() {
         p.heading("Measured against predicted");
         p.paragraph("The grey band spans the measured trials, the black line is their mean; the coloured lines are the models' predictions of the same crossings (mean over the trials), with the J2 of each against the measured mean in the legend. The ISO 10137 moving force ignores the walker's body (fig. 9 of the paper); the identified walker includes it (fig. 12).");
+        if matches!(r.objective, crate::identify::Objective::MeanCurve) {
+            p.note("Two J2 on this page, two quantities: the J2 in the text above is the identification's objective (MeanCurve, the paper's: ONE representative crossing at the trials' mean mass, step frequency and speed against the mean measured curve); the J2 in the legend takes every trial simulated as it was walked and compares the mean of those predictions with the mean measured curve. They differ where the trials' step frequencies spread over the resonance: the mean of detuned responses is not the response at the mean detuning.");
+        }
         p.figure(
             plot::measured_vs_predicted(
                 &curves.measured,
@@ -1283,6 +1286,8 @@ mod tests {
         assert_eq!(bars, 2 + 1, "two valid runs and the legend sample");
         assert!(svgs[0].contains("validity limit 10 %"));
         assert_eq!(crate::report::plot::tests::data_lines(&svgs[1]), 3);
+        // The objective's J2 and the legend's are different quantities: said.
+        assert!(html.contains("Two J2 on this page, two quantities"));
         let no_curves = identify_page(&r, &IdentifyCurves::default()).unwrap();
         assert_eq!(check_page(&no_curves, &[]).len(), 1, "fig. 11 alone");
     }
