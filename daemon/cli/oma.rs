@@ -446,8 +446,14 @@ pub fn oma(a: &OmaArgs) -> Result<(), CliError> {
         }
         if let Some(dir) = report {
             let sensors = super::identify::recording_sensors(&file, &cfg)?;
-            let html = crate::report::pages::oma_page(&r.result, psd.as_ref(), &sensors, &[])
-                .map_err(|e| io(dir, e.to_string()))?;
+            let html = crate::report::pages::oma_page(
+                &r.result,
+                psd.as_ref(),
+                &sensors,
+                &[],
+                Some(cfg.bridge.span_m),
+            )
+            .map_err(|e| io(dir, e.to_string()))?;
             let out =
                 crate::report::write_report(dir, &html, &super::provenance(&[&file], Some(config)))
                     .map_err(|e| io(dir, e.to_string()))?;

@@ -394,11 +394,13 @@ pub fn predict_page(r: &PredictReport, cfg: &Config) -> Result<String, ReportErr
 
 /// `spanwatch oma`: the modes found, the stabilization diagram over the PSD,
 /// each mode's shape on the sensor grid and (when given) the tracked modes.
+/// `span_m`: the bridge's span, drawn 0..L with its supports under the shapes.
 pub fn oma_page(
     r: &OmaResult,
     psd: Option<&WelchPsd>,
     sensors: &[Sensor],
     tracks: &[Track],
+    span_m: Option<f64>,
 ) -> Result<String, ReportError> {
     let d = &r.stabilization;
     let mut p = Page::new("Operational modal analysis");
@@ -447,9 +449,27 @@ pub fn oma_page(
     if !r.modes.is_empty() {
         p.heading("Mode shapes");
         p.paragraph("For each mode: above, the deck seen from the side, one line per row of sensors across the width (equal lines: bending; lines of opposite sign: torsion); below, the deck seen from above with one disc per sensor, its area the size of the motion, red and blue moving in opposite directions.");
+        if r.modes.len() > 1 {
+            let names: Vec<String> = (1..=r.modes.len()).map(|k| format!("mode {k}")).collect();
+            let mut header = vec!["MAC"];
+            header.extend(names.iter().map(|s| s.as_str()));
+            let mut t = Table::new(
+                "Auto-MAC of the reported shapes (1 on the diagonal)",
+                &header,
+            );
+            for (a, ma) in r.modes.iter().enumerate() {
+                let mut row = vec![format!("mode {} ({:.2} Hz)", a + 1, ma.frequency_hz)];
+                for mb in &r.modes {
+                    row.push(f(real_mac(&ma.shape, &mb.shape), 3));
+                }
+                t.row(row);
+            }
+            p.table(t);
+            p.note("MAC = (a.b)^2 / ((a.a)(b.b)) over the channels both shapes have. Distinct modes are near 0 off the diagonal; a value near 1 means the same shape seen twice (a spurious or split mode), or too few sensors to tell the shapes apart.");
+        }
         for (k, m) in r.modes.iter().enumerate() {
             p.figure(
-                plot::mode_shape(m, sensors, &format!("Mode {}", k + 1))?,
+                plot::mode_shape(m, sensors, &format!("Mode {}", k + 1), span_m)?,
                 format!("Shape of mode {} at {:.2} Hz.", k + 1, m.frequency_hz),
             );
         }
@@ -460,6 +480,19 @@ pub fn oma_page(
         p.figure(plot::tracks(tracks)?, "Tracked modes.");
     }
     Ok(p.render())
+}
+
+/// MAC of two real shapes over the channels both have (NaN with none).
+fn real_mac(a: &crate::oma::Shape, b: &crate::oma::Shape) -> f64 {
+    let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
+    for (id, x) in &a.0 {
+        if let Some(y) = b.get(id) {
+            ab += x * y;
+            aa += x * x;
+            bb += y * y;
+        }
+    }
+    ab * ab / (aa * bb)
 }
 
 /// Curves for [`identify_page`]: the measured 1 s RMS curves of the trials
@@ -1233,11 +1266,26 @@ mod tests {
                 })
                 .collect(),
         };
-        let html = oma_page(&r, Some(&psd()), &layout, &[track]).unwrap();
-        let svgs = check_page(&html, &["7.660", "15.010", "1.40", "0.990"]);
-        // Diagram, two shapes, tracks.
+        // Mode 2 antisymmetric: its MAC with mode 1, by hand.
+        let mut r = r;
+        for (id, v) in r.modes[1].shape.0.iter_mut() {
+            let x = layout.iter().find(|s| &s.id == id).unwrap().x_m;
+            *v = (2.0 * std::f64::consts::PI * x / 9.7).sin();
+        }
+        let (a, b) = (r.modes[0].shape.values(), r.modes[1].shape.values());
+        let dot = |u: &[f64], w: &[f64]| u.iter().zip(w).map(|(p, q)| p * q).sum::<f64>();
+        let mac = dot(&a, &b).powi(2) / (dot(&a, &a) * dot(&b, &b));
+        let html = oma_page(&r, Some(&psd()), &layout, &[track], Some(9.7)).unwrap();
+        let svgs = check_page(&html, &["7.660", "15.010", "1.40", "0.990", "Auto-MAC"]);
+        assert!(
+            html.contains(&format!("<td class=\"num\">{mac:.3}</td>")),
+            "MAC {mac:.3}"
+        );
+        assert!(html.contains("<td class=\"num\">1.000</td>"));
+        // Diagram, two shapes (on the span, with its supports), tracks.
         assert_eq!(svgs.len(), 4);
-        let without = oma_page(&r, None, &layout, &[]).unwrap();
+        assert!(svgs[1].contains("supports, x = 0 and 9.70 m"));
+        let without = oma_page(&r, None, &layout, &[], None).unwrap();
         assert_eq!(check_page(&without, &[]).len(), 3);
     }
 
@@ -1519,7 +1567,7 @@ mod tests {
         let made = crate::cli::provenance(&[], None);
         crate::report::write_report(
             &dir.join("oma"),
-            &oma_page(&r, Some(&psd()), &layout, &[]).unwrap(),
+            &oma_page(&r, Some(&psd()), &layout, &[], Some(9.7)).unwrap(),
             &made,
         )
         .unwrap();

@@ -825,7 +825,15 @@ fn levels(values: impl Iterator<Item = f64>, tol: f64) -> Vec<f64> {
 /// sensor, the undeformed deck dashed); below, the plan view with a disc per
 /// sensor, area = |value|, red up, blue down. Sensors without coordinates
 /// or without a shape value are left out (and counted in the title).
-pub fn mode_shape(mode: &Mode, sensors: &[Sensor], title: &str) -> Result<String, ReportError> {
+/// With `span_m`, the x axis is the span 0..L with the two supports drawn
+/// (triangles at x = 0 and x = L on the zero line): a shape is read against
+/// where the deck cannot move, not against the sensors' extent.
+pub fn mode_shape(
+    mode: &Mode,
+    sensors: &[Sensor],
+    title: &str,
+    span_m: Option<f64>,
+) -> Result<String, ReportError> {
     let pts: Vec<(&Sensor, f64)> = sensors
         .iter()
         .filter(|s| s.has_geometry())
@@ -837,7 +845,11 @@ pub fn mode_shape(mode: &Mode, sensors: &[Sensor], title: &str) -> Result<String
         })
         .collect();
     let missing = sensors.len() - pts.len();
-    let x_range = span(pts.iter().map(|p| p.0.x_m), true);
+    let span_m = span_m.filter(|l| l.is_finite() && *l > 0.0);
+    let x_range = match span_m {
+        Some(l) => 0.0..l,
+        None => span(pts.iter().map(|p| p.0.x_m), true),
+    };
     // Room on the right for the legends, away from the data.
     let width = (x_range.end - x_range.start).max(1.0);
     let x_range = x_range.start..x_range.start + width * 1.5;
@@ -884,6 +896,21 @@ pub fn mode_shape(mode: &Mode, sensors: &[Sensor], title: &str) -> Result<String
             BLACK.stroke_width(1),
         ))
         .map_err(pe)?;
+        if let Some(l) = span_m {
+            let grey = RGBColor(90, 90, 90);
+            side.draw_series([0.0, l].map(|x| {
+                EmptyElement::at((x, 0.0))
+                    + Polygon::new(vec![(0, 0), (-9, 14), (9, 14)], grey.filled())
+            }))
+            .map_err(pe)?
+            .label(format!("supports, x = 0 and {l:.2} m"))
+            .legend(move |(x, y)| {
+                Polygon::new(
+                    vec![(x + 10, y - 6), (x + 3, y + 6), (x + 17, y + 6)],
+                    grey.filled(),
+                )
+            });
+        }
         for (k, y) in rows.iter().enumerate() {
             let mut line: Vec<(f64, f64)> = pts
                 .iter()
@@ -1939,7 +1966,7 @@ pub(crate) mod tests {
     fn mode_shape_has_a_disc_and_a_label_per_sensor() {
         let layout = crate::campaign::reference_layout(9.7);
         let m = mode(7.66, &layout);
-        let s = mode_shape(&m, &layout, "Mode 1").unwrap();
+        let s = mode_shape(&m, &layout, "Mode 1", None).unwrap();
         // 18 plan discs + 18 side markers + 1 legend disc; a line per sensor row.
         assert_eq!(count(&s, "circle"), 18 + 18 + 1);
         assert_eq!(data_lines(&s), 3);
@@ -1952,7 +1979,7 @@ pub(crate) mod tests {
         // A sensor without position is left out and said so.
         let mut l2 = layout.clone();
         l2[0].x_m = f64::NAN;
-        let s2 = mode_shape(&m, &l2, "Mode 1").unwrap();
+        let s2 = mode_shape(&m, &l2, "Mode 1", None).unwrap();
         assert_eq!(count(&s2, "circle"), 17 + 17 + 1);
         assert!(has_text(&s2, "1 sensors without position"));
     }
@@ -2167,7 +2194,7 @@ pub(crate) mod tests {
         );
         w(
             "shape.svg",
-            mode_shape(&mode(7.66, &layout), &layout, "Mode 1").unwrap(),
+            mode_shape(&mode(7.66, &layout), &layout, "Mode 1", Some(9.7)).unwrap(),
         );
         let cs: Vec<Curve> = (0..4)
             .map(|k| Curve::new(format!("curve {k}"), curve(60, 1.0 + k as f64)))
