@@ -24,6 +24,8 @@ use serde::{Deserialize, Serialize};
 
 /// Order of the parameter vector everywhere in this module.
 pub const PARAM_NAMES: [&str; 7] = ["m_h", "f_h", "zeta_h", "GLF_1", "GLF_2", "GLF_3", "GLF_4"];
+/// Their units (damping ratio and load factors are ratios).
+pub const PARAM_UNITS: [&str; 7] = ["kg", "Hz", "ratio", "ratio", "ratio", "ratio", "ratio"];
 
 /// The seven MSDA parameters; `m_h_kg` is the body mass of a walker of the
 /// trials' mean mass.

@@ -530,6 +530,8 @@ pub fn identify_page(r: &IdentifyReport, curves: &IdentifyCurves) -> Result<Stri
         "Identified parameters",
         &[
             "parameter",
+            "unit",
+            "search box",
             "mean",
             "std",
             "min",
@@ -539,9 +541,19 @@ pub fn identify_page(r: &IdentifyReport, curves: &IdentifyCurves) -> Result<Stri
             "identifiable",
         ],
     );
-    for s in &r.summary {
+    for (k, s) in r.summary.iter().enumerate() {
+        let unit = crate::identify::msda::PARAM_NAMES
+            .iter()
+            .position(|n| *n == s.name)
+            .map_or("", |i| crate::identify::msda::PARAM_UNITS[i]);
+        let bounds = match (r.bounds.lo.get(k), r.bounds.hi.get(k)) {
+            (Some(lo), Some(hi)) => format!("{} .. {}", f(*lo, 4), f(*hi, 4)),
+            _ => "-".into(),
+        };
         t.row(vec![
             s.name.clone(),
+            unit.into(),
+            bounds,
             f(s.mean, 4),
             f(s.std, 4),
             f(s.min, 4),
@@ -1325,7 +1337,16 @@ mod tests {
         let svgs = check_page(
             &html,
             &[
-                "GLF_4", "7.5000", "4.56", "7.89", "12.34", "5.67", "well", "MSDA",
+                "GLF_4",
+                "7.5000",
+                "4.56",
+                "7.89",
+                "12.34",
+                "5.67",
+                "well",
+                "MSDA",
+                "<td>kg</td>",
+                "0.0000 .. 1.0000",
             ],
         );
         // Fig. 11 (J2 per run), then figs. 9/12 (measured and predicted).
