@@ -451,7 +451,7 @@ pub fn oma(a: &OmaArgs) -> Result<(), CliError> {
                 psd.as_ref(),
                 &sensors,
                 &[],
-                Some(cfg.bridge.span_m),
+                Some(&cfg.structural_model()),
             )
             .map_err(|e| io(dir, e.to_string()))?;
             let out =

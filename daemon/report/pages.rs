@@ -394,14 +394,17 @@ pub fn predict_page(r: &PredictReport, cfg: &Config) -> Result<String, ReportErr
 
 /// `spanwatch oma`: the modes found, the stabilization diagram over the PSD,
 /// each mode's shape on the sensor grid and (when given) the tracked modes.
-/// `span_m`: the bridge's span, drawn 0..L with its supports under the shapes.
+/// `model`: the configured structure: its span is drawn 0..L with the
+/// supports under the shapes, and each reported shape is compared (MAC)
+/// with its modes.
 pub fn oma_page(
     r: &OmaResult,
     psd: Option<&WelchPsd>,
     sensors: &[Sensor],
     tracks: &[Track],
-    span_m: Option<f64>,
+    model: Option<&crate::model::ModalModel>,
 ) -> Result<String, ReportError> {
+    let span_m = model.map(|m| m.span_m);
     let d = &r.stabilization;
     let mut p = Page::new("Operational modal analysis");
     p.paragraph(format!(
@@ -467,6 +470,29 @@ pub fn oma_page(
             p.table(t);
             p.note("MAC = (a.b)^2 / ((a.a)(b.b)) over the channels both shapes have. Distinct modes are near 0 off the diagonal; a value near 1 means the same shape seen twice (a spurious or split mode), or too few sensors to tell the shapes apart.");
         }
+        if let Some(m) = model.filter(|m| !m.modes.is_empty()) {
+            let names: Vec<String> = m
+                .modes
+                .iter()
+                .enumerate()
+                .map(|(k, c)| format!("model {} ({:.2} Hz)", k + 1, c.frequency_hz))
+                .collect();
+            let mut header = vec!["MAC"];
+            header.extend(names.iter().map(|s| s.as_str()));
+            let mut t = Table::new(
+                "MAC of the reported shapes against the configured model's",
+                &header,
+            );
+            for (a, ma) in r.modes.iter().enumerate() {
+                let mut row = vec![format!("mode {} ({:.2} Hz)", a + 1, ma.frequency_hz)];
+                for c in &m.modes {
+                    row.push(f(model_mac(&ma.shape, c, m.span_m, sensors), 3));
+                }
+                t.row(row);
+            }
+            p.table(t);
+            p.note("The model's shapes ([[bridge.modes]]) evaluated at the vertical sensors' positions. A reported mode that matches no model mode (all well below 0.9) is either a mode the model lacks or not a mode of the structure.");
+        }
         for (k, m) in r.modes.iter().enumerate() {
             p.figure(
                 plot::mode_shape(m, sensors, &format!("Mode {}", k + 1), span_m)?,
@@ -482,17 +508,34 @@ pub fn oma_page(
     Ok(p.render())
 }
 
-/// MAC of two real shapes over the channels both have (NaN with none).
+/// MAC of two real shapes over the channels both have.
 fn real_mac(a: &crate::oma::Shape, b: &crate::oma::Shape) -> f64 {
-    let (mut ab, mut aa, mut bb) = (0.0, 0.0, 0.0);
-    for (id, x) in &a.0 {
-        if let Some(y) = b.get(id) {
-            ab += x * y;
-            aa += x * x;
-            bb += y * y;
-        }
-    }
-    ab * ab / (aa * bb)
+    let (x, y): (Vec<f64>, Vec<f64>) =
+        a.0.iter()
+            .filter_map(|(id, x)| b.get(id).map(|y| (*x, y)))
+            .unzip();
+    crate::oma::mac_real(&x, &y)
+}
+
+/// MAC of a measured shape with a model mode's shape at the vertical
+/// sensors that have a position.
+fn model_mac(
+    shape: &crate::oma::Shape,
+    mode: &crate::model::Mode,
+    span_m: f64,
+    sensors: &[Sensor],
+) -> f64 {
+    let (x, y): (Vec<f64>, Vec<f64>) = shape
+        .0
+        .iter()
+        .filter_map(|(id, v)| {
+            let s = sensors
+                .iter()
+                .find(|s| &s.id == id && s.axis == "z" && s.has_geometry())?;
+            Some((*v, mode.shape.value(span_m, s.x_m, s.y_m)))
+        })
+        .unzip();
+    crate::oma::mac_real(&x, &y)
 }
 
 /// Curves for [`identify_page`]: the measured 1 s RMS curves of the trials
@@ -1287,7 +1330,8 @@ mod tests {
         let (a, b) = (r.modes[0].shape.values(), r.modes[1].shape.values());
         let dot = |u: &[f64], w: &[f64]| u.iter().zip(w).map(|(p, q)| p * q).sum::<f64>();
         let mac = dot(&a, &b).powi(2) / (dot(&a, &a) * dot(&b, &b));
-        let html = oma_page(&r, Some(&psd()), &layout, &[track], Some(9.7)).unwrap();
+        let model = crate::model::ModalModel::reference();
+        let html = oma_page(&r, Some(&psd()), &layout, &[track], Some(&model)).unwrap();
         let svgs = check_page(&html, &["7.660", "15.010", "1.40", "0.990", "Auto-MAC"]);
         assert!(
             html.contains(&format!("<td class=\"num\">{mac:.3}</td>")),
@@ -1297,6 +1341,12 @@ mod tests {
         // Diagram, two shapes (on the span, with its supports), tracks.
         assert_eq!(svgs.len(), 4);
         assert!(svgs[1].contains("supports, x = 0 and 9.70 m"));
+        // Against the model: mode 1 (bending, sin(pi x / L) with a little
+        // torsion) matches the model's bending mode 1 closely.
+        assert!(html.contains("MAC of the reported shapes against the configured model"));
+        let m11 = model_mac(&r.modes[0].shape, &model.modes[0], 9.7, &layout);
+        assert!(m11 > 0.95 && m11 < 1.0, "{m11}");
+        assert!(html.contains(&format!("<td class=\"num\">{m11:.3}</td>")));
         let without = oma_page(&r, None, &layout, &[], None).unwrap();
         assert_eq!(check_page(&without, &[]).len(), 3);
     }
@@ -1588,7 +1638,7 @@ mod tests {
         let made = crate::cli::provenance(&[], None);
         crate::report::write_report(
             &dir.join("oma"),
-            &oma_page(&r, Some(&psd()), &layout, &[], Some(9.7)).unwrap(),
+            &oma_page(&r, Some(&psd()), &layout, &[], None).unwrap(),
             &made,
         )
         .unwrap();
