@@ -65,6 +65,7 @@ fn main() {
                 seed: 1,
                 threshold: 0.2,
                 threads,
+                progress: Default::default(),
             };
             let t0 = Instant::now();
             let r = run_sensitivity(&ev, &c);
@@ -96,6 +97,7 @@ fn main() {
                 runs: 4,
                 seed: 1,
                 threads,
+                progress: Default::default(),
             };
             let t0 = Instant::now();
             let r = run_update(&ev, &c).expect("update");

@@ -20,6 +20,7 @@ pub mod ingest;
 pub mod model;
 pub mod oma;
 pub mod pipeline;
+pub mod progress;
 pub mod record;
 pub mod report;
 pub mod service;

@@ -219,6 +219,9 @@ enum Command {
         /// Use every trial, not only those at the most common step frequency.
         #[arg(long)]
         all_trials: bool,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -261,6 +264,9 @@ enum Command {
         /// Threads for the solves (0 = every core); the output does not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report (heat map, tables) to DIR/index.html.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
@@ -309,6 +315,9 @@ enum Command {
         /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report to DIR/index.html.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
@@ -332,6 +341,9 @@ enum Command {
         /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -479,6 +491,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             runs,
             seed,
             all_trials,
+            quiet,
             report,
         } => cli::identify::identify(
             &file,
@@ -487,6 +500,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             runs,
             seed,
             all_trials,
+            quiet,
             report.as_deref(),
         ),
         Command::Parametric {
@@ -509,6 +523,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threshold,
             threads,
+            quiet,
             report,
         } => cli::update::sensitivity(&cli::update::SensitivityArgs {
             config: config_file(config, true)?,
@@ -517,6 +532,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             threshold,
             threads,
             json,
+            quiet,
             report,
         }),
         Command::Update {
@@ -534,6 +550,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threads,
             json,
+            quiet,
             report,
             output,
         } => cli::update::update(&cli::update::UpdateArgs {
@@ -554,6 +571,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threads,
             json,
+            quiet,
             report,
             output,
         }),
@@ -562,12 +580,14 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             model,
             config,
             json,
+            quiet,
             report,
         } => cli::diagnose(
             &file,
             &config_file(config, true)?,
             model,
             json,
+            quiet,
             report.as_deref(),
         ),
     }

@@ -392,6 +392,7 @@ fn bundled_campaign_mf_names_hsi() {
         &file,
         &root.join("config/frp-footbridge.toml"),
         spanwatch::cli::predict::ModelKind::Mf,
+        true,
     )
     .unwrap();
     let r = &out.report;

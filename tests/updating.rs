@@ -255,3 +255,32 @@ fn the_papers_case_is_reproduced_better_than_the_paper() {
     }
     assert!(r["sag_mm"]["error_after_pct"].as_f64().unwrap().abs() < 2.0);
 }
+
+/// `update` says how far it is on a terminal (a pty from util-linux's
+/// `script`): one line per finished run, the best J1 so far. Not in a pipe,
+/// not with `--quiet`, so scripts and the journal get only results.
+#[test]
+fn update_reports_progress_on_a_terminal_only() {
+    let on_tty = |extra: &str| {
+        let cmd = format!(
+            "{} update {} --json {extra}",
+            env!("CARGO_BIN_EXE_spanwatch"),
+            SMALL.join(" ")
+        );
+        let out = std::process::Command::new("script")
+            .args(["-qefc", &cmd, "/dev/null"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("util-linux script");
+        assert!(out.status.success(), "{cmd}: {out:?}");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let text = on_tty("");
+    for k in ["update: run 1/2 (best ", "update: run 2/2 (best "] {
+        assert!(text.contains(k), "{k:?} missing on the terminal:\n{text}");
+    }
+    assert!(!on_tty("--quiet").contains("update: run"));
+    let piped = update(&["--json"]);
+    assert!(piped.status.success());
+    assert!(!String::from_utf8_lossy(&piped.stderr).contains("update: run"));
+}

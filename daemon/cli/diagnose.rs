@@ -47,14 +47,20 @@ pub fn base_model(cfg: &Config, kind: ModelKind) -> Result<ModelSpec, CliError> 
     })
 }
 
-pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput, CliError> {
+/// `quiet`: no progress bar or progress lines even on a terminal.
+pub fn run(
+    file: &Path,
+    config: &Path,
+    kind: ModelKind,
+    quiet: bool,
+) -> Result<DiagnoseOutput, CliError> {
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
     let opts = PipelineOptions {
         capture_trials: true,
         ..PipelineOptions::default()
     };
-    let rep = process_recording(&file, &cfg, opts, std::io::stderr().is_terminal())?;
+    let rep = process_recording(&file, &cfg, opts, !quiet && std::io::stderr().is_terminal())?;
     let data = |reason: String| CliError::Data {
         path: file.clone(),
         reason,
@@ -89,6 +95,7 @@ pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput
             .map_err(|e| data(e.to_string()))?;
     let mut dcfg = DiagnoseConfig::default();
     dcfg.hsi.window.band = cfg.curve_band();
+    dcfg.progress = super::progress_lines(quiet).scoped("diagnose");
     let report = run_diagnosis(&input, &base, &dcfg).map_err(|e| data(e.to_string()))?;
     Ok(DiagnoseOutput {
         file: file.display().to_string(),
@@ -104,9 +111,10 @@ pub fn diagnose(
     config: &Path,
     kind: ModelKind,
     json: bool,
+    quiet: bool,
     report: Option<&Path>,
 ) -> Result<(), CliError> {
-    let out = run(file, config, kind)?;
+    let out = run(file, config, kind, quiet)?;
     if let Some(dir) = report {
         let cfg = Config::load(config)?;
         let err = |e: String| CliError::Other(format!("report {}: {e}", dir.display()));

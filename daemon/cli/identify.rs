@@ -282,6 +282,7 @@ pub fn identify(
     runs: Option<usize>,
     seed: u64,
     all_trials: bool,
+    quiet: bool,
     report_dir: Option<&Path>,
 ) -> Result<(), CliError> {
     use std::io::IsTerminal;
@@ -290,7 +291,11 @@ pub fn identify(
     }
     let cfg = Config::load(config)?;
     let file = super::ensure_recording(file)?;
-    let (all, _) = measured_trials(&file, &cfg, !json && std::io::stderr().is_terminal())?;
+    let (all, _) = measured_trials(
+        &file,
+        &cfg,
+        !json && !quiet && std::io::stderr().is_terminal(),
+    )?;
     let trials = if all_trials {
         all
     } else {
@@ -298,6 +303,7 @@ pub fn identify(
     };
     let mut icfg = IdentifyConfig {
         seed,
+        progress: super::progress_lines(quiet).scoped("identify"),
         ..IdentifyConfig::default()
     };
     icfg.window.band = cfg.curve_band();

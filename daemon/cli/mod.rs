@@ -93,6 +93,35 @@ pub(crate) fn usage_range<T: std::fmt::Display + PartialOrd>(
     Ok(())
 }
 
+/// Progress of long work (identify, diagnose, update, sensitivity) as log
+/// lines on stderr, at most one a second besides each task's last step, when
+/// stderr is a terminal and `--quiet` was not given; otherwise off, so pipes,
+/// scripts and the journal get only results.
+pub fn progress_lines(quiet: bool) -> crate::progress::Progress {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stderr().is_terminal() {
+        return crate::progress::Progress::default();
+    }
+    progress_to_log(std::time::Duration::from_secs(1))
+}
+
+/// Every step at least `every` after the previously written one, and every
+/// task's last step, as an info line.
+fn progress_to_log(every: std::time::Duration) -> crate::progress::Progress {
+    let last = std::sync::Mutex::new(None::<std::time::Instant>);
+    crate::progress::Progress::new(move |step| {
+        let Ok(mut last) = last.lock() else {
+            return;
+        };
+        let now = std::time::Instant::now();
+        let due = last.is_none_or(|t| now.duration_since(t) >= every);
+        if due || step.done == step.total {
+            *last = Some(now);
+            crate::log_info!("{step}");
+        }
+    })
+}
+
 /// What a report is made from ([`crate::report::Provenance`]): this
 /// process's command line, the configuration file, and each input with its
 /// size and SHA-256 (read once more, only when a report is written). An

@@ -15,6 +15,8 @@ pub struct SensitivityArgs {
     pub threshold: f64,
     pub threads: usize,
     pub json: bool,
+    /// No progress lines even on a terminal.
+    pub quiet: bool,
     pub report: Option<PathBuf>,
 }
 
@@ -74,6 +76,7 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
             seed: a.seed,
             threshold: a.threshold,
             threads: a.threads,
+            progress: super::progress_lines(a.quiet).scoped("sensitivity"),
         },
     );
     eprintln!(
@@ -144,6 +147,8 @@ pub struct UpdateArgs {
     pub seed: u64,
     pub threads: usize,
     pub json: bool,
+    /// No progress lines even on a terminal.
+    pub quiet: bool,
     pub report: Option<PathBuf>,
     pub output: Option<PathBuf>,
 }
@@ -437,6 +442,7 @@ pub fn update(a: &UpdateArgs) -> Result<(), CliError> {
             runs: a.runs,
             seed: a.seed,
             threads: a.threads,
+            progress: super::progress_lines(a.quiet).scoped("update"),
         },
     )
     .map_err(|e| CliError::Other(e.to_string()))?;

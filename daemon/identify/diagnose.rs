@@ -76,6 +76,7 @@ use crate::model::{
 };
 use crate::oma::{free_decay, FreeDecayConfig};
 use crate::pipeline::capture::TrialCapture;
+use crate::progress::Progress;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -352,6 +353,10 @@ pub struct DiagnoseConfig {
     pub golden_iterations: usize,
     /// RK4 steps per 80 Hz sample.
     pub substeps: u32,
+    /// A step per held-out fold of each candidate (`held-out hsi: fold k/n`)
+    /// and the `hsi` identifications' runs.
+    #[serde(skip)]
+    pub progress: Progress,
 }
 
 impl Default for DiagnoseConfig {
@@ -391,6 +396,7 @@ impl Default for DiagnoseConfig {
             },
             golden_iterations: 24,
             substeps: 2,
+            progress: Progress::default(),
         }
     }
 }
@@ -1052,6 +1058,7 @@ impl<'a> Engine<'a> {
                     .collect();
                 let mut icfg = self.cfg.hsi.clone();
                 icfg.substeps = self.cfg.substeps;
+                icfg.progress = self.cfg.progress.scoped("hsi identification");
                 let r = identify_msda(&trials, &spec.structure, &icfg)?;
                 let p = r.params;
                 Ok(WalkerSpec::Msda {
@@ -1125,12 +1132,22 @@ impl<'a> Engine<'a> {
     ) -> Result<Vec<Pred>, DiagnoseError> {
         let n = self.input.trials.len();
         let mut out: Vec<Option<Pred>> = vec![None; n];
-        for test in folds {
+        let what = match set {
+            [] => "the embedded model".to_string(),
+            _ => set
+                .iter()
+                .map(|&c| candidate_id(self.input, c))
+                .collect::<Vec<_>>()
+                .join(" + "),
+        };
+        let task = format!("held-out {what}: fold");
+        for (k, test) in folds.iter().enumerate() {
             let train: Vec<usize> = (0..n).filter(|i| !test.contains(i)).collect();
             let spec = self.fit(set, &train)?;
             for (p, &i) in self.predict(&spec, test, false)?.into_iter().zip(test) {
                 out[i] = Some(p);
             }
+            self.cfg.progress.step(&task, k + 1, folds.len(), || None);
         }
         out.into_iter()
             .map(|p| p.ok_or(DiagnoseError::TooFewForHeldOut))

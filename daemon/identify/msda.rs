@@ -20,6 +20,7 @@ use crate::model::{
     ActuatorWeight, Body, Direction, Harmonics, ModalModel, Path, Prediction, SensorPoint,
     SimConfig, Simulator, StepFrequency, WalkerModel,
 };
+use crate::progress::Progress;
 use serde::{Deserialize, Serialize};
 
 /// Order of the parameter vector everywhere in this module.
@@ -141,6 +142,9 @@ pub struct IdentifyConfig {
     /// None: the paper's box for the trials' mean mass.
     pub bounds: Option<Bounds>,
     pub profile: ProfileConfig,
+    /// Steps `run k/n` and `profile k/14` (the identifiability profiles).
+    #[serde(skip)]
+    pub progress: Progress,
 }
 
 impl Default for IdentifyConfig {
@@ -169,6 +173,7 @@ impl Default for IdentifyConfig {
                 reopt_generations: 30,
                 reopt_population: 16,
             },
+            progress: Progress::default(),
         }
     }
 }
@@ -533,7 +538,15 @@ pub fn identify_msda(
         let mut ev = proto.clone();
         move |x: &[f64]| ev.j2(x)
     };
-    let results = run_many(make, &bounds, &cfg.optim, cfg.runs, cfg.seed, cfg.threads)?;
+    let results = run_many(
+        make,
+        &bounds,
+        &cfg.optim,
+        cfg.runs,
+        cfg.seed,
+        cfg.threads,
+        &cfg.progress,
+    )?;
     let evaluations = results.iter().map(|r| r.evaluations).sum();
     let best = results
         .iter()
@@ -636,6 +649,7 @@ fn profile(
     };
     let next = std::sync::atomic::AtomicUsize::new(0);
     let out = std::sync::Mutex::new(vec![(f64::NAN, None::<f64>); jobs.len()]);
+    let finished = std::sync::Mutex::new(0usize);
     let sub_cfg = OptimConfig {
         method: super::optim::Method::De,
         population: pc.reopt_population.max(4),
@@ -680,6 +694,10 @@ fn profile(
                     }
                     if let Ok(mut o) = out.lock() {
                         o[k] = res;
+                    }
+                    if let Ok(mut n) = finished.lock() {
+                        *n += 1;
+                        cfg.progress.step("profile", *n, jobs.len(), || None);
                     }
                 }
             });

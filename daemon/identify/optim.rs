@@ -23,6 +23,7 @@
 //! measurements in `msda` (see its module doc).
 
 use super::IdentifyError;
+use crate::progress::Progress;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -395,7 +396,8 @@ pub fn default_threads() -> usize {
 /// `n_runs` independent runs, spread over `threads` scoped threads (0: all
 /// cores), each thread with its own objective from `make` (so simulators
 /// and buffers are reused within a thread). Results in run order; identical
-/// for a seed whatever the thread count.
+/// for a seed whatever the thread count. Each finished run is a step `run
+/// k/n_runs` of `progress`, with the best value so far.
 pub fn run_many<O, M>(
     make: M,
     bounds: &Bounds,
@@ -403,6 +405,7 @@ pub fn run_many<O, M>(
     n_runs: usize,
     seed: u64,
     threads: usize,
+    progress: &Progress,
 ) -> Result<Vec<RunResult>, IdentifyError>
 where
     O: FnMut(&[f64]) -> f64,
@@ -418,6 +421,8 @@ where
     .clamp(1, n_runs.max(1));
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<RunResult>>> = Mutex::new(vec![None; n_runs]);
+    // (runs finished, best value) under one lock, so steps arrive counted in order.
+    let finished = Mutex::new((0usize, f64::INFINITY));
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| {
@@ -432,8 +437,15 @@ where
                         Method::Ga => ga(&mut obj, bounds, cfg, &mut rng),
                         Method::De => de(&mut obj, bounds, cfg, &mut rng),
                     };
+                    let f = res.f;
                     if let Ok(mut v) = results.lock() {
                         v[r] = Some(res);
+                    }
+                    if let Ok(mut done) = finished.lock() {
+                        done.0 += 1;
+                        done.1 = done.1.min(score(f));
+                        let (k, best) = *done;
+                        progress.step("run", k, n_runs, || Some(format!("best {best:.4}")));
                     }
                 }
             });
@@ -530,15 +542,35 @@ mod tests {
             ..OptimConfig::paper_ga()
         };
         let b = box7();
-        let one = run_many(|| rosen_shifted, &b, &cfg, 5, 42, 1).unwrap();
-        let two = run_many(|| rosen_shifted, &b, &cfg, 5, 42, 2).unwrap();
-        let three = run_many(|| rosen_shifted, &b, &cfg, 5, 42, 3).unwrap();
+        let one = run_many(|| rosen_shifted, &b, &cfg, 5, 42, 1, &Progress::default()).unwrap();
+        let two = run_many(|| rosen_shifted, &b, &cfg, 5, 42, 2, &Progress::default()).unwrap();
+        let three = run_many(|| rosen_shifted, &b, &cfg, 5, 42, 3, &Progress::default()).unwrap();
         assert_eq!(one, two);
         assert_eq!(one, three);
-        let other = run_many(|| rosen_shifted, &b, &cfg, 5, 43, 2).unwrap();
+        let other = run_many(|| rosen_shifted, &b, &cfg, 5, 43, 2, &Progress::default()).unwrap();
         assert_ne!(one, other);
         // Runs differ from each other (distinct streams).
         assert_ne!(one[0].x, one[1].x);
+    }
+
+    #[test]
+    fn run_many_reports_each_finished_run_with_the_best_so_far() {
+        use std::sync::Arc;
+        let cfg = OptimConfig {
+            generations: 10,
+            ..OptimConfig::paper_ga()
+        };
+        let steps = Arc::new(Mutex::new(Vec::new()));
+        let s = steps.clone();
+        let p =
+            Progress::new(move |st| s.lock().unwrap().push((st.done, st.total, st.to_string())))
+                .scoped("identify");
+        let runs = run_many(|| rosen_shifted, &box7(), &cfg, 4, 7, 2, &p).unwrap();
+        let steps = steps.lock().unwrap();
+        let done: Vec<(usize, usize)> = steps.iter().map(|s| (s.0, s.1)).collect();
+        assert_eq!(done, [(1, 4), (2, 4), (3, 4), (4, 4)]);
+        let best = runs.iter().map(|r| r.f).fold(f64::INFINITY, f64::min);
+        assert_eq!(steps[3].2, format!("identify: run 4/4 (best {best:.4})"));
     }
 
     #[test]

@@ -19,6 +19,7 @@ use super::dist::{table3, Prior};
 use super::eval::{Evaluator, Response};
 use crate::fe::{FeParams, ParamId};
 use crate::identify::parametric::spearman;
+use crate::progress::Progress;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -63,6 +64,9 @@ pub struct SensitivityConfig {
     /// 0: every core.
     #[serde(skip)]
     pub threads: usize,
+    /// A step `sample k/n` every 5 % of the samples.
+    #[serde(skip)]
+    pub progress: Progress,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -139,6 +143,8 @@ pub fn run_sensitivity(ev: &Evaluator, cfg: &SensitivityConfig) -> SensitivityRe
     .clamp(1, design.len().max(1));
     let next = AtomicUsize::new(0);
     let out: Mutex<Vec<Option<Vec<f64>>>> = Mutex::new(vec![None; design.len()]);
+    let finished = Mutex::new(0usize);
+    let every = design.len().div_ceil(20).max(1);
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| {
@@ -153,6 +159,11 @@ pub fn run_sensitivity(ev: &Evaluator, cfg: &SensitivityConfig) -> SensitivityRe
                         Err(_) => vec![f64::NAN; n_resp],
                     };
                     out.lock().expect("no panics while held")[i] = Some(v);
+                    let mut n = finished.lock().expect("no panics while held");
+                    *n += 1;
+                    if (*n).is_multiple_of(every) || *n == design.len() {
+                        cfg.progress.step("sample", *n, design.len(), || None);
+                    }
                 }
             });
         }

@@ -31,6 +31,7 @@ use super::modes::UNMATCHED_MAC;
 use super::UpdatingError;
 use crate::fe::{FeParams, ParamId, Workspace};
 use crate::identify::optim::{run_many, Bounds, OptimConfig, RunResult};
+use crate::progress::Progress;
 use serde::Serialize;
 
 /// An updatable parameter.
@@ -167,6 +168,9 @@ pub struct UpdateConfig {
     pub seed: u64,
     #[serde(skip)]
     pub threads: usize,
+    /// A step `run k/n` per finished optimiser run.
+    #[serde(skip)]
+    pub progress: Progress,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -328,8 +332,16 @@ pub fn run_update(ev: &Evaluator, cfg: &UpdateConfig) -> Result<UpdateResult, Up
             None => f64::INFINITY,
         }
     };
-    let runs: Vec<RunResult> = run_many(make, &bounds, &cfg.optim, cfg.runs, cfg.seed, cfg.threads)
-        .map_err(|e| UpdatingError::Config(e.to_string()))?;
+    let runs: Vec<RunResult> = run_many(
+        make,
+        &bounds,
+        &cfg.optim,
+        cfg.runs,
+        cfg.seed,
+        cfg.threads,
+        &cfg.progress,
+    )
+    .map_err(|e| UpdatingError::Config(e.to_string()))?;
     let chosen = (0..runs.len())
         .min_by(|&a, &b| runs[a].f.total_cmp(&runs[b].f).then(a.cmp(&b)))
         .expect("at least one run");
@@ -526,6 +538,7 @@ mod tests {
             runs: 2,
             seed: 3,
             threads: 2,
+            progress: Default::default(),
         };
         let t = std::time::Instant::now();
         let r = run_update(&ev, &cfg).unwrap();
