@@ -468,6 +468,7 @@ fn serve_fixed(status: String) -> SocketAddr {
                 .unwrap_or("")
                 .to_string();
             let path = line.split_whitespace().nth(1).unwrap_or("");
+            let path = path.split('?').next().unwrap_or(path);
             let (code, ct, body) = match path {
                 "/" => (
                     "200 OK",
@@ -561,4 +562,94 @@ fn markup_in_the_status_stays_text() {
     );
     assert_eq!(rows(&dom, "crossings")[0][12], "exceeded");
     assert!(element(&dom, "<span id=\"conn\"", "</span>").contains("live"));
+}
+
+/// The y-axis tick labels of the chart, bottom to top.
+fn y_ticks(dom: &str) -> Vec<String> {
+    dom.split("<text class=\"ytick\"")
+        .skip(1)
+        .map(|rest| {
+            let open = rest.find('>').unwrap() + 1;
+            let close = rest.find("</text>").unwrap();
+            rest[open..close].to_string()
+        })
+        .collect()
+}
+
+/// Ambient data sit decades below the comfort limits: on the log axis
+/// (`?scale=log`, or the button) they are a readable curve, each vertex at
+/// its log10 position between the decade below the smallest value and the
+/// 1-2-5 top above the limits; the linear axis stays the default.
+#[test]
+fn the_log_axis_places_ambient_data_by_decade() {
+    if !chromium_available() {
+        return;
+    }
+    let t0: u64 = 1_767_225_600_000_000_000;
+    let ts: Vec<u64> = (0..40).map(|k| t0 + k * 500_000_000).collect();
+    // 0.002 .. 0.02 m/s2, geometric: ambient level, a decade of spread.
+    let rms: Vec<f64> = (0..40)
+        .map(|k| 0.002 * 10f64.powf(k as f64 / 39.0))
+        .collect();
+    let status = serde_json::json!({
+        "source": "synthetic fixed status", "source_done": false, "uptime_s": 20.0,
+        "heartbeat_age_s": 0.1, "blocks": 40, "rms_t_ns": ts[39],
+        "channels": [{"id": "A09", "rms_mps2": 0.02, "comfort_class": "CL1"}],
+        "comfort_limits": {"channel": "A09", "class_limits_mps2": [0.5, 1.0, 2.5],
+            "en1990_limit_mps2": 0.7, "crossing_metric": "mtvv", "rms_window_s": 1.0},
+        "comfort_history": {"channel": "A09", "bucket_s": 0.5, "t_ns": ts, "rms_mps2": rms},
+        "modes": [], "crossings": [], "faults": [], "faults_by_kind": {}, "health": [],
+        "alerts": [], "alerts_total": 0, "latency_ms": {"p50": 0.1, "p99": 0.2},
+        "pipeline_lag_s": 0.001, "recording": "off",
+    });
+    let addr = serve_fixed(status.to_string());
+    let dir = tmp("live-page-log-axis");
+    let log = chromium(
+        &format!("http://{addr}/?scale=log"),
+        &["--dump-dom"],
+        &dir.join("profile-log"),
+    );
+    std::fs::write(dir.join("log.html"), &log).unwrap();
+    // Top: the limits need 0.805 (EN 1990 x 1.15) -> 1, but the CL2|CL3
+    // limit 1.0 would sit on the top edge -> 2. Bottom: the decade below
+    // 0.002. 3.3 decades: only the decades are labelled.
+    assert_eq!(y_ticks(&log), ["0.001", "0.01", "0.1", "1"]);
+    assert!(
+        attr(
+            &log,
+            "<button type=\"button\" id=\"scale-log\"",
+            "aria-pressed"
+        ) == Some("true")
+    );
+    assert!(log.contains(">running RMS a (m/s², log scale)</text>"));
+    // The plot area: 30 px from the top, 300 - 30 - 44 = 226 px high.
+    let (top, bottom) = (30.0, 30.0 + 226.0);
+    let span = (2f64 / 0.001).log10();
+    let v = vertices(attr(&log, "<path id=\"rms-line\"", "d").unwrap());
+    assert_eq!(v.len(), 40);
+    for (k, &(_, yy)) in v.iter().enumerate() {
+        let want = bottom - (rms[k] / 0.001).log10() / span * (bottom - top);
+        assert!(
+            (yy - want).abs() < 0.2,
+            "vertex {k}: y {yy}, log position {want}"
+        );
+    }
+    // The same status on the default axis: linear from 0, the data a flat
+    // line near the bottom (what the log axis is for).
+    let lin = chromium(
+        &format!("http://{addr}/"),
+        &["--dump-dom"],
+        &dir.join("profile-lin"),
+    );
+    let ticks = y_ticks(&lin);
+    assert_eq!(
+        ticks.first().map(|t| t.parse::<f64>().unwrap()),
+        Some(0.0),
+        "{ticks:?}"
+    );
+    assert!(lin.contains(">running RMS a (m/s²)</text>"));
+    let v = vertices(attr(&lin, "<path id=\"rms-line\"", "d").unwrap());
+    let rise = v.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max)
+        - v.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+    assert!(rise < 5.0, "linear: the ambient series spans {rise} px");
 }
