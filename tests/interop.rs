@@ -273,3 +273,53 @@ fn recordings_from_the_python_mcap_writer_replay_alike_in_every_compression() {
         assert_eq!(replay_json(&path), baseline, "{v}");
     }
 }
+
+/// The daemon's own recording of a walking replay: every derived topic
+/// (`/spanwatch/rms`, `modes`, `crossings`, `alerts`, `faults`) carries its
+/// real JSON schema (`daemon/record/schemas`), and every message the daemon
+/// wrote validates against it with Python's `jsonschema`, an implementation
+/// that is not ours. A field added to a message and not to its schema (the
+/// schemas are closed) fails here.
+#[test]
+fn the_daemons_derived_topics_validate_against_their_json_schemas() {
+    use common::daemon::*;
+    let Some(py) = python() else { return };
+    let dir = fresh_dir("interop-derived");
+    // Synthetic: two crossings, a gap and a NaN run (the first crossing, cut
+    // by the gap, is not compared), OMA on a 15 s window over the forced
+    // response, so all five topics get messages.
+    let scenario = "name = \"interop-derived\"\ndescription = \"synthetic: 2 crossings, a gap, a NaN run\"\n[campaign]\nkind = \"walking\"\nquiet_s = 6.0\nspeed_sd_mps = 0.0\nsubjects = [ { id = \"S1\", mass_kg = 71.8 } ]\nseries = [ { subjects = [\"S1\"], step_hz = 1.9, speed_mps = 1.3, crossings = 2 } ]\n[faults]\ngaps = [{ t_s = 4.0, duration_s = 0.2 }]\nnan_runs = [{ channel = \"A05\", t_s = 6.0, duration_s = 0.1 }]\n";
+    let (rec, _) = synth(&dir, "walk", scenario, 5, false);
+    let cfg = config_with(
+        &dir,
+        &format!(
+            "kind = \"mcap\"\npath = \"{}\"\nspeed = 0.0\n",
+            rec.display()
+        ),
+        "",
+        &[
+            ("length_s = 600.0", "length_s = 15.0"),
+            ("min_length_s = 120.0", "min_length_s = 8.0"),
+            ("update_interval_s = 60.0", "update_interval_s = 4.0"),
+            (
+                "[oma.window]",
+                "[live]\noma_ambient_only = false\n\n[oma.window]",
+            ),
+        ],
+    );
+    let d = start(&cfg);
+    wait_for("the replay to end", 240.0, || {
+        status(d.addr)["source_done"] == true
+    });
+    stop(d);
+    let recorded: Vec<_> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(recorded.len(), 1, "{recorded:?}");
+    let mut args = vec![recorded[0].to_str().unwrap()];
+    for t in spanwatch::record::topics::DERIVED {
+        args.extend(["--require", t.topic]);
+    }
+    run_py(&py, "check_mcap.py", &args);
+}

@@ -19,6 +19,7 @@
 pub mod cdr;
 pub mod reader;
 pub mod rotate;
+pub mod topics;
 pub mod writer;
 
 use std::collections::BTreeMap;

@@ -197,12 +197,15 @@ impl<W: Write + Seek> Writer<W> {
     ) -> Result<(), RecordError> {
         if !self.json.contains_key(topic) {
             // The contract's topics get the contract's schema, whoever writes them.
-            let schema = if topic == ENV_TOPIC {
-                ENV_SCHEMA_JSON.to_string()
+            // So do the daemon's derived topics (`record::topics`).
+            if topic == ENV_TOPIC {
+                self.declare_json_topic(topic, schema_name, ENV_SCHEMA_JSON)?;
+            } else if let Some(d) = super::topics::derived(topic) {
+                self.declare_json_topic(topic, d.schema_name, d.schema)?;
             } else {
-                serde_json::json!({ "title": schema_name, "type": "object" }).to_string()
-            };
-            self.declare_json_topic(topic, schema_name, &schema)?;
+                let open = serde_json::json!({ "title": schema_name, "type": "object" });
+                self.declare_json_topic(topic, schema_name, &open.to_string())?;
+            }
         }
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, value)?;

@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
 """Check a spanwatch recording with the standard Python MCAP tooling only.
 
-Usage: check_mcap.py FILE.mcap
+Usage: check_mcap.py FILE.mcap [--require TOPIC]...
 
 Opens FILE with the `mcap` reader and decodes every message of every topic:
-ros2msg/cdr through `mcap_ros2.decoder.DecoderFactory`, json with json.loads.
-Checks format v1 (shared/replay-format.md); prints a summary; exits 1 on any
-failure, 2 on usage errors.
+ros2msg/cdr through `mcap_ros2.decoder.DecoderFactory`, json with json.loads,
+and validates every JSON message against its channel's JSON schema with the
+`jsonschema` package (the schema checked as a schema first). Checks format v1
+(shared/replay-format.md); each --require TOPIC must have messages; prints a
+summary; exits 1 on any failure, 2 on usage errors.
 """
 
 import json
@@ -14,6 +16,7 @@ import math
 import sys
 from collections import Counter
 
+import jsonschema
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -31,8 +34,9 @@ TRIAL_FIELDS = {
 }
 
 
-def main(path):
+def main(path, required=()):
     failures = []
+    validators = {}
 
     def fail(msg):
         if len(failures) < 50:
@@ -94,13 +98,25 @@ def main(path):
             elif channel.message_encoding == "json":
                 if schema is None or schema.encoding != "jsonschema":
                     fail(f"{channel.topic}: schema encoding {schema and schema.encoding}")
-                else:
-                    json.loads(schema.data)
+                elif schema.id not in validators:
+                    try:
+                        doc = json.loads(schema.data)
+                        cls = jsonschema.validators.validator_for(doc)
+                        cls.check_schema(doc)
+                        validators[schema.id] = cls(doc)
+                    except (ValueError, jsonschema.exceptions.SchemaError) as e:
+                        fail(f"{channel.topic}: schema {schema.name} is not a valid JSON schema: {e}")
+                        validators[schema.id] = None
                 try:
                     v = json.loads(message.data)
                 except ValueError as e:
                     fail(f"{channel.topic} @ {message.log_time}: bad JSON: {e}")
                     continue
+                validator = validators.get(schema.id) if schema is not None else None
+                if validator is not None:
+                    for err in validator.iter_errors(v):
+                        where = "/".join(str(p) for p in err.absolute_path) or "(top)"
+                        fail(f"{channel.topic} @ {message.log_time}: {where}: {err.message}")
                 if channel.topic == "/campaign/trial":
                     if schema.name != "spanwatch.Trial":
                         fail(f"trial schema name {schema.name}")
@@ -148,6 +164,9 @@ def main(path):
                 fail(f"channels without a sensors entry: {missing}")
     if counts["/accel"] == 0:
         fail("no /accel messages")
+    for topic in required:
+        if counts[topic] == 0:
+            fail(f"no {topic} messages")
 
     print(f"file: {path}")
     for topic, n in sorted(counts.items()):
@@ -156,6 +175,7 @@ def main(path):
         print(f"  channel set of {len(chans)} ({chans[0]}..{chans[-1]}): {n} blocks")
     print(f"  samples per channel: {samples}")
     print(f"  metadata: {sorted(metadata)}")
+    print(f"  JSON schemas validated: {sorted(v.schema.get('title', '?') for v in validators.values() if v)}")
     if summary is not None and summary.statistics is not None:
         print(f"  summary: {summary.statistics.chunk_count} chunks, "
               f"{summary.statistics.message_count} messages")
@@ -167,7 +187,10 @@ def main(path):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
+    args = sys.argv[1:]
+    files = [a for i, a in enumerate(args) if a != "--require" and (i == 0 or args[i - 1] != "--require")]
+    required = [args[i + 1] for i, a in enumerate(args) if a == "--require" and i + 1 < len(args)]
+    if len(files) != 1 or args.count("--require") != len(required):
         print(__doc__, file=sys.stderr)
         sys.exit(2)
-    sys.exit(main(sys.argv[1]))
+    sys.exit(main(files[0], required))
