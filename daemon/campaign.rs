@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// One environmental reading, as `/environment` carries it
-/// (shared/replay-format.md): it holds until the next of the same sensor.
+/// (docs/replay-format.md): it holds until the next of the same sensor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EnvReading {
     pub time_ns: u64,

@@ -180,12 +180,10 @@ mod tests {
 
     #[test]
     fn schema_text_is_the_contracts() {
-        let contract = std::fs::read_to_string("/work/shared/replay-format.md");
-        // The contract file lives outside the crate; when it is present the
-        // constant must appear in it verbatim (inside the fenced block).
-        if let Ok(text) = contract {
-            assert!(text.contains(&format!("```\n{ACCEL_SCHEMA_TEXT}```")));
-        }
+        // The repository's copy of the contract: the constant must appear
+        // in it verbatim (inside the fenced block).
+        let text = include_str!("../../docs/replay-format.md");
+        assert!(text.contains(&format!("```\n{ACCEL_SCHEMA_TEXT}```")));
         let v: serde_json::Value = serde_json::from_str(TRIAL_SCHEMA_JSON).unwrap();
         assert_eq!(v["required"].as_array().unwrap().len(), 9);
     }

@@ -7,7 +7,7 @@ Opens FILE with the `mcap` reader and decodes every message of every topic:
 ros2msg/cdr through `mcap_ros2.decoder.DecoderFactory`, json with json.loads,
 and validates every JSON message against its channel's JSON schema with the
 `jsonschema` package (the schema checked as a schema first). Checks format v1
-(shared/replay-format.md); each --require TOPIC must have messages; prints a
+(docs/replay-format.md); each --require TOPIC must have messages; prints a
 summary; exits 1 on any failure, 2 on usage errors.
 """
 

@@ -6,7 +6,7 @@ Usage: write_foreign.py OUT_DIR [--seconds S] [--rate HZ] [--channels A01,A02,..
                                 [--chunk-size BYTES]
 
 No spanwatch code: the `mcap` writer frames the file, `mcap_ros2`'s serializer encodes the
-`/accel` CDR. Every variant holds the same data (shared/replay-format.md, format v1):
+`/accel` CDR. Every variant holds the same data (docs/replay-format.md, format v1):
 
   zstd       chunked, zstd (the writer's default), message indexes, full summary
   lz4        chunked, lz4 (LZ4 frame format)
@@ -37,7 +37,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 
 ACCEL_SCHEMA_NAME = "spanwatch_msgs/msg/AccelBlock"
-# shared/replay-format.md, byte for byte.
+# docs/replay-format.md, byte for byte.
 ACCEL_SCHEMA = """# One block of synchronously sampled accelerations, in m/s^2.
 uint64 first_sample_ns
 uint64 seq

@@ -89,7 +89,7 @@
 //! ```
 //!
 //! A reading is stamped with its receive time (it is slow: the node clock adds
-//! nothing) and becomes an `/environment` reading (shared/replay-format.md),
+//! nothing) and becomes an `/environment` reading (docs/replay-format.md),
 //! checked as one: outside -80..100 degC it is a bad input, not a reading.
 //!
 //! ## SYNC frame: classic CAN (so any controller can take part), 8 bytes
