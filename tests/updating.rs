@@ -284,3 +284,125 @@ fn update_reports_progress_on_a_terminal_only() {
     assert!(piped.status.success());
     assert!(!String::from_utf8_lossy(&piped.stderr).contains("update: run"));
 }
+
+/// `[bridge] structure` names the deck's FE description: the reference deck
+/// printed by `config --print-structure` gives what the built-in one gives,
+/// a heavier deck lowers every frequency by the mass ratio's square root
+/// (within the share of the mass the panels carry), and a broken file or a
+/// bridge the reference deck does not fit is exit 78 naming file and key.
+#[test]
+fn update_builds_the_fe_model_from_the_configured_structure_file() {
+    let dir = tmp("structure-file");
+    std::fs::create_dir_all(&dir).unwrap();
+    let deck = spanwatch(&["config", "--print-structure"]);
+    assert!(deck.status.success());
+    let deck = String::from_utf8(deck.stdout).unwrap();
+    std::fs::write(dir.join("deck.toml"), &deck).unwrap();
+    let heavy = deck.replacen(
+        "areal_mass_kg_per_m2 = 17.06",
+        "areal_mass_kg_per_m2 = 34.12",
+        1,
+    );
+    assert_ne!(heavy, deck, "the deck's areal mass is in the printed file");
+    std::fs::write(dir.join("heavy.toml"), &heavy).unwrap();
+    let reference = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/frp-footbridge.toml"
+    ))
+    .unwrap();
+    let config_with = |name: &str, extra: &str, span: &str| {
+        let text = reference
+            .replacen("span_m = 9.7", &format!("span_m = {span}\n{extra}"), 1)
+            .replace(
+                "../replay-data/",
+                &format!("{}/replay-data/", env!("CARGO_MANIFEST_DIR")),
+            );
+        assert!(text.contains(extra));
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let before = |cfg: &std::path::Path| -> Vec<f64> {
+        let out = update(&["--json", "--config", cfg.to_str().unwrap()]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        json(&out)["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| m["before_hz"].as_f64().unwrap())
+            .collect()
+    };
+    let built_in = before(&config_with("plain-cfg.toml", "", "9.7"));
+    let printed = before(&config_with(
+        "printed-cfg.toml",
+        "structure = \"deck.toml\"",
+        "9.7",
+    ));
+    assert_eq!(
+        built_in, printed,
+        "the printed reference deck is the built-in one"
+    );
+    let heavier = before(&config_with(
+        "heavy-cfg.toml",
+        "structure = \"heavy.toml\"",
+        "9.7",
+    ));
+    for (a, b) in built_in.iter().zip(&heavier) {
+        // Doubling the panels' mass (about a third of the deck's) lowers
+        // each frequency, by less than doubling all the mass would.
+        assert!(b < a && *b > a / 2f64.sqrt(), "{a} -> {b}");
+    }
+
+    // A structure file with a bad value: exit 78, the file and its key.
+    std::fs::write(
+        dir.join("bad.toml"),
+        deck.replacen("overhang_m = 0.15", "overhang_m = \"x\"", 1),
+    )
+    .unwrap();
+    let out = update(&[
+        "--config",
+        config_with("bad-cfg.toml", "structure = \"bad.toml\"", "9.7")
+            .to_str()
+            .unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{err}");
+    assert!(
+        err.contains("bad.toml") && err.contains("overhang_m"),
+        "{err}"
+    );
+    // check-config meshes and solves a configured deck, and refuses a broken one.
+    let out = spanwatch(&["check-config", dir.join("heavy-cfg.toml").to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let line = text
+        .lines()
+        .find(|l| l.contains("bridge.structure"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(
+        line.contains("ok") && line.contains(&format!("{:.2}", heavier[0])),
+        "{line}"
+    );
+    let out = spanwatch(&["check-config", dir.join("bad-cfg.toml").to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(78));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("PROBLEM bridge.structure"));
+    // A 14 m bridge with no structure file: the reference deck does not fit.
+    let out = update(&[
+        "--config",
+        config_with("long-cfg.toml", "", "14.0").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{err}");
+    assert!(
+        err.contains("bridge.structure") && err.contains("--print-structure"),
+        "{err}"
+    );
+}

@@ -65,7 +65,10 @@ pub fn check_config(file: &Path) -> Result<(), CliError> {
         cfg.prediction_modes().len(),
         cfg.alerts.hooks.len()
     );
-    let checks = readiness(&cfg);
+    let mut checks = readiness(&cfg);
+    if let Some(deck) = &cfg.bridge.structure {
+        checks.push(structure(&cfg, file, deck));
+    }
     for c in &checks {
         let tag = match c.verdict {
             Verdict::Ok => "ok     ",
@@ -94,6 +97,30 @@ pub fn check_config(file: &Path) -> Result<(), CliError> {
                     .join("; ")
             ),
         }))
+    }
+}
+
+/// The configured structure file (`sensitivity`, `update`): it reads,
+/// meshes and solves; its first frequencies are shown.
+fn structure(cfg: &Config, file: &Path, deck: &Path) -> Check {
+    let model = match cfg.fe_model(file) {
+        Ok(m) => m,
+        Err(e) => return problem(format!("bridge.structure: {e}")),
+    };
+    let mut ws = model.workspace();
+    match model.analyse(&model.nominal, 3, &mut ws) {
+        Ok(a) => ok(format!(
+            "bridge.structure: {}: {} equations, modes at {} Hz, static-test sag {:.1} mm (table 3's nominal properties)",
+            deck.display(),
+            model.n_equations(),
+            a.modes
+                .iter()
+                .map(|m| format!("{:.2}", m.frequency_hz))
+                .collect::<Vec<_>>()
+                .join(" / "),
+            a.sag_m * 1e3
+        )),
+        Err(e) => problem(format!("bridge.structure: {}: {e}", deck.display())),
     }
 }
 

@@ -65,7 +65,7 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
         )));
     }
     let cfg = Config::load(&a.config)?;
-    let model = FeModel::reference();
+    let model = cfg.fe_model(&a.config)?;
     let targets = reference_targets(&cfg, &model)?;
     let ev = Evaluator::new(model, targets);
     let t0 = std::time::Instant::now();
@@ -416,7 +416,7 @@ pub fn update(a: &UpdateArgs) -> Result<(), CliError> {
         }
     }
     let cfg = Config::load(&a.config)?;
-    let model = FeModel::reference();
+    let model = cfg.fe_model(&a.config)?;
     let default_sag = a.sag_mm.unwrap_or(model.spec.static_test.measured_sag_mm);
     let mut targets = match &a.targets {
         Some(path) => file_targets(path, &cfg, default_sag)?,

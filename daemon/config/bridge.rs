@@ -22,6 +22,11 @@ pub struct BridgeConfig {
     /// the first entry of `modes`.
     #[serde(default)]
     pub prediction_modes: Option<Vec<Mode>>,
+    /// The deck's finite-element description (a TOML file, relative to
+    /// the configuration): what `sensitivity` and `update` build the FE
+    /// model from. Absent: the seed paper's deck (`config::structure`).
+    #[serde(default)]
+    pub structure: Option<std::path::PathBuf>,
 }
 
 impl BridgeConfig {

@@ -25,6 +25,7 @@ mod oma;
 mod processing;
 mod recording;
 mod source;
+pub mod structure;
 mod walker;
 
 pub use alerts::{parse_url, AlertsConfig, HookConfig, ALERT_KINDS};
@@ -143,6 +144,7 @@ impl Config {
         }
         cfg.http.address_file.as_mut().map(resolve);
         resolve(&mut cfg.recording.dir);
+        cfg.bridge.structure.as_mut().map(resolve);
         cfg.baseline.state_file.as_mut().map(resolve);
         if cfg.history.db.is_relative() {
             // systemd's StateDirectory= says where state belongs; else beside the file.

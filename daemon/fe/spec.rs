@@ -1,8 +1,8 @@
 //! What the deck model is built from: the members, their sections, where
 //! they are, the masses, supports and the static test. Plain data with
-//! serde, so that a configuration section can describe it (not wired into
-//! `config` yet: that is for the commands that use the model); for now
-//! [`StructureSpec::reference`] builds the paper's bridge. [`crate::fe::mesh`] turns it
+//! serde, so that a structure file can describe it (`[bridge] structure`,
+//! read by `config::structure`); [`StructureSpec::reference`] builds the
+//! paper's bridge, the default for a bridge of its span. [`crate::fe::mesh`] turns it
 //! into elements. Lengths in m, section data in the units of the
 //! manufacturer's tables (mm, mm^2, mm^4), as Appendix A gives them.
 
