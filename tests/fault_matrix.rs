@@ -134,6 +134,12 @@ pub const MATRIX: &[(&str, &str, &str, &str)] = &[
         "directory_turns_read_only",
     ),
     (
+        "history database that cannot be opened (not SQLite, another application's)",
+        "error line, fault `history` (alert, faults table), `/health` 503 `history down`, `spanwatch_history_up 0`; the file untouched",
+        "monitoring and recording: every block processed and recorded",
+        "history_database_unusable",
+    ),
+    (
         "SIGHUP",
         "reload: live sections applied, others named as needing a restart; a bad file changes nothing",
         "state, data, the running configuration on error",
@@ -1122,6 +1128,48 @@ fn sigterm_twice() {
         line.contains(&format!("{} blocks processed", seqs.len())),
         "{line}"
     );
+}
+
+#[test]
+fn history_database_unusable() {
+    let dir = fresh_dir("fm-history");
+    let rec = dir.join("in.mcap");
+    write(&rec, &recipe(4.0, vec![], vec![]));
+    let db = dir.join("history.sqlite");
+    let garbage = b"not a database, an operator's notes\n".repeat(200);
+    std::fs::write(&db, &garbage).unwrap();
+    let (url, alerts) = webhook_server();
+    let hooks = format!(
+        "{}\n[history]\nenabled = true\ndb = \"{}\"\n",
+        hook(&url, "\"fault\""),
+        db.display()
+    );
+    let d = replay_through(&dir, &rec, 0.0, &hooks);
+    let st = status(d.addr);
+    assert_eq!(st["blocks"], blocks_of(4.0), "monitoring went on");
+    assert!(st["history_down"].is_string(), "{}", st["history_down"]);
+    let (code, body) = get(d.addr, "/health");
+    assert_eq!(code, 503, "{body}");
+    assert!(body.contains("history down"), "{body}");
+    assert_eq!(m(&metrics(&d), "spanwatch_history_up"), 0.0);
+    assert_eq!(st["faults_by_kind"]["history"], 1);
+    wait_for("the history fault alert", 10.0, || {
+        alerts_of(&alerts, "fault")
+            .iter()
+            .any(|a| a["subkind"] == "history" && a["detail"]["db"] == db.display().to_string())
+    });
+    let log = sigterm(d);
+    assert!(
+        log.contains("history: ") && log.contains("monitoring goes on without a history"),
+        "{log}"
+    );
+    assert_eq!(
+        std::fs::read(&db).unwrap(),
+        garbage,
+        "the file is untouched"
+    );
+    let (seqs, _) = recorded(&dir.join("rec"));
+    assert_eq!(seqs, (0..blocks_of(4.0)).collect::<Vec<_>>());
 }
 
 #[test]

@@ -224,6 +224,7 @@ pub fn status_json(shared: &Shared) -> serde_json::Value {
         "pipeline_lag_s": l.lag_s,
         "recording": l.recording,
         "recorder_down": l.recorder_down,
+        "history_down": l.history_down,
         "recorded_blocks": Counters::get(&c.recorded_blocks),
         "recorder_lost_blocks": Counters::get(&c.recorder_lost_blocks),
         "history": shared.history.get().map(|h| json!({

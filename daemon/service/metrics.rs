@@ -397,6 +397,17 @@ pub fn render(s: &Shared) -> String {
     );
     head(
         &mut out,
+        "spanwatch_history_up",
+        "gauge",
+        "0 when history.enabled but the database could not be opened, else 1.",
+    );
+    let _ = writeln!(
+        out,
+        "spanwatch_history_up {}",
+        u8::from(l.history_down.is_none())
+    );
+    head(
+        &mut out,
         "spanwatch_source_done",
         "gauge",
         "1 once a replay source has ended.",

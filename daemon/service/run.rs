@@ -1225,8 +1225,9 @@ fn recorder_event(e: RecorderEvent, shared: &Shared, bus: &LateBus) {
 }
 
 /// Opens `[history] db` and starts its writer thread: the sender, the
-/// stored baseline, the thread. Nothing (and a logged error) when it is
-/// off or the file cannot be used.
+/// stored baseline, the thread. Nothing when it is off; when the file
+/// cannot be used, nothing and the reason in `history_down` (a logged
+/// error, and a fault once the alert bus is up: `history_down_fault`).
 fn start_history(
     cfg: &Config,
     shared: &Arc<Shared>,
@@ -1238,12 +1239,14 @@ fn start_history(
     if !cfg.history.enabled {
         return (None, None, None);
     }
+    let down = |why: String| {
+        crate::log_err!("history: {why}; monitoring goes on without a history");
+        shared.live().history_down = Some(why);
+        (None, None, None)
+    };
     let store = match crate::history::Store::open(&cfg.history.db) {
         Ok(s) => s,
-        Err(e) => {
-            crate::log_err!("history: {e}; monitoring goes on without a history");
-            return (None, None, None);
-        }
+        Err(e) => return down(e.to_string()),
     };
     let stored = match store.baseline() {
         Ok(b) => b,
@@ -1270,11 +1273,33 @@ fn start_history(
         });
     match join {
         Ok(j) => (Some(tx), stored, Some(j)),
-        Err(e) => {
-            crate::log_err!("history: writer thread: {e}; monitoring goes on without a history");
-            (None, None, None)
-        }
+        Err(e) => down(format!("writer thread: {e}")),
     }
+}
+
+/// The fault a history that could not be opened raises (subkind `history`),
+/// in the faults table and to the hooks, so that an operator hears of it
+/// rather than finding the database empty months later.
+fn history_down_fault(shared: &Shared, alerts: &AlertBus, db: &std::path::Path) {
+    let Some(why) = shared.live().history_down.clone() else {
+        return;
+    };
+    let t_ns = wall_ns();
+    let description = format!("history database not kept: {why}");
+    shared.live().push_fault(FaultRow {
+        t_ns,
+        kind: "history".into(),
+        description: description.clone(),
+        channel: None,
+    });
+    alerts.raise(Alert {
+        kind: "fault",
+        subkind: "history".into(),
+        t_ns,
+        channel: None,
+        message: description,
+        detail: json!({"active": true, "db": db.display().to_string(), "error": why}),
+    });
 }
 
 fn wall_ns() -> u64 {
@@ -1721,6 +1746,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
         record_alert,
     ));
     let _ = late_bus.set(Arc::downgrade(&alerts));
+    history_down_fault(&shared, &alerts, &cfg.history.db);
 
     // Workers.
     let oma_busy = Arc::new(AtomicBool::new(false));

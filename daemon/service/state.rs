@@ -179,6 +179,9 @@ pub struct Live {
     pub recording: Option<String>,
     /// Set while recording is down (storage failed), with the error.
     pub recorder_down: Option<RecorderDown>,
+    /// Why the history database is not kept (it could not be opened at
+    /// start); monitoring goes on without it.
+    pub history_down: Option<String>,
     /// The configuration file and what its last reload did.
     pub config: ConfigStatus,
     /// The comfort channel and its limits, for the live page (set at start).
@@ -354,6 +357,9 @@ impl Live {
         if let Some(d) = &self.recorder_down {
             parts.push(format!("recording down: {}", d.error));
         }
+        if self.history_down.is_some() {
+            parts.push("history down".into());
+        }
         parts.join(", ")
     }
 
@@ -473,8 +479,12 @@ impl Shared {
             .iter()
             .map(|x| x.to_string())
             .collect();
-        if let Some(d) = &self.live().recorder_down {
+        let l = self.live();
+        if let Some(d) = &l.recorder_down {
             t.push(format!("recording down: {}", d.error));
+        }
+        if let Some(why) = &l.history_down {
+            t.push(format!("history down: {why}"));
         }
         t
     }
