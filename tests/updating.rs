@@ -406,3 +406,25 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
         "{err}"
     );
 }
+
+/// A report directory that cannot be made is exit 73 naming it, whichever
+/// command writes the page (one `cli::write_page` for all of them).
+#[test]
+fn a_report_directory_that_cannot_be_made_is_exit_73() {
+    let blocked = tmp("report-blocked-by-a-file");
+    std::fs::write(&blocked, "a file where the report directory would go").unwrap();
+    let dir = blocked.join("report");
+    let d = dir.to_str().unwrap();
+    let mut update_args = vec!["update", "--report", d];
+    update_args.extend_from_slice(&SMALL);
+    for args in [
+        vec!["predict", "--report", d],
+        vec!["sensitivity", "--samples", "10", "--report", d],
+        update_args,
+    ] {
+        let out = spanwatch(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(73), "{args:?}: {err}");
+        assert!(err.contains(&format!("report {d}")), "{args:?}: {err}");
+    }
+}

@@ -117,12 +117,12 @@ pub fn diagnose(
     let out = run(file, config, kind, quiet)?;
     if let Some(dir) = report {
         let cfg = Config::load(config)?;
-        let err = |e: String| CliError::Other(format!("report {}: {e}", dir.display()));
-        let html = crate::report::diagnose_page(&out, &cfg).map_err(|e| err(e.to_string()))?;
-        let path =
-            crate::report::write_report(dir, &html, &super::provenance(&[file], Some(config)))
-                .map_err(|e| err(e.to_string()))?;
-        eprintln!("report: {}", path.display());
+        super::write_page(
+            dir,
+            crate::report::diagnose_page(&out, &cfg),
+            &super::provenance(&[file], Some(config)),
+            false,
+        )?;
     }
     if json {
         let s = serde_json::to_string_pretty(&out).map_err(|e| CliError::Other(e.to_string()))?;

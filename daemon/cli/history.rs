@@ -107,12 +107,8 @@ pub fn history(a: &HistoryArgs) -> Result<(), CliError> {
                     })
                     .unwrap_or_default(),
             },
-        )
-        .map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
-        let out =
-            crate::report::write_report(dir, &page, &super::provenance(&[&db], Some(a.config)))
-                .map_err(|e| CliError::CantCreate(e.to_string()))?;
-        eprintln!("report: {}", out.display());
+        );
+        super::write_page(dir, page, &super::provenance(&[&db], Some(a.config)), false)?;
     }
     if a.json {
         let doc = serde_json::json!({

@@ -157,18 +157,6 @@ pub fn at_common_step_frequency(trials: Vec<MeasuredTrial>) -> Vec<MeasuredTrial
     trials.into_iter().filter(|t| key(t) == best).collect()
 }
 
-fn write_page(
-    dir: &Path,
-    html: Result<String, crate::report::ReportError>,
-    made: &crate::report::Provenance,
-) -> Result<(), CliError> {
-    let err = |e: String| CliError::Other(format!("{}: {e}", dir.display()));
-    let out = crate::report::write_report(dir, &html.map_err(|e| err(e.to_string()))?, made)
-        .map_err(|e| err(e.to_string()))?;
-    eprintln!("report: {}", out.display());
-    Ok(())
-}
-
 /// The ISO 10137 moving force's running-RMS curve of each trial (fig. 9),
 /// simulated as identification simulates the walker (same rate, substeps
 /// and window).
@@ -325,10 +313,11 @@ pub fn identify(
     };
     if let Some(dir) = report_dir {
         let curves = identify_curves(&trials, &cfg, &out.report)?;
-        write_page(
+        super::write_page(
             dir,
             crate::report::pages::identify_page(&out.report, &curves),
             &super::provenance(&[&file], Some(config)),
+            false,
         )?;
     }
     if json {
@@ -415,10 +404,11 @@ pub fn parametric_cmd(
     let r = run_parametric(config, samples, seed)?;
     if let Some(dir) = report_dir {
         let cfg = Config::load(config)?;
-        write_page(
+        super::write_page(
             dir,
             crate::report::pages::parametric_page(&r, &cfg),
             &super::provenance(&[], Some(config)),
+            false,
         )?;
     }
     if json {

@@ -122,6 +122,25 @@ fn progress_to_log(every: std::time::Duration) -> crate::progress::Progress {
     })
 }
 
+/// Writes a command's `--report` page to `dir/index.html` with its
+/// provenance, and says where on stderr unless `quiet`. A page that cannot
+/// be rendered is an internal error (70); a directory or file that cannot
+/// be made is exit 73, naming the directory.
+pub fn write_page(
+    dir: &Path,
+    html: Result<String, crate::report::ReportError>,
+    made: &crate::report::Provenance,
+    quiet: bool,
+) -> Result<PathBuf, CliError> {
+    let html = html.map_err(|e| CliError::Other(format!("report {}: {e}", dir.display())))?;
+    let out = crate::report::write_report(dir, &html, made)
+        .map_err(|e| CliError::CantCreate(format!("report {}: {e}", dir.display())))?;
+    if !quiet {
+        eprintln!("report: {}", out.display());
+    }
+    Ok(out)
+}
+
 /// What a report is made from ([`crate::report::Provenance`]): this
 /// process's command line, the configuration file, and each input with its
 /// size and SHA-256 (read once more, only when a report is written). An

@@ -434,30 +434,30 @@ pub fn oma(a: &OmaArgs) -> Result<(), CliError> {
     let r = analyse(&file, &record, &cfg, &d, warnings)?;
     if svg.is_some() || report.is_some() {
         let psd = mean_psd(&record);
-        let io = |p: &Path, e: String| CliError::Other(format!("{}: {e}", p.display()));
         if let Some(path) = svg {
             let text = crate::report::plot::stabilization(
                 &r.result.stabilization,
                 psd.as_ref(),
                 &r.result.modes,
             )
-            .map_err(|e| io(path, e.to_string()))?;
-            std::fs::write(path, text).map_err(|e| io(path, e.to_string()))?;
+            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+            std::fs::write(path, text)
+                .map_err(|e| CliError::CantCreate(format!("{}: {e}", path.display())))?;
         }
         if let Some(dir) = report {
             let sensors = super::identify::recording_sensors(&file, &cfg)?;
-            let html = crate::report::pages::oma_page(
-                &r.result,
-                psd.as_ref(),
-                &sensors,
-                &[],
-                Some(&cfg.structural_model()),
-            )
-            .map_err(|e| io(dir, e.to_string()))?;
-            let out =
-                crate::report::write_report(dir, &html, &super::provenance(&[&file], Some(config)))
-                    .map_err(|e| io(dir, e.to_string()))?;
-            eprintln!("report: {}", out.display());
+            super::write_page(
+                dir,
+                crate::report::pages::oma_page(
+                    &r.result,
+                    psd.as_ref(),
+                    &sensors,
+                    &[],
+                    Some(&cfg.structural_model()),
+                ),
+                &super::provenance(&[&file], Some(config)),
+                false,
+            )?;
         }
     }
     if json {

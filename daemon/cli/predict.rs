@@ -292,12 +292,12 @@ pub fn predict(a: &PredictArgs) -> Result<(), CliError> {
     let r = run_predict(a)?;
     if let Some(dir) = &a.report {
         let cfg = Config::load(&a.config)?;
-        let html = crate::report::predict_page(&r, &cfg)
-            .map_err(|e| CliError::Other(format!("report: {e}")))?;
-        let path =
-            crate::report::write_report(dir, &html, &super::provenance(&[], Some(&a.config)))
-                .map_err(|e| CliError::Other(format!("report: {e}")))?;
-        eprintln!("report written to {}", path.display());
+        super::write_page(
+            dir,
+            crate::report::predict_page(&r, &cfg),
+            &super::provenance(&[], Some(&a.config)),
+            false,
+        )?;
     }
     if a.json {
         println!(

@@ -503,14 +503,12 @@ pub fn replay_with_report(
     if let Some(dir) = report_dir {
         // Written before the damage error below: a damaged file's report
         // is the one a reader most needs.
-        let html = crate::report::replay_page(&report, &cfg)
-            .map_err(|e| CliError::Other(format!("report: {e}")))?;
-        let path =
-            crate::report::write_report(dir, &html, &super::provenance(&[&file], Some(config)))
-                .map_err(|e| CliError::Other(format!("report: {e}")))?;
-        if !quiet {
-            eprintln!("report written to {}", path.display());
-        }
+        super::write_page(
+            dir,
+            crate::report::replay_page(&report, &cfg),
+            &super::provenance(&[&file], Some(config)),
+            quiet,
+        )?;
     }
     outcome(&report, &file)
 }

@@ -43,18 +43,6 @@ pub fn reference_targets(cfg: &Config, model: &FeModel) -> Result<Targets, CliEr
     Ok(t)
 }
 
-fn write_page(
-    dir: &Path,
-    html: Result<String, crate::report::ReportError>,
-    made: &crate::report::Provenance,
-) -> Result<(), CliError> {
-    let html = html.map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
-    let out = crate::report::write_report(dir, &html, made)
-        .map_err(|e| CliError::CantCreate(format!("{}: {e}", dir.display())))?;
-    eprintln!("report: {}", out.display());
-    Ok(())
-}
-
 pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
     usage_range("--samples", a.samples, SAMPLES_RANGE.0, SAMPLES_RANGE.1)?;
     usage_range("--threads", a.threads, 0, THREADS_MAX)?;
@@ -85,10 +73,11 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
         t0.elapsed().as_secs_f64()
     );
     if let Some(dir) = &a.report {
-        write_page(
+        super::write_page(
             dir,
             crate::report::updating_page::sensitivity_page(&r),
             &super::provenance(&[], Some(&a.config)),
+            false,
         )?;
     }
     if a.json {
@@ -461,13 +450,14 @@ pub fn update(a: &UpdateArgs) -> Result<(), CliError> {
         eprintln!("modal model: {}", path.display());
     }
     if let Some(dir) = &a.report {
-        write_page(
+        super::write_page(
             dir,
             crate::report::updating_page::update_page(&r, &ev.targets.source),
             &super::provenance(
                 &a.targets.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
                 Some(&a.config),
             ),
+            false,
         )?;
     }
     if a.json {
