@@ -51,15 +51,15 @@ enum Command {
     Man,
     /// Which configuration the commands use, or (`--print-default`) a
     /// commented configuration with every key, for a live site, or
-    /// (`--print-structure`) the reference deck as a structure file.
+    /// (`--print-deck`) the reference deck as a deck file.
     Config {
         /// Write the commented site template to stdout.
         #[arg(long)]
         print_default: bool,
-        /// Write the seed paper's deck as a structure file (`[bridge]
+        /// Write the seed paper's deck as a deck file (`[bridge]
         /// structure`) to stdout, to describe another deck from.
         #[arg(long, conflicts_with = "print_default")]
-        print_structure: bool,
+        print_deck: bool,
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
@@ -390,16 +390,13 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             .map_err(|e| cli::CliError::Other(format!("man page: {e}"))),
         Command::Config {
             print_default,
-            print_structure,
+            print_deck,
             config,
         } => {
             if print_default {
                 print!("{}", discover::SITE_TEMPLATE_TEXT);
-            } else if print_structure {
-                print!(
-                    "{}",
-                    spanwatch::config::structure::reference_structure_toml()
-                );
+            } else if print_deck {
+                print!("{}", spanwatch::config::deck::reference_deck_toml());
             } else {
                 let (path, found) = discover::locate(config.as_deref(), true)?;
                 let note = discover::note(&path, found)

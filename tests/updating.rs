@@ -285,16 +285,16 @@ fn update_reports_progress_on_a_terminal_only() {
     assert!(!String::from_utf8_lossy(&piped.stderr).contains("update: run"));
 }
 
-/// `[bridge] structure` names the deck's FE description: the reference deck
-/// printed by `config --print-structure` gives what the built-in one gives,
+/// `[bridge] deck` names the deck's FE description: the reference deck
+/// printed by `config --print-deck` gives what the built-in one gives,
 /// a heavier deck lowers every frequency by the mass ratio's square root
 /// (within the share of the mass the panels carry), and a broken file or a
 /// bridge the reference deck does not fit is exit 78 naming file and key.
 #[test]
-fn update_builds_the_fe_model_from_the_configured_structure_file() {
+fn update_builds_the_fe_model_from_the_configured_deck_file() {
     let dir = tmp("structure-file");
     std::fs::create_dir_all(&dir).unwrap();
-    let deck = spanwatch(&["config", "--print-structure"]);
+    let deck = spanwatch(&["config", "--print-deck"]);
     assert!(deck.status.success());
     let deck = String::from_utf8(deck.stdout).unwrap();
     std::fs::write(dir.join("deck.toml"), &deck).unwrap();
@@ -339,7 +339,7 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
     let built_in = before(&config_with("plain-cfg.toml", "", "9.7"));
     let printed = before(&config_with(
         "printed-cfg.toml",
-        "structure = \"deck.toml\"",
+        "deck = \"deck.toml\"",
         "9.7",
     ));
     assert_eq!(
@@ -348,7 +348,7 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
     );
     let heavier = before(&config_with(
         "heavy-cfg.toml",
-        "structure = \"heavy.toml\"",
+        "deck = \"heavy.toml\"",
         "9.7",
     ));
     for (a, b) in built_in.iter().zip(&heavier) {
@@ -357,7 +357,7 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
         assert!(b < a && *b > a / 2f64.sqrt(), "{a} -> {b}");
     }
 
-    // A structure file with a bad value: exit 78, the file and its key.
+    // A deck file with a bad value: exit 78, the file and its key.
     std::fs::write(
         dir.join("bad.toml"),
         deck.replacen("overhang_m = 0.15", "overhang_m = \"x\"", 1),
@@ -365,7 +365,7 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
     .unwrap();
     let out = update(&[
         "--config",
-        config_with("bad-cfg.toml", "structure = \"bad.toml\"", "9.7")
+        config_with("bad-cfg.toml", "deck = \"bad.toml\"", "9.7")
             .to_str()
             .unwrap(),
     ]);
@@ -385,7 +385,7 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
     );
     let line = text
         .lines()
-        .find(|l| l.contains("bridge.structure"))
+        .find(|l| l.contains("bridge.deck"))
         .unwrap_or_else(|| panic!("{text}"));
     assert!(
         line.contains("ok") && line.contains(&format!("{:.2}", heavier[0])),
@@ -393,8 +393,8 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
     );
     let out = spanwatch(&["check-config", dir.join("bad-cfg.toml").to_str().unwrap()]);
     assert_eq!(out.status.code(), Some(78));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("PROBLEM bridge.structure"));
-    // A 14 m bridge with no structure file: the reference deck does not fit.
+    assert!(String::from_utf8_lossy(&out.stdout).contains("PROBLEM bridge.deck"));
+    // A 14 m bridge with no deck file: the reference deck does not fit.
     let out = update(&[
         "--config",
         config_with("long-cfg.toml", "", "14.0").to_str().unwrap(),
@@ -402,7 +402,7 @@ fn update_builds_the_fe_model_from_the_configured_structure_file() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(78), "{err}");
     assert!(
-        err.contains("bridge.structure") && err.contains("--print-structure"),
+        err.contains("bridge.deck") && err.contains("--print-deck"),
         "{err}"
     );
 }

@@ -66,7 +66,7 @@ pub fn check_config(file: &Path) -> Result<(), CliError> {
         cfg.alerts.hooks.len()
     );
     let mut checks = readiness(&cfg);
-    if let Some(deck) = &cfg.bridge.structure {
+    if let Some(deck) = &cfg.bridge.deck {
         checks.push(structure(&cfg, file, deck));
     }
     for c in &checks {
@@ -100,17 +100,17 @@ pub fn check_config(file: &Path) -> Result<(), CliError> {
     }
 }
 
-/// The configured structure file (`sensitivity`, `update`): it reads,
+/// The configured deck file (`sensitivity`, `update`): it reads,
 /// meshes and solves; its first frequencies are shown.
 fn structure(cfg: &Config, file: &Path, deck: &Path) -> Check {
     let model = match cfg.fe_model(file) {
         Ok(m) => m,
-        Err(e) => return problem(format!("bridge.structure: {e}")),
+        Err(e) => return problem(format!("bridge.deck: {e}")),
     };
     let mut ws = model.workspace();
     match model.analyse(&model.nominal, 3, &mut ws) {
         Ok(a) => ok(format!(
-            "bridge.structure: {}: {} equations, modes at {} Hz, static-test sag {:.1} mm (table 3's nominal properties)",
+            "bridge.deck: {}: {} equations, modes at {} Hz, static-test sag {:.1} mm (table 3's nominal properties)",
             deck.display(),
             model.n_equations(),
             a.modes
@@ -120,7 +120,7 @@ fn structure(cfg: &Config, file: &Path, deck: &Path) -> Check {
                 .join(" / "),
             a.sag_m * 1e3
         )),
-        Err(e) => problem(format!("bridge.structure: {}: {e}", deck.display())),
+        Err(e) => problem(format!("bridge.deck: {}: {e}", deck.display())),
     }
 }
 

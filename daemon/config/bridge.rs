@@ -24,9 +24,9 @@ pub struct BridgeConfig {
     pub prediction_modes: Option<Vec<Mode>>,
     /// The deck's finite-element description (a TOML file, relative to
     /// the configuration): what `sensitivity` and `update` build the FE
-    /// model from. Absent: the seed paper's deck (`config::structure`).
+    /// model from. Absent: the seed paper's deck (`config::deck`).
     #[serde(default)]
-    pub structure: Option<std::path::PathBuf>,
+    pub deck: Option<std::path::PathBuf>,
 }
 
 impl BridgeConfig {

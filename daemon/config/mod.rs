@@ -13,6 +13,7 @@ mod baseline;
 mod bridge;
 pub mod check;
 mod comfort;
+pub mod deck;
 pub mod discover;
 mod environment;
 mod fit;
@@ -25,7 +26,6 @@ mod oma;
 mod processing;
 mod recording;
 mod source;
-pub mod structure;
 mod walker;
 
 pub use alerts::{parse_url, AlertsConfig, HookConfig, ALERT_KINDS};
@@ -144,7 +144,7 @@ impl Config {
         }
         cfg.http.address_file.as_mut().map(resolve);
         resolve(&mut cfg.recording.dir);
-        cfg.bridge.structure.as_mut().map(resolve);
+        cfg.bridge.deck.as_mut().map(resolve);
         cfg.baseline.state_file.as_mut().map(resolve);
         if cfg.history.db.is_relative() {
             // systemd's StateDirectory= says where state belongs; else beside the file.

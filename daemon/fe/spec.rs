@@ -1,7 +1,7 @@
 //! What the deck model is built from: the members, their sections, where
 //! they are, the masses, supports and the static test. Plain data with
-//! serde, so that a structure file can describe it (`[bridge] structure`,
-//! read by `config::structure`); [`StructureSpec::reference`] builds the
+//! serde, so that a deck file can describe it (`[bridge] deck`,
+//! read by `config::deck`); [`StructureSpec::reference`] builds the
 //! paper's bridge, the default for a bridge of its span. [`crate::fe::mesh`] turns it
 //! into elements. Lengths in m, section data in the units of the
 //! manufacturer's tables (mm, mm^2, mm^4), as Appendix A gives them.

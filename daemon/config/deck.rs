@@ -1,25 +1,25 @@
-//! `[bridge] structure`: the deck's finite-element description
+//! `[bridge] deck`: the deck's finite-element description
 //! ([`crate::fe::StructureSpec`], a TOML file beside the configuration),
 //! which `sensitivity`, `update` and `check-config` build the FE model from.
 //! Without it the seed paper's deck is used, which only describes a bridge
-//! of its span; `spanwatch config --print-structure` writes that deck as a
+//! of its span; `spanwatch config --print-deck` writes that deck as a
 //! file to start from.
 
 use super::{discover, locate, Config, ConfigError};
 use crate::fe::{FeModel, FeParams, StructureSpec};
 use std::path::Path;
 
-pub const KEY: &str = "bridge.structure";
+pub const KEY: &str = "bridge.deck";
 
 /// Relative difference of spans above which the reference deck is not the
 /// configured bridge.
 const SPAN_TOL: f64 = 0.01;
 
 impl Config {
-    /// The deck's description: the `bridge.structure` file, else the
+    /// The deck's description: the `bridge.deck` file, else the
     /// reference deck when the bridge has its span. `config_file` names the
     /// configuration in errors (exit 78).
-    pub fn structure_spec(&self, config_file: &Path) -> Result<StructureSpec, ConfigError> {
+    pub fn deck_spec(&self, config_file: &Path) -> Result<StructureSpec, ConfigError> {
         let invalid = |file: &Path, key: String, line, reason: String| ConfigError::Invalid {
             file: file.to_path_buf(),
             key,
@@ -31,7 +31,7 @@ impl Config {
                 .ok()
                 .and_then(|t| locate::line_of_key(&t, KEY))
         };
-        let spec = match &self.bridge.structure {
+        let spec = match &self.bridge.deck {
             None => StructureSpec::reference(),
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|e| {
@@ -39,7 +39,7 @@ impl Config {
                         config_file,
                         KEY.into(),
                         config_line(),
-                        format!("cannot read the structure file {}: {e}", path.display()),
+                        format!("cannot read the deck file {}: {e}", path.display()),
                     )
                 })?;
                 let de = toml::Deserializer::parse(&text)
@@ -54,18 +54,18 @@ impl Config {
         let rel = (spec.span_m / self.bridge.span_m - 1.0).abs();
         // NaN (a span of 0 or inf in the file) is a mismatch too.
         if rel.is_nan() || rel > SPAN_TOL {
-            let (file, what) = match &self.bridge.structure {
-                Some(p) => (p.as_path(), "the structure file's span_m"),
+            let (file, what) = match &self.bridge.deck {
+                Some(p) => (p.as_path(), "the deck file's span_m"),
                 None => (config_file, "the built-in reference deck's span"),
             };
             return Err(invalid(
                 file,
-                if self.bridge.structure.is_some() {
+                if self.bridge.deck.is_some() {
                     "span_m".into()
                 } else {
                     KEY.into()
                 },
-                if self.bridge.structure.is_some() {
+                if self.bridge.deck.is_some() {
                     None
                 } else {
                     config_line()
@@ -74,10 +74,10 @@ impl Config {
                     "{what} is {} m but bridge.span_m is {} m; {}",
                     spec.span_m,
                     self.bridge.span_m,
-                    if self.bridge.structure.is_some() {
+                    if self.bridge.deck.is_some() {
                         "they must describe the same bridge"
                     } else {
-                        "describe this deck in a structure file (`spanwatch config --print-structure` writes the reference one to start from) and name it as bridge.structure"
+                        "describe this deck in a deck file (`spanwatch config --print-deck` writes the reference one to start from) and name it as bridge.deck"
                     }
                 ),
             ));
@@ -86,18 +86,18 @@ impl Config {
     }
 
     /// The FE model of the deck with table 3's nominal properties: the
-    /// description of [`Config::structure_spec`], meshed and checked (a
+    /// description of [`Config::deck_spec`], meshed and checked (a
     /// description that does not mesh is a configuration error naming the
-    /// structure file).
+    /// deck file).
     pub fn fe_model(&self, config_file: &Path) -> Result<FeModel, ConfigError> {
-        let spec = self.structure_spec(config_file)?;
+        let spec = self.deck_spec(config_file)?;
         FeModel::new(spec, FeParams::nominal()).map_err(|e| ConfigError::Invalid {
             file: self
                 .bridge
-                .structure
+                .deck
                 .clone()
                 .unwrap_or_else(|| config_file.to_path_buf()),
-            key: if self.bridge.structure.is_some() {
+            key: if self.bridge.deck.is_some() {
                 String::new()
             } else {
                 KEY.into()
@@ -108,14 +108,14 @@ impl Config {
     }
 }
 
-/// The reference deck as a structure file (TOML), with a header that says
-/// what it is: `spanwatch config --print-structure`.
-pub fn reference_structure_toml() -> String {
+/// The reference deck as a deck file (TOML), with a header that says
+/// what it is: `spanwatch config --print-deck`.
+pub fn reference_deck_toml() -> String {
     let body = toml::to_string(&StructureSpec::reference())
         .expect("the reference deck serialises to TOML");
     format!(
-        "# spanwatch structure file: the deck's finite-element description (fe::StructureSpec),\n\
-         # named by `[bridge] structure = \"FILE\"` in the configuration. This is the seed\n\
+        "# spanwatch deck file: the deck's finite-element description (fe::StructureSpec),\n\
+         # named by `[bridge] deck = \"FILE\"` in the configuration. This is the seed\n\
          # paper's deck (sec. 2, Appendix A; the assumptions where the paper is silent are named\n\
          # in daemon/fe/spec.rs): lengths in m, sections in the manufacturers' units (mm, mm^2,\n\
          # mm^4), masses in kg. Material properties are table 3's (`fe::params`), not set here.\n\n{body}"
@@ -136,8 +136,7 @@ mod tests {
     }
 
     fn dir(name: &str) -> PathBuf {
-        let d =
-            std::env::temp_dir().join(format!("spanwatch-structure-{name}-{}", std::process::id()));
+        let d = std::env::temp_dir().join(format!("spanwatch-deck-{name}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d
     }
@@ -146,40 +145,34 @@ mod tests {
     fn the_printed_reference_deck_reads_back_as_the_reference() {
         let d = dir("roundtrip");
         let file = d.join("deck.toml");
-        std::fs::write(&file, reference_structure_toml()).unwrap();
+        std::fs::write(&file, reference_deck_toml()).unwrap();
         let mut cfg = reference_config();
-        cfg.bridge.structure = Some(file);
+        cfg.bridge.deck = Some(file);
         assert_eq!(
-            cfg.structure_spec(Path::new("c.toml")).unwrap(),
+            cfg.deck_spec(Path::new("c.toml")).unwrap(),
             StructureSpec::reference()
         );
     }
 
     #[test]
-    fn a_bad_structure_file_names_the_file_and_the_key() {
+    fn a_bad_deck_file_names_the_file_and_the_key() {
         let d = dir("bad");
         let file = d.join("deck.toml");
-        let text = reference_structure_toml().replacen("span_m = 9.7", "span_m = \"long\"", 1);
-        assert_ne!(text, reference_structure_toml(), "the edit applied");
+        let text = reference_deck_toml().replacen("span_m = 9.7", "span_m = \"long\"", 1);
+        assert_ne!(text, reference_deck_toml(), "the edit applied");
         std::fs::write(&file, &text).unwrap();
         let mut cfg = reference_config();
-        cfg.bridge.structure = Some(file.clone());
-        let e = cfg
-            .structure_spec(Path::new("c.toml"))
-            .unwrap_err()
-            .to_string();
+        cfg.bridge.deck = Some(file.clone());
+        let e = cfg.deck_spec(Path::new("c.toml")).unwrap_err().to_string();
         assert!(e.contains("deck.toml") && e.contains("span_m"), "{e}");
         // A misspelt key is refused, with its name.
-        let text = reference_structure_toml().replacen("overhang_m", "overhang", 1);
+        let text = reference_deck_toml().replacen("overhang_m", "overhang", 1);
         std::fs::write(&file, &text).unwrap();
-        let e = cfg
-            .structure_spec(Path::new("c.toml"))
-            .unwrap_err()
-            .to_string();
+        let e = cfg.deck_spec(Path::new("c.toml")).unwrap_err().to_string();
         assert!(e.contains("overhang"), "{e}");
         // A missing file names the configuration's key.
-        cfg.bridge.structure = Some(d.join("none.toml"));
-        let e = cfg.structure_spec(Path::new("c.toml")).unwrap_err();
+        cfg.bridge.deck = Some(d.join("none.toml"));
+        let e = cfg.deck_spec(Path::new("c.toml")).unwrap_err();
         assert_eq!(e.key(), Some(KEY), "{e}");
     }
 
@@ -187,19 +180,16 @@ mod tests {
     fn the_reference_deck_is_refused_for_a_bridge_of_another_span() {
         let mut cfg = reference_config();
         cfg.bridge.span_m = 14.0;
-        let e = cfg.structure_spec(Path::new("c.toml")).unwrap_err();
+        let e = cfg.deck_spec(Path::new("c.toml")).unwrap_err();
         assert_eq!(e.key(), Some(KEY));
-        assert!(e.to_string().contains("--print-structure"), "{e}");
-        // A structure file of that span is taken.
+        assert!(e.to_string().contains("--print-deck"), "{e}");
+        // A deck file of that span is taken.
         let d = dir("span");
         let file = d.join("deck.toml");
         let mut spec = StructureSpec::reference();
         spec.span_m = 14.0;
         std::fs::write(&file, toml::to_string(&spec).unwrap()).unwrap();
-        cfg.bridge.structure = Some(file);
-        assert_eq!(
-            cfg.structure_spec(Path::new("c.toml")).unwrap().span_m,
-            14.0
-        );
+        cfg.bridge.deck = Some(file);
+        assert_eq!(cfg.deck_spec(Path::new("c.toml")).unwrap().span_m, 14.0);
     }
 }
