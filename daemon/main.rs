@@ -335,6 +335,10 @@ enum Command {
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// The structure from a modal model file (`spanwatch update
+        /// --output`; its first mode) instead of the configuration's.
+        #[arg(long, value_name = "FILE")]
+        structure: Option<PathBuf>,
     },
 }
 
@@ -563,12 +567,14 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             config,
             json,
             report,
+            structure,
         } => cli::diagnose(
             &file,
             &config_file(config, true)?,
             model,
             json,
             report.as_deref(),
+            structure.as_deref(),
         ),
     }
 }

@@ -12,12 +12,15 @@ use spanwatch::cli::diagnose::DiagnoseOutput;
 use spanwatch::cli::predict::ModelKind;
 use spanwatch::config::Config;
 use spanwatch::dsp::Decimator;
+use spanwatch::fe::{FeModel, FeParams};
 use spanwatch::identify::diagnose::{
     diagnose, DiagnoseConfig, DiagnoseInput, DiagnoseReport, ModelSpec, TrialCurves, WalkerSpec,
 };
 use spanwatch::identify::{j2_pct, mean_curve};
+use spanwatch::model::ModalModel;
 use spanwatch::pipeline::{Event, Pipeline, PipelineOptions};
 use spanwatch::synth::{self, ModeChange, ModeSet, Scenario, SensorGain, Sink, SynthError};
+use spanwatch::updating::localise::{LocaliseConfig, Localiser, PhysicalParam};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
@@ -163,6 +166,8 @@ fn no_hidden_effect_names_none() {
     );
     assert_eq!(r.extended_model.model, r.base_model);
     assert!(r.misfit_before.rmse_pct < 10.0, "{:?}", r.misfit_before);
+    // No structural change: no physical cause is looked for.
+    assert!(r.physical.is_none(), "{:?}", r.physical);
 }
 
 #[test]
@@ -219,6 +224,7 @@ fn check_report_page(r: DiagnoseReport) {
     let out = DiagnoseOutput {
         file: "small campaign".into(),
         model: ModelKind::Mf,
+        structure: "configuration".into(),
         skipped: vec![],
         report: r,
     };
@@ -289,6 +295,169 @@ fn structural_frequency_shift_is_named() {
     assert_gain(&r);
     let f = r.extended_model.model.structure.modes[0].frequency_hz;
     assert!((f / (7.63 * (1.0 + shift)) - 1.0).abs() < 0.01, "{f}");
+    // Mode 1 stiffer with its modal mass and shape unchanged: a uniform
+    // stiffness change, or what mode 1 alone cannot tell from it (the
+    // centre stringer; a lighter deck within the walkers' load scatter);
+    // never a bearing or an outer stringer (their shapes).
+    let p = physical_of(&r);
+    let ok = [
+        "stiffness:stringers",
+        "stiffness:stringer_centre",
+        "mass:deck",
+    ];
+    match p.parameter.as_deref() {
+        Some(name) => assert_eq!(name, ok[0], "{p:?}"),
+        None => {
+            assert_eq!(p.verdict, "ambiguous", "{p:?}");
+            assert!(p.alternatives.iter().any(|a| a == ok[0]), "{p:?}");
+            assert!(
+                p.alternatives.iter().all(|a| ok.contains(&a.as_str())),
+                "{p:?}"
+            );
+        }
+    }
+}
+
+/// The truth bridge of a physical change (SYNTHETIC): the campaign's
+/// nominal bridge changed as the FE model of the reference deck says at
+/// exactly `value` (every mode's frequency, mode 1's modal mass and its
+/// transverse profile across the deck; `updating::localise`). The
+/// simulator's shapes are sines along the span, so the bearings' effect on
+/// the shape along x is not in the data, only on frequency and modal mass.
+fn physical_truth(sc: &Scenario, param: PhysicalParam, value: f64) -> ModalModel {
+    let d = LocaliseConfig::default();
+    let cfg = match param {
+        PhysicalParam::Stringer(_) | PhysicalParam::Stringers => LocaliseConfig {
+            grid_points: 3,
+            stiffness_range: [value, 2.0 - value],
+            ..d
+        },
+        PhysicalParam::DeckMass => LocaliseConfig {
+            grid_points: 3,
+            mass_range_kg_per_m: [0.0, 2.0 * value],
+            ..d
+        },
+        PhysicalParam::SupportVertical => LocaliseConfig {
+            grid_points: 3,
+            support_range_kn_per_mm: [value, d.support_range_kn_per_mm[1]],
+            ..d
+        },
+    };
+    let loc = Localiser::new(&FeModel::reference(), &FeParams::nominal(), &[], 3, &cfg).unwrap();
+    let t = loc.tables.iter().position(|t| t.param == param).unwrap();
+    let m = loc.modal_model(&sc.nominal_model(), t, value);
+    eprintln!("[truth] {param:?} {value:.4}: {:?}", m.modes[0]);
+    m
+}
+
+fn physical_of(r: &DiagnoseReport) -> &spanwatch::identify::diagnose::PhysicalCause {
+    let p = r
+        .physical
+        .as_ref()
+        .expect("stage 2 found the decay frequency off");
+    eprintln!("[physical] {} | {}", p.verdict, p.summary);
+    for c in &p.candidates {
+        eprintln!(
+            "[physical]   {:<26} value {:?} ci {:?} J2 {:.2} shape {:.2} consistent {}",
+            c.parameter, c.value, c.ci, c.held_out_j2, c.held_out_shape, c.consistent
+        );
+    }
+    p
+}
+
+#[test]
+fn outer_stringer_stiffness_loss_is_named_as_that_stringer() {
+    // A 20-30 % loss: below about 12 % an outer stringer moves mode 1 by
+    // less than diagnose's 1.5 % decay-frequency tolerance.
+    let factor = 1.0 - draw(109, 0.20, 0.30);
+    let k = if draw(110, 0.0, 1.0) < 0.5 { 0 } else { 2 };
+    let name = ["stiffness:stringer_left", "", "stiffness:stringer_right"][k];
+    eprintln!("[stringer] drawn {name} x {factor:.4}");
+    let mut sc = small_scenario();
+    sc.bridge = Some(physical_truth(&sc, PhysicalParam::Stringer(k), factor));
+    let r = run("stringer", &sc, 19, false);
+    assert!(
+        r.causes.contains(&"structural_frequency".to_string()),
+        "{:?}",
+        r.causes
+    );
+    let p = physical_of(&r);
+    assert_eq!(p.verdict, "named", "{p:?}");
+    assert_eq!(p.parameter.as_deref(), Some(name));
+    let c = p.change_pct.unwrap();
+    let [lo, hi] = p.ci_pct.unwrap();
+    let truth = 100.0 * (factor - 1.0);
+    assert!((c - truth).abs() < 5.0, "{c} vs {truth}");
+    assert!(lo <= c && c <= hi, "{lo} {c} {hi}");
+    assert!(p.held_out_after < p.held_out_before, "{p:?}");
+}
+
+#[test]
+fn centre_stringer_stiffness_loss_is_not_named_as_something_else() {
+    // The centre I stringer 10-15 % softer: mode 1 drops 3-4.5 % with its
+    // shape and modal mass unchanged to within 0.5 % (the deck and the
+    // crossbeams spread the load), so walking data, which see mode 1 only,
+    // cannot tell it from a uniform change (nor, at this size, from a few
+    // kg/m of deck mass): diagnose must say so.
+    let factor = 1.0 - draw(111, 0.10, 0.15);
+    eprintln!("[centre] drawn factor {factor:.4}");
+    let mut sc = small_scenario();
+    sc.bridge = Some(physical_truth(&sc, PhysicalParam::Stringer(1), factor));
+    let r = run("centre", &sc, 20, false);
+    let p = physical_of(&r);
+    assert_eq!(p.verdict, "ambiguous", "{p:?}");
+    let has = |a: &str| p.alternatives.iter().any(|x| x == a);
+    assert!(
+        has("stiffness:stringer_centre") && has("stiffness:stringers"),
+        "{p:?}"
+    );
+    for wrong in [
+        "stiffness:stringer_left",
+        "stiffness:stringer_right",
+        "support:vertical",
+    ] {
+        assert!(!has(wrong), "{p:?}");
+    }
+}
+
+#[test]
+fn added_deck_mass_is_named_as_mass() {
+    // 14-20 kg/m on the deck's 82 kg/m: mode 1's modal mass +16 to +24 %.
+    // Below about 13 kg/m (+15 %) the response amplitude cannot tell it
+    // from a stiffness change (the walkers' load scatter; see
+    // identify::diagnose's structural module) and diagnose says ambiguous.
+    let dm = draw(112, 14.0, 20.0);
+    eprintln!("[mass] drawn {dm:.2} kg/m");
+    let mut sc = small_scenario();
+    sc.bridge = Some(physical_truth(&sc, PhysicalParam::DeckMass, dm));
+    let r = run("mass", &sc, 21, false);
+    let p = physical_of(&r);
+    assert_eq!(p.verdict, "named", "{p:?}");
+    assert_eq!(p.parameter.as_deref(), Some("mass:deck"));
+    let v = p.value.unwrap();
+    let [lo, hi] = p.ci.unwrap();
+    assert!((v - dm).abs() < 0.25 * dm, "{v} vs {dm}");
+    assert!(lo <= v && v <= hi);
+}
+
+#[test]
+fn softened_support_is_not_named_as_something_else() {
+    // Bearings of 3-8 kN/mm: mode 1 drops 3-7 %, its modal mass rises 3-9 %
+    // and, in the FE model, the deck ends move (the shape at the sensors
+    // near the supports rises by several %). The simulator's shapes are
+    // sines along the span, so that last part is not in these synthetic
+    // data: they show a frequency drop with a modal mass between a
+    // stiffness and a mass change, and the support's own shape is
+    // contradicted by the sensors. A named cause would then be wrong:
+    // diagnose must say ambiguous (or unexplained), not name one.
+    let k = draw(113, 3.0, 8.0);
+    eprintln!("[support] drawn {k:.2} kN/mm");
+    let mut sc = small_scenario();
+    sc.bridge = Some(physical_truth(&sc, PhysicalParam::SupportVertical, k));
+    let r = run("support", &sc, 22, false);
+    let p = physical_of(&r);
+    assert_ne!(p.verdict, "named", "{p:?}");
+    assert!(p.parameter.is_none());
 }
 
 #[test]
@@ -407,4 +576,49 @@ fn bundled_campaign_mf_names_hsi() {
         "{:?}",
         r.misfit_after_held_out
     );
+}
+
+/// `diagnose --structure FILE` starts from that modal model (SYNTHETIC
+/// campaign with mode 1 hidden 4 % stiffer, written as a recording): from
+/// the configuration's model it finds `structural_frequency`; from a model
+/// file whose mode 1 is the updated one it finds no frequency change.
+#[test]
+fn diagnose_runs_on_a_structure_file() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let config_file = root.join("config/frp-footbridge.toml");
+    let dir = std::env::temp_dir().join(format!("spanwatch-diag-structure-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut sc = small_scenario();
+    sc.frequency_shift = Some(ModeChange {
+        value: 0.04,
+        modes: ModeSet::First,
+    });
+    let rec = dir.join("campaign.mcap");
+    synth::synthesize(&sc, 23, &rec).unwrap();
+    let mut updated = config().prediction_model();
+    updated.modes[0].frequency_hz *= 1.04;
+    let file = dir.join("updated.json");
+    std::fs::write(&file, serde_json::to_string(&updated).unwrap()).unwrap();
+    let from_config =
+        spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, None).unwrap();
+    let from_file =
+        spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, Some(&file)).unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    let causes = |o: &DiagnoseOutput| o.report.causes.clone();
+    assert!(
+        causes(&from_config).contains(&"structural_frequency".to_string()),
+        "{:?}",
+        causes(&from_config)
+    );
+    assert_eq!(from_config.structure, "configuration");
+    assert_eq!(from_file.structure, file.display().to_string());
+    assert_eq!(from_file.report.base_model.structure, updated);
+    assert!(
+        !causes(&from_file).contains(&"structural_frequency".to_string()),
+        "{:?}",
+        causes(&from_file)
+    );
+    assert!(from_file.report.physical.is_none());
+    let text = spanwatch::cli::diagnose::render(&from_config);
+    assert!(text.contains("Physical cause: "), "{text}");
 }

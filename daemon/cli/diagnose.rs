@@ -1,7 +1,9 @@
 //! `spanwatch diagnose FILE`: the pipeline over a walking campaign with trial
 //! captures, then `identify::diagnose` against the embedded model: what the
 //! simulation gets wrong, the named cause(s), the extended model and its
-//! held-out gain.
+//! held-out gain. `--structure FILE` starts from a modal model file (as
+//! `spanwatch update --output` writes it; its first mode) instead of the
+//! configuration's prediction model.
 
 use super::predict::ModelKind;
 use super::replay::process_recording;
@@ -22,6 +24,9 @@ use std::path::Path;
 pub struct DiagnoseOutput {
     pub file: String,
     pub model: ModelKind,
+    /// Where the embedded structure came from: `configuration` or the
+    /// `--structure` file.
+    pub structure: String,
     /// Trials left out (interrupted captures, ...) and why.
     pub skipped: Vec<String>,
     #[serde(flatten)]
@@ -48,7 +53,24 @@ pub fn base_model(cfg: &Config, kind: ModelKind) -> Result<ModelSpec, CliError> 
 }
 
 pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput, CliError> {
+    run_on(file, config, kind, None)
+}
+
+/// [`run`] from the structure of a modal model file (its first mode, as
+/// `predict --structure` without `--all-modes`) when `structure` is given.
+pub fn run_on(
+    file: &Path,
+    config: &Path,
+    kind: ModelKind,
+    structure: Option<&Path>,
+) -> Result<DiagnoseOutput, CliError> {
     let cfg = Config::load(config)?;
+    let mut base = base_model(&cfg, kind)?;
+    if let Some(path) = structure {
+        let mut m = super::predict::read_structure(path)?;
+        m.modes.truncate(1);
+        base.structure = m;
+    }
     let file = super::ensure_recording(file)?;
     let opts = PipelineOptions {
         capture_trials: true,
@@ -68,7 +90,6 @@ pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput
             .ok_or_else(|| data("no sensor layout in the configuration or the recording".into()))?,
     };
     let ids: Vec<String> = rep.channels.iter().map(|c| c.id.clone()).collect();
-    let base = base_model(&cfg, kind)?;
     let f1 = base.structure.modes[0].frequency_hz;
     let caps: Vec<_> = rep
         .crossings
@@ -93,6 +114,7 @@ pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput
     Ok(DiagnoseOutput {
         file: file.display().to_string(),
         model: kind,
+        structure: structure.map_or("configuration".into(), |p| p.display().to_string()),
         skipped,
         report,
     })
@@ -105,8 +127,9 @@ pub fn diagnose(
     kind: ModelKind,
     json: bool,
     report: Option<&Path>,
+    structure: Option<&Path>,
 ) -> Result<(), CliError> {
-    let out = run(file, config, kind)?;
+    let out = run_on(file, config, kind, structure)?;
     if let Some(dir) = report {
         let cfg = Config::load(config)?;
         let err = |e: String| CliError::Other(format!("report {}: {e}", dir.display()));
@@ -142,8 +165,8 @@ pub fn render(o: &DiagnoseOutput) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{}: {} trials, {} subjects, model {:?}",
-        o.file, r.n_trials, r.n_subjects, o.model
+        "{}: {} trials, {} subjects, model {:?}, structure from {}",
+        o.file, r.n_trials, r.n_subjects, o.model, o.structure
     );
     let (b, a) = (&r.misfit_before, &r.misfit_after_held_out);
     let _ = writeln!(
@@ -181,6 +204,9 @@ pub fn render(o: &DiagnoseOutput) -> String {
         }
     }
     let _ = writeln!(s, "\nCause(s): {}", r.causes.join(", "));
+    if let Some(p) = &r.physical {
+        let _ = writeln!(s, "Physical cause: {}", p.summary);
+    }
     if !r.extended_model.parameters.is_empty() {
         let _ = writeln!(s, "\nExtended model");
         for p in &r.extended_model.parameters {

@@ -300,7 +300,7 @@ fn modal_model(
                 (m.damping_ratio, m.shape.clone())
             });
         let y = match shape {
-            ShapeKind::Bending { .. } => 0.0,
+            ShapeKind::Bending { .. } | ShapeKind::Profile { .. } => 0.0,
             ShapeKind::Torsion { half_width_m, .. } => half_width_m,
         };
         let n = shape.half_waves().max(1) as f64;

@@ -83,7 +83,9 @@ fn check_mode(k: &str, m: &Mode) -> Check {
     }
     positive_up_to(&format!("{k}.modal_mass_kg"), m.modal_mass_kg, 1e9, " kg")?;
     match &m.shape {
-        ShapeKind::Bending { half_waves } | ShapeKind::Torsion { half_waves, .. }
+        ShapeKind::Bending { half_waves }
+        | ShapeKind::Torsion { half_waves, .. }
+        | ShapeKind::Profile { half_waves, .. }
             if *half_waves == 0 || *half_waves > 50 =>
         {
             bad(
@@ -97,6 +99,10 @@ fn check_mode(k: &str, m: &Mode) -> Check {
             50.0,
             " m",
         ),
+        ShapeKind::Profile { .. } => match m.shape.validate() {
+            Ok(()) => Ok(()),
+            Err(e) => bad(format!("{k}.shape"), e.to_string()),
+        },
         _ => Ok(()),
     }
 }

@@ -162,7 +162,13 @@ pub fn assemble(
         let (kl, ml) = beam_cache.get((b.member, b.length.to_bits()), || {
             local_matrices(sec, b.length)
         });
-        let kg = to_global(&kl, &b.axes, b.offsets);
+        let mut kg = to_global(&kl, &b.axes, b.offsets);
+        if let Member::Stringer(s) = b.member {
+            let f = spec.stringers[s].stiffness_factor;
+            if f != 1.0 {
+                kg.iter_mut().flatten().for_each(|v| *v *= f);
+            }
+        }
         let mg = to_global(&ml, &b.axes, b.offsets);
         scatter(&maps.maps[e], &kg, k);
         scatter(&maps.maps[e], &mg, m);
@@ -193,6 +199,13 @@ pub fn assemble(
         let kc = connector_matrix(spec, c, slip, slip_factor);
         scatter(&maps.maps[e], &kc, k);
         e += 1;
+    }
+    if let Some(kb) = spec.supports.vertical_stiffness_n_per_m {
+        for &d in &mesh.bearings {
+            for (eq, c) in mesh.eq_map(d) {
+                k.add(eq, eq, kb * c * c);
+            }
+        }
     }
     let (pm, pj) = post_body(&spec.posts, p);
     for post in &mesh.posts {

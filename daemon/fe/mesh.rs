@@ -115,6 +115,9 @@ pub struct Mesh {
     pub dofs: Vec<Dof>,
     pub n_eq: usize,
     pub bandwidth: usize,
+    /// Physical u_z DOFs of the bearings when they are springs
+    /// ([`crate::fe::spec::SupportSpec::vertical_stiffness_n_per_m`]).
+    pub bearings: Vec<usize>,
 }
 
 fn subdivide(a: f64, b: f64, n: usize, out: &mut Vec<f64>) {
@@ -370,6 +373,7 @@ impl Mesh {
         // Bearings: pinned at x = 0, roller at x = L, through the offset
         // h from the block axis down to its underside.
         let h = 0.5 * spec.end_blocks.height_m;
+        let mut bearings = Vec::new();
         for (x, pinned) in [(0.0, true), (l, false)] {
             let i = stations
                 .iter()
@@ -388,7 +392,11 @@ impl Mesh {
                     dofs[d(0)] = Dof::Slave(vec![(d(4), h)]);
                 }
                 dofs[d(1)] = Dof::Slave(vec![(d(3), -h)]);
-                dofs[d(2)] = Dof::Fixed;
+                if spec.supports.vertical_stiffness_n_per_m.is_some() {
+                    bearings.push(d(2));
+                } else {
+                    dofs[d(2)] = Dof::Fixed;
+                }
             }
         }
         let mut n_eq = 0;
@@ -413,6 +421,7 @@ impl Mesh {
             dofs,
             n_eq,
             bandwidth: 0,
+            bearings,
         };
         mesh.bandwidth = mesh.compute_bandwidth();
         Ok(mesh)

@@ -94,6 +94,16 @@ pub struct StringerSpec {
     pub profile: ProfileSpec,
     #[serde(default)]
     pub strips: Option<StripSpec>,
+    /// The member's stiffness relative to its section (every term of its
+    /// element stiffness, mass unchanged): 1 intact, below 1 a damaged or
+    /// debonded member. A physical candidate of `diagnose`
+    /// (`crate::updating::localise`), not one of table 3's parameters.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub stiffness_factor: f64,
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -168,6 +178,12 @@ pub struct SupportSpec {
     /// Transverse positions of the bearing areas under each block (m);
     /// each must be on a stringer line.
     pub y_m: Vec<f64>,
+    /// Vertical stiffness of each bearing (N/m); `None` = rigid (u_z
+    /// eliminated). With a value the bearing's u_z stays an equation and a
+    /// spring to the ground carries it. The mesh is built for one or the
+    /// other: a model built with a value needs one at every assembly.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vertical_stiffness_n_per_m: Option<f64>,
 }
 
 /// The deck-to-stringer clamps, modelled as steel dowels between the
@@ -281,6 +297,7 @@ impl StructureSpec {
                 width_mm: w,
                 thickness_mm: 4.9,
             }),
+            stiffness_factor: 1.0,
         };
         StructureSpec {
             span_m: 9.7,
@@ -337,6 +354,7 @@ impl StructureSpec {
             },
             supports: SupportSpec {
                 y_m: vec![-0.75, 0.75],
+                vertical_stiffness_n_per_m: None,
             },
             connection: ConnectionSpec {
                 clamp_diameter_mm: 8.0,

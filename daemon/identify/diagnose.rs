@@ -40,6 +40,16 @@
 //!    training trials). Decay damping off by more than `decay_damping_tol`
 //!    [25 %]: candidate `structural_damping` (mode 1 damping scaled the same
 //!    way).
+//!
+//!    2b. Physical cause ([`structural`]), when the decay frequency differs
+//!    (adopted or not): each physical candidate of the deck's FE model (one
+//!    stringer's stiffness, all stringers', deck mass, bearing stiffness;
+//!    `crate::updating::localise`, on the reference FE model with table 3's
+//!    values) fitted per fold to the decay frequency and scored held-out on
+//!    the comfort J2 and on the mode-1 shape at the sensors; one consistent
+//!    candidate is named with its size and a jackknife interval, several
+//!    are `ambiguous`. Reported in [`DiagnoseReport::physical`]; it does
+//!    not change `causes` or the extended model.
 //! 3. Build-up, only when the model of stage 2 still misfits (overall J2 >
 //!    `fits_pct` [5 %] or mean MTVV ratio off by > 10 %): candidates
 //!    `load_factor` (one GLF scale, golden section on the training J2) and
@@ -79,6 +89,9 @@ use crate::pipeline::capture::TrialCapture;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
+
+mod structural;
+pub use structural::{PhysicalCandidate, PhysicalCause, PhysicalConfig};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DiagnoseError {
@@ -352,6 +365,9 @@ pub struct DiagnoseConfig {
     pub golden_iterations: usize,
     /// RK4 steps per 80 Hz sample.
     pub substeps: u32,
+    /// Stage 2b, the physical cause of a structural frequency change.
+    #[serde(default)]
+    pub physical: PhysicalConfig,
 }
 
 impl Default for DiagnoseConfig {
@@ -391,6 +407,7 @@ impl Default for DiagnoseConfig {
             },
             golden_iterations: 24,
             substeps: 2,
+            physical: PhysicalConfig::default(),
         }
     }
 }
@@ -470,6 +487,9 @@ pub struct DiagnoseReport {
     pub extended_model: ExtendedModel,
     pub misfit_before: Misfit,
     pub misfit_after_held_out: Misfit,
+    /// Stage 2b: what in the structure changed, when the free decay's
+    /// frequency differs from the model's (null otherwise).
+    pub physical: Option<PhysicalCause>,
     pub trials: Vec<TrialMisfit>,
     pub config: DiagnoseConfig,
     /// The curves behind the misfits, for the report's figures; not in the
@@ -1456,6 +1476,7 @@ pub fn diagnose(
     }
     trials_scores.sort_by(|a, b| a.1.total_cmp(&b.1));
     let scored_with = adopted.len();
+    let before_structure = current;
     for (c, s_alone) in trials_scores {
         let mut set = adopted.clone();
         set.push(c);
@@ -1480,6 +1501,13 @@ pub fn diagnose(
             current = s;
         }
     }
+
+    // Stage 2b: the physical cause of a frequency change.
+    let physical = if cfg.physical.enabled && f_off {
+        Some(e.physical(&adopted, &folds, before_structure)?)
+    } else {
+        None
+    };
 
     // Stage 3: the build-up.
     let spec_now = e.fit(&adopted, &all)?;
@@ -1661,6 +1689,7 @@ pub fn diagnose(
         },
         misfit_before: before,
         misfit_after_held_out: after,
+        physical,
         trials,
         config: cfg.clone(),
         curves: DiagnoseCurves {

@@ -20,20 +20,53 @@ pub enum ShapeKind {
     /// phi = (y / b) sin(n pi x / L): rigid rotation of the cross-section,
     /// zero on the centre line, unit at y = +b (the outer stringer).
     Torsion { half_waves: u32, half_width_m: f64 },
+    /// phi = T(y) sin(n pi x / L) with the across-the-width factor T
+    /// tabulated at `y_m` (ascending; linear between the points, held at
+    /// the end values beyond them): a bending mode whose cross-section
+    /// does not move as one, e.g. an FE mode where one stringer is softer
+    /// (`crate::updating::localise`). Unit where T = 1 (the modal mass
+    /// refers to that normalisation).
+    Profile {
+        half_waves: u32,
+        y_m: Vec<f64>,
+        transverse: Vec<f64>,
+    },
 }
 
 impl ShapeKind {
     pub fn half_waves(&self) -> u32 {
         match *self {
-            ShapeKind::Bending { half_waves } | ShapeKind::Torsion { half_waves, .. } => half_waves,
+            ShapeKind::Bending { half_waves }
+            | ShapeKind::Torsion { half_waves, .. }
+            | ShapeKind::Profile { half_waves, .. } => half_waves,
         }
     }
 
     /// The across-the-width factor at lane y.
     pub fn transverse(&self, y_m: f64) -> f64 {
-        match *self {
+        match self {
             ShapeKind::Bending { .. } => 1.0,
             ShapeKind::Torsion { half_width_m, .. } => y_m / half_width_m,
+            ShapeKind::Profile {
+                y_m: ys,
+                transverse,
+                ..
+            } => {
+                let n = ys.len().min(transverse.len());
+                if n == 0 {
+                    return 0.0;
+                }
+                if y_m <= ys[0] {
+                    return transverse[0];
+                }
+                for k in 1..n {
+                    if y_m <= ys[k] {
+                        let t = (y_m - ys[k - 1]) / (ys[k] - ys[k - 1]);
+                        return transverse[k - 1] + t * (transverse[k] - transverse[k - 1]);
+                    }
+                }
+                transverse[n - 1]
+            }
         }
     }
 
@@ -54,7 +87,7 @@ impl ShapeKind {
         self.transverse(y_m) * k * (k * x_m).cos()
     }
 
-    fn validate(&self) -> Result<(), ModelError> {
+    pub fn validate(&self) -> Result<(), ModelError> {
         let n = self.half_waves();
         if n == 0 {
             return Err(ModelError::InvalidParameter {
@@ -62,8 +95,27 @@ impl ShapeKind {
                 value: 0.0,
             });
         }
-        if let ShapeKind::Torsion { half_width_m, .. } = *self {
-            check("half_width_m", half_width_m, 0.0, true)?;
+        match self {
+            ShapeKind::Torsion { half_width_m, .. } => {
+                check("half_width_m", *half_width_m, 0.0, true)?;
+            }
+            ShapeKind::Profile {
+                y_m, transverse, ..
+            } => {
+                let bad = y_m.is_empty()
+                    || y_m.len() != transverse.len()
+                    || y_m
+                        .windows(2)
+                        .any(|w| w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater))
+                    || y_m.iter().chain(transverse).any(|v| !v.is_finite());
+                if bad {
+                    return Err(ModelError::InvalidParameter {
+                        name: "transverse profile",
+                        value: y_m.len() as f64,
+                    });
+                }
+            }
+            ShapeKind::Bending { .. } => {}
         }
         Ok(())
     }
@@ -176,6 +228,35 @@ impl ModalModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn profile_shape_interpolates_across_and_refuses_bad_tables() {
+        let s = ShapeKind::Profile {
+            half_waves: 1,
+            y_m: vec![-0.75, 0.0, 0.75],
+            transverse: vec![1.2, 1.0, 0.9],
+        };
+        assert!(s.validate().is_ok());
+        assert!((s.transverse(-0.375) - 1.1).abs() < 1e-12);
+        assert!((s.transverse(0.75) - 0.9).abs() < 1e-12);
+        assert_eq!(s.transverse(-2.0), 1.2);
+        assert_eq!(s.transverse(2.0), 0.9);
+        let v = s.value(9.7, 4.85, 0.375);
+        assert!((v - 0.95).abs() < 1e-12, "{v}");
+        for (y, t) in [
+            (vec![0.0, 0.0], vec![1.0, 1.0]),
+            (vec![0.0], vec![1.0, 1.0]),
+            (vec![], vec![]),
+            (vec![0.0, 1.0], vec![1.0, f64::NAN]),
+        ] {
+            let bad = ShapeKind::Profile {
+                half_waves: 1,
+                y_m: y,
+                transverse: t,
+            };
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+    }
 
     #[test]
     fn shapes_unit_at_antinode_torsion_zero_on_centre_line() {

@@ -1496,6 +1496,7 @@ mod tests {
             },
             misfit_before: misfit(61.23, 2.1),
             misfit_after_held_out: misfit(if adopted { 2.34 } else { 61.23 }, 1.02),
+            physical: None,
             trials: curves
                 .iter()
                 .map(|t| TrialMisfit {
@@ -1522,6 +1523,7 @@ mod tests {
         DiagnoseOutput {
             file: "walking <x>.mcap".into(),
             model: ModelKind::Mf,
+            structure: "configuration".into(),
             skipped: vec!["T9: capture interrupted by a gap".into()],
             report,
         }

@@ -2,10 +2,12 @@
 //! numerics: table 3's distributions ([`dist`]), the measured targets and
 //! mode matching by MAC ([`modes`], [`eval`]), the Latin-hypercube Spearman
 //! sensitivity analysis ([`sensitivity`]), the updating by J1 of eqs. 2-4
-//! ([`update`]).
+//! ([`update`]), and the physical candidates `diagnose` fits to a
+//! structural change ([`localise`]).
 
 pub mod dist;
 pub mod eval;
+pub mod localise;
 pub mod modes;
 pub mod sensitivity;
 pub mod update;

@@ -1,0 +1,494 @@
+//! Physical candidates for a structural change (issue 14 item 4), pure
+//! numerics: what one physical parameter of the FE model does to the modes
+//! a modal model carries, tabulated once so that `diagnose` can fit it to
+//! each fold of a campaign without an FE solve per fold.
+//!
+//! Candidates ([`PhysicalParam`]): the stiffness of one stringer (its
+//! element stiffness times a factor, [`crate::fe::spec::StringerSpec`]),
+//! of all three together (the uniform change a temperature or a material
+//! modulus makes), added deck mass (kg per metre of span, on the panels as
+//! the non-structural mass `m_add`), and the vertical stiffness of the four
+//! bearings (springs instead of rigid supports). Each is one number.
+//!
+//! For every candidate the FE model is solved on a grid of its value
+//! ([`LocaliseConfig::grid_points`], geometric for the bearing stiffness);
+//! modes are followed by MAC of their vertical shape on the deck to the
+//! unchanged model's. Per grid point the table keeps, relative to the
+//! unchanged model: the frequency of each followed mode, the modal mass of
+//! mode 1 for a unit shape at midspan on the centre line (1 / phi^2 of the
+//! mass-normalised shape), mode 1's vertical shape at the given points (for
+//! the sensors) and its transverse profile at midspan (for a modal model's
+//! [`ShapeKind::Profile`]), each divided by the unchanged model's. Between
+//! grid points everything is linear in the value (log value for the
+//! bearings). Ratios, not absolute values, are carried over to a modal
+//! model: the FE model before updating is 2 % off in mode 1 (`fe` module
+//! docs), the change it predicts is what is used.
+
+use super::modes::{match_modes, MeasuredMode};
+use super::UpdatingError;
+use crate::fe::{FeModel, FeParams, ParamId};
+use crate::model::{ModalModel, ShapeKind};
+use serde::{Deserialize, Serialize};
+
+/// One physical parameter of the deck.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PhysicalParam {
+    /// Stiffness factor of stringer k (the structure description's order).
+    Stringer(usize),
+    /// The same stiffness factor on every stringer.
+    Stringers,
+    /// Added deck mass (kg per metre of span).
+    DeckMass,
+    /// Vertical stiffness of every bearing (kN/mm).
+    SupportVertical,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LocaliseConfig {
+    /// Values per candidate (>= 3).
+    pub grid_points: usize,
+    /// Stiffness factor range (1 = intact).
+    pub stiffness_range: [f64; 2],
+    /// Added deck mass range (kg/m).
+    pub mass_range_kg_per_m: [f64; 2],
+    /// Bearing stiffness range (kN/mm), geometric grid; the upper end is
+    /// taken as the unchanged (rigid) bearing.
+    pub support_range_kn_per_mm: [f64; 2],
+    /// FE modes solved per analysis.
+    pub n_fe_modes: usize,
+}
+
+impl Default for LocaliseConfig {
+    fn default() -> Self {
+        LocaliseConfig {
+            grid_points: 13,
+            stiffness_range: [0.4, 1.2],
+            mass_range_kg_per_m: [-20.0, 60.0],
+            support_range_kn_per_mm: [2.0, 2000.0],
+            n_fe_modes: 6,
+        }
+    }
+}
+
+/// What the FE model gives at one value of a candidate, relative to the
+/// unchanged model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Response {
+    /// Frequency ratio of each followed mode (NaN: not found).
+    pub frequency_ratio: Vec<f64>,
+    /// Mode-1 modal mass ratio (unit shape at midspan, centre line).
+    pub mass_ratio: f64,
+    /// Mode-1 vertical shape at the points, each over the unchanged
+    /// model's (both normalised at midspan, centre line).
+    pub shape_ratio: Vec<f64>,
+    /// Mode-1 transverse profile at midspan on the deck lines, over the
+    /// unchanged model's (same normalisation).
+    pub profile_ratio: Vec<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Table {
+    pub param: PhysicalParam,
+    /// `stiffness:<stringer>`, `stiffness:stringers`, `mass:deck`,
+    /// `support:vertical`.
+    pub id: String,
+    pub unit: String,
+    /// The unchanged model's value in `unit`.
+    pub before: f64,
+    pub values: Vec<f64>,
+    pub responses: Vec<Response>,
+}
+
+impl Table {
+    fn coord(&self, v: f64) -> f64 {
+        match self.param {
+            PhysicalParam::SupportVertical => v.ln(),
+            _ => v,
+        }
+    }
+
+    /// Linear interpolation of the responses at `value` (clamped to the
+    /// grid).
+    pub fn at(&self, value: f64) -> Response {
+        let n = self.values.len();
+        let x = self.coord(value);
+        let mut k = 0;
+        while k + 2 < n && self.coord(self.values[k + 1]) < x {
+            k += 1;
+        }
+        let (a, b) = (self.coord(self.values[k]), self.coord(self.values[k + 1]));
+        let t = ((x - a) / (b - a)).clamp(0.0, 1.0);
+        let (ra, rb) = (&self.responses[k], &self.responses[k + 1]);
+        let lerp = |p: f64, q: f64| p + t * (q - p);
+        let lv = |p: &[f64], q: &[f64]| p.iter().zip(q).map(|(p, q)| lerp(*p, *q)).collect();
+        Response {
+            frequency_ratio: lv(&ra.frequency_ratio, &rb.frequency_ratio),
+            mass_ratio: lerp(ra.mass_ratio, rb.mass_ratio),
+            shape_ratio: lv(&ra.shape_ratio, &rb.shape_ratio),
+            profile_ratio: lv(&ra.profile_ratio, &rb.profile_ratio),
+        }
+    }
+
+    /// The value whose mode-1 frequency ratio is `ratio` (linear inverse
+    /// interpolation on the grid, in the direction the value moves away
+    /// from the unchanged model); `None` when the candidate cannot reach it.
+    pub fn solve_frequency(&self, ratio: f64) -> Option<f64> {
+        let f: Vec<f64> = self
+            .responses
+            .iter()
+            .map(|r| r.frequency_ratio[0])
+            .collect();
+        for k in 0..f.len() - 1 {
+            let (a, b) = (f[k], f[k + 1]);
+            if !(a.is_finite() && b.is_finite()) {
+                continue;
+            }
+            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+            if ratio >= lo && ratio <= hi && a != b {
+                let t = (ratio - a) / (b - a);
+                let (x0, x1) = (self.coord(self.values[k]), self.coord(self.values[k + 1]));
+                let x = x0 + t * (x1 - x0);
+                return Some(match self.param {
+                    PhysicalParam::SupportVertical => x.exp(),
+                    _ => x,
+                });
+            }
+        }
+        None
+    }
+
+    /// Relative change of `value` against the unchanged model (none for
+    /// the bearing stiffness: rigid has no finite value to compare with).
+    pub fn change_pct(&self, value: f64) -> Option<f64> {
+        match self.param {
+            PhysicalParam::SupportVertical => None,
+            PhysicalParam::DeckMass => None,
+            _ => Some(100.0 * (value / self.before - 1.0)),
+        }
+    }
+}
+
+/// The tables of every candidate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Localiser {
+    pub tables: Vec<Table>,
+    /// Deck lines (y, m) of the profiles.
+    pub lines_m: Vec<f64>,
+    /// Frequencies of the followed modes of the unchanged FE model (Hz).
+    pub base_frequencies_hz: Vec<f64>,
+}
+
+/// Mode-1 quantities of one analysis.
+struct Solved {
+    freq: Vec<f64>,
+    peak: f64,
+    shape: Vec<f64>,
+    profile: Vec<f64>,
+}
+
+impl Localiser {
+    /// Solves every candidate on its grid. `params` are the unchanged
+    /// model's material values; `points` where mode 1's shape is wanted
+    /// (the sensors); `n_modes` modes are followed (mode 1 first).
+    pub fn new(
+        model: &FeModel,
+        params: &FeParams,
+        points: &[(f64, f64)],
+        n_modes: usize,
+        cfg: &LocaliseConfig,
+    ) -> Result<Localiser, UpdatingError> {
+        let g = cfg.grid_points;
+        if g < 3 || cfg.n_fe_modes < n_modes.max(1) {
+            return Err(UpdatingError::Config(format!(
+                "localise: grid_points {g} (>= 3) and n_fe_modes {} (>= {n_modes})",
+                cfg.n_fe_modes
+            )));
+        }
+        let [slo, shi] = cfg.support_range_kn_per_mm;
+        if !(slo > 0.0 && shi > slo) {
+            return Err(UpdatingError::Config(
+                "localise: support range must be 0 < lo < hi".into(),
+            ));
+        }
+        let span = model.spec.span_m;
+        let lines = model.mesh.lines.clone();
+        let width = lines[lines.len() - 1] - lines[0];
+        // Shapes are followed on a deck grid (quarter points x deck lines).
+        let track: Vec<(f64, f64)> = [0.25, 0.5, 0.75]
+            .iter()
+            .flat_map(|f| lines.iter().map(move |&y| (f * span, y)))
+            .collect();
+        let mid: Vec<(f64, f64)> = lines.iter().map(|&y| (0.5 * span, y)).collect();
+        let centre = (0.5 * span, 0.0);
+        let solve = |m: &FeModel, p: &FeParams, base: Option<(&[Vec<f64>], &[f64])>| {
+            let mut ws = m.workspace();
+            let a = m.analyse(p, cfg.n_fe_modes, &mut ws)?;
+            let shapes: Vec<Vec<f64>> = a.modes.iter().map(|md| m.shape_at(md, &track)).collect();
+            let freqs: Vec<f64> = a.modes.iter().map(|md| md.frequency_hz).collect();
+            let order: Vec<Option<usize>> = match base {
+                None => (0..n_modes.max(1)).map(Some).collect(),
+                Some((b, bf)) => {
+                    let meas: Vec<MeasuredMode> = b
+                        .iter()
+                        .zip(bf)
+                        .map(|(s, &f)| MeasuredMode {
+                            frequency_hz: f,
+                            shape: s.clone(),
+                        })
+                        .collect();
+                    match_modes(&freqs, &shapes, &meas, 0.5)
+                }
+            };
+            let m1 = order[0].ok_or_else(|| {
+                UpdatingError::Targets("mode 1 not found among the FE modes".into())
+            })?;
+            let fe1 = &a.modes[m1];
+            let c = m.deflection(&fe1.shape, centre.0, centre.1);
+            let unit = |v: f64| v / c;
+            Ok::<_, UpdatingError>((
+                Solved {
+                    freq: order
+                        .iter()
+                        .map(|o| o.map_or(f64::NAN, |j| freqs[j]))
+                        .collect(),
+                    peak: c.abs(),
+                    shape: m.shape_at(fe1, points).into_iter().map(unit).collect(),
+                    profile: m.shape_at(fe1, &mid).into_iter().map(unit).collect(),
+                },
+                order
+                    .iter()
+                    .map(|o| o.map_or(vec![0.0; track.len()], |j| shapes[j].clone()))
+                    .collect::<Vec<_>>(),
+            ))
+        };
+        let (base, base_shapes) = solve(model, params, None)?;
+        let spring_model = {
+            let mut spec = model.spec.clone();
+            spec.supports.vertical_stiffness_n_per_m = Some(shi * 1e6);
+            FeModel::new(spec, model.nominal)?
+        };
+        let rel = |s: &Solved| Response {
+            frequency_ratio: s.freq.iter().zip(&base.freq).map(|(a, b)| a / b).collect(),
+            mass_ratio: (base.peak / s.peak).powi(2),
+            shape_ratio: s
+                .shape
+                .iter()
+                .zip(&base.shape)
+                .map(|(a, b)| a / b)
+                .collect(),
+            profile_ratio: s
+                .profile
+                .iter()
+                .zip(&base.profile)
+                .map(|(a, b)| a / b)
+                .collect(),
+        };
+        let lin = |lo: f64, hi: f64| -> Vec<f64> {
+            (0..g)
+                .map(|k| lo + (hi - lo) * k as f64 / (g - 1) as f64)
+                .collect()
+        };
+        let mut params_list: Vec<PhysicalParam> = (0..model.spec.stringers.len())
+            .map(PhysicalParam::Stringer)
+            .collect();
+        params_list.extend([
+            PhysicalParam::Stringers,
+            PhysicalParam::DeckMass,
+            PhysicalParam::SupportVertical,
+        ]);
+        let mut tables = Vec::new();
+        for param in params_list {
+            let (id, unit, before, values) = match param {
+                PhysicalParam::Stringer(k) => (
+                    format!("stiffness:{}", stringer_key(&model.spec.stringers[k].name)),
+                    "factor".to_string(),
+                    1.0,
+                    lin(cfg.stiffness_range[0], cfg.stiffness_range[1]),
+                ),
+                PhysicalParam::Stringers => (
+                    "stiffness:stringers".into(),
+                    "factor".into(),
+                    1.0,
+                    lin(cfg.stiffness_range[0], cfg.stiffness_range[1]),
+                ),
+                PhysicalParam::DeckMass => (
+                    "mass:deck".into(),
+                    "kg/m".into(),
+                    0.0,
+                    lin(cfg.mass_range_kg_per_m[0], cfg.mass_range_kg_per_m[1]),
+                ),
+                PhysicalParam::SupportVertical => (
+                    "support:vertical".into(),
+                    "kN/mm".into(),
+                    shi,
+                    (0..g)
+                        .map(|k| slo * (shi / slo).powf(k as f64 / (g - 1) as f64))
+                        .collect(),
+                ),
+            };
+            let mut responses = Vec::with_capacity(values.len());
+            for &v in &values {
+                let s = match param {
+                    PhysicalParam::Stringer(_) | PhysicalParam::Stringers => {
+                        let mut m = model.clone();
+                        for (k, st) in m.spec.stringers.iter_mut().enumerate() {
+                            if param == PhysicalParam::Stringers
+                                || param == PhysicalParam::Stringer(k)
+                            {
+                                st.stiffness_factor *= v;
+                            }
+                        }
+                        solve(&m, params, Some((&base_shapes, &base.freq)))?.0
+                    }
+                    PhysicalParam::DeckMass => {
+                        let mut p = *params;
+                        p.set(ParamId::MAdd, p.get(ParamId::MAdd) + v / width);
+                        solve(model, &p, Some((&base_shapes, &base.freq)))?.0
+                    }
+                    PhysicalParam::SupportVertical => {
+                        let mut m = spring_model.clone();
+                        m.spec.supports.vertical_stiffness_n_per_m = Some(v * 1e6);
+                        solve(&m, params, Some((&base_shapes, &base.freq)))?.0
+                    }
+                };
+                responses.push(rel(&s));
+            }
+            if param == PhysicalParam::SupportVertical {
+                // The stiffest grid point stands for the rigid bearing.
+                if let Some(last) = responses.last_mut() {
+                    *last = rel(&base);
+                }
+            }
+            tables.push(Table {
+                param,
+                id,
+                unit,
+                before,
+                values,
+                responses,
+            });
+        }
+        Ok(Localiser {
+            tables,
+            lines_m: lines,
+            base_frequencies_hz: base.freq,
+        })
+    }
+
+    /// `base` with the change of `table` at `value`: every mode's
+    /// frequency times its ratio (modes the table does not follow keep
+    /// theirs), mode 1's modal mass times its ratio, and a mode 1 of
+    /// bending shape given the changed transverse profile
+    /// ([`ShapeKind::Profile`]).
+    pub fn modal_model(&self, base: &ModalModel, table: usize, value: f64) -> ModalModel {
+        let r = self.tables[table].at(value);
+        let mut m = base.clone();
+        for (j, mode) in m.modes.iter_mut().enumerate() {
+            if let Some(f) = r.frequency_ratio.get(j).filter(|f| f.is_finite()) {
+                mode.frequency_hz *= f;
+            }
+        }
+        if let Some(m1) = m.modes.first_mut() {
+            m1.modal_mass_kg *= r.mass_ratio;
+            if let ShapeKind::Bending { half_waves } = m1.shape {
+                m1.shape = ShapeKind::Profile {
+                    half_waves,
+                    y_m: self.lines_m.clone(),
+                    transverse: r.profile_ratio.clone(),
+                };
+            }
+        }
+        m
+    }
+}
+
+/// `I centre` -> `stringer_centre`, `U left` -> `stringer_left`: the
+/// description's name without its profile letter.
+pub fn stringer_key(name: &str) -> String {
+    let last = name.split_whitespace().last().unwrap_or(name);
+    format!("stringer_{}", last.to_lowercase())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> Localiser {
+        let m = FeModel::reference();
+        let pts = [(4.85, -0.75), (4.85, 0.0), (4.85, 0.75), (2.425, 0.0)];
+        let cfg = LocaliseConfig {
+            grid_points: 5,
+            ..LocaliseConfig::default()
+        };
+        Localiser::new(&m, &FeParams::nominal(), &pts, 3, &cfg).unwrap()
+    }
+
+    #[test]
+    fn candidates_change_mode_one_as_physics_says() {
+        let l = small();
+        let ids: Vec<&str> = l.tables.iter().map(|t| t.id.as_str()).collect();
+        assert_eq!(
+            ids,
+            [
+                "stiffness:stringer_left",
+                "stiffness:stringer_centre",
+                "stiffness:stringer_right",
+                "stiffness:stringers",
+                "mass:deck",
+                "support:vertical"
+            ]
+        );
+        for t in &l.tables {
+            let at_before = t.at(t.before);
+            assert!(
+                (at_before.frequency_ratio[0] - 1.0).abs() < 1e-9,
+                "{}: {:?}",
+                t.id,
+                at_before
+            );
+            assert!((at_before.mass_ratio - 1.0).abs() < 1e-9, "{}", t.id);
+            eprintln!("{}", t.id);
+            for (v, r) in t.values.iter().zip(&t.responses) {
+                eprintln!(
+                    "  {v:9.3} f {:?} m {:.4} shape {:?} profile {:?}",
+                    r.frequency_ratio, r.mass_ratio, r.shape_ratio, r.profile_ratio
+                );
+            }
+        }
+        // Softer stringers, heavier deck, softer bearings: mode 1 drops.
+        let f = |t: usize, v: f64| l.tables[t].at(v).frequency_ratio[0];
+        assert!(f(1, 0.8) < 0.99 && f(3, 0.8) < f(1, 0.8));
+        assert!(f(4, 20.0) < 0.95);
+        assert!(f(5, 10.0) < 0.99);
+        // A uniform stiffness change leaves the modal mass; added mass
+        // raises it about in proportion.
+        let r = l.tables[3].at(0.8);
+        assert!((r.mass_ratio - 1.0).abs() < 0.02, "{r:?}");
+        let r = l.tables[4].at(20.0);
+        assert!(r.mass_ratio > 1.15, "{r:?}");
+        // One outer stringer softer: mode 1 twists, its own edge moves more
+        // than the other (relative to the unit centre). The centre one: the
+        // deck and crossbeams spread the load, the shape hardly changes
+        // (under 1 % at a 40 % loss), so mode 1 alone cannot tell it from a
+        // uniform change; only the torsional modes 2-3 could (they barely
+        // move with the centre stringer, much with all three).
+        let r = l.tables[0].at(0.6);
+        assert!(r.shape_ratio[0] > r.shape_ratio[2] + 0.1, "{r:?}");
+        let r = l.tables[1].at(0.6);
+        assert!(
+            r.shape_ratio.iter().all(|v| (v - 1.0).abs() < 0.01),
+            "{r:?}"
+        );
+        let (c, u) = (l.tables[1].at(0.6), l.tables[3].at(0.85));
+        assert!((c.frequency_ratio[0] - u.frequency_ratio[0]).abs() < 0.02);
+        assert!(
+            c.frequency_ratio[1] - u.frequency_ratio[1] > 0.05,
+            "{c:?} {u:?}"
+        );
+        // The frequency inverse.
+        let v = l.tables[1].solve_frequency(f(1, 0.7)).unwrap();
+        assert!((v - 0.7).abs() < 1e-9, "{v}");
+        assert!(l.tables[1].solve_frequency(0.2).is_none());
+    }
+}
