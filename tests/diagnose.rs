@@ -621,4 +621,10 @@ fn diagnose_runs_on_a_structure_file() {
     assert!(from_file.report.physical.is_none());
     let text = spanwatch::cli::diagnose::render(&from_config);
     assert!(text.contains("Physical cause: "), "{text}");
+    // The JSON carries the physical step (null when there is none).
+    let j = serde_json::to_value(&from_config).unwrap();
+    assert!(j["physical"]["verdict"].is_string(), "{}", j["physical"]);
+    assert!(j["physical"]["candidates"].as_array().unwrap().len() == 6);
+    let j = serde_json::to_value(&from_file).unwrap();
+    assert!(j["physical"].is_null());
 }

@@ -461,6 +461,11 @@ mod tests {
         assert!(f(1, 0.8) < 0.99 && f(3, 0.8) < f(1, 0.8));
         assert!(f(4, 20.0) < 0.95);
         assert!(f(5, 10.0) < 0.99);
+        // Stiff springs are the rigid bearing (the spring model's own
+        // mesh converges to the eliminated DOF).
+        let stiff = &l.tables[5].responses[l.tables[5].responses.len() - 2];
+        assert!(l.tables[5].values[3] > 300.0);
+        assert!((stiff.frequency_ratio[0] - 1.0).abs() < 1e-3, "{stiff:?}");
         // A uniform stiffness change leaves the modal mass; added mass
         // raises it about in proportion.
         let r = l.tables[3].at(0.8);

@@ -181,8 +181,27 @@ impl Engine<'_> {
             .map(|c| (c.sensor.x_m, c.sensor.y_m))
             .collect();
         let fe = FeModel::reference();
-        let loc = Localiser::new(&fe, &FeParams::nominal(), &points, 1, &pc.localise)
-            .map_err(|e| DiagnoseError::Config(format!("physical candidates: {e}")))?;
+        let loc = match Localiser::new(&fe, &FeParams::nominal(), &points, 1, &pc.localise) {
+            Ok(l) => l,
+            // The FE model failing is no reason to lose the diagnosis.
+            Err(e) => {
+                return Ok(PhysicalCause {
+                    verdict: "unexplained".into(),
+                    parameter: None,
+                    unit: None,
+                    value: None,
+                    change_pct: None,
+                    ci: None,
+                    ci_pct: None,
+                    held_out_before: before,
+                    held_out_after: f64::NAN,
+                    shape_before: f64::NAN,
+                    alternatives: Vec::new(),
+                    candidates: Vec::new(),
+                    summary: format!("unexplained: the FE candidates could not be solved ({e})"),
+                })
+            }
+        };
         let rest: Vec<Candidate> = adopted
             .iter()
             .copied()
@@ -198,7 +217,12 @@ impl Engine<'_> {
                 .filter(|(_, &c)| g[c].is_finite() && g[c] > 0.0)
                 .map(|(k, &c)| 100.0 * (g[c] / p[k]).ln().abs())
                 .collect();
-            super::mean(v.into_iter())
+            // No channel to compare: the shape is no evidence either way.
+            if v.is_empty() {
+                0.0
+            } else {
+                super::mean(v.into_iter())
+            }
         };
         let ones = vec![1.0; used.len()];
         let mut shape_before = Vec::new();
