@@ -393,6 +393,25 @@ fn outer_stringer_stiffness_loss_is_named_as_that_stringer() {
 }
 
 #[test]
+fn small_outer_stringer_loss_is_found_from_the_shape() {
+    // 8-12 %: mode 1 moves by about 1 %, within the decay-frequency
+    // tolerance, but twists by about 2 % at the edges: the shape pattern
+    // over the channels starts the physical step and names the stringer.
+    let factor = 1.0 - draw(114, 0.08, 0.12);
+    let k = if draw(115, 0.0, 1.0) < 0.5 { 0 } else { 2 };
+    let name = ["stiffness:stringer_left", "", "stiffness:stringer_right"][k];
+    eprintln!("[small-stringer] drawn {name} x {factor:.4}");
+    let mut sc = small_scenario();
+    sc.bridge = Some(physical_truth(&sc, PhysicalParam::Stringer(k), factor));
+    let r = run("small-stringer", &sc, 24, false);
+    let p = physical_of(&r);
+    assert_eq!(p.verdict, "named", "{p:?}");
+    assert_eq!(p.parameter.as_deref(), Some(name));
+    let c = p.change_pct.unwrap();
+    assert!((c - 100.0 * (factor - 1.0)).abs() < 4.0, "{c} vs {factor}");
+}
+
+#[test]
 fn centre_stringer_stiffness_loss_is_not_named_as_something_else() {
     // The centre I stringer 10-15 % softer: mode 1 drops 3-4.5 % with its
     // shape and modal mass unchanged to within 0.5 % (the deck and the

@@ -42,7 +42,9 @@
 //!    way).
 //!
 //!    2b. Physical cause ([`structural`]), when the decay frequency differs
-//!    (adopted or not): each physical candidate of the deck's FE model (one
+//!    (adopted or not) or the mode-1 shape at the sensors does (evidence
+//!    `mode_shape.pattern`, held-out mean |ln gain| x 100 above
+//!    `physical.shape_trigger_pp` [1.0]): each physical candidate of the deck's FE model (one
 //!    stringer's stiffness, all stringers', deck mass, bearing stiffness;
 //!    `crate::updating::localise`, on the reference FE model with table 3's
 //!    values) fitted per fold to the decay frequency and scored held-out on
@@ -488,7 +490,8 @@ pub struct DiagnoseReport {
     pub misfit_before: Misfit,
     pub misfit_after_held_out: Misfit,
     /// Stage 2b: what in the structure changed, when the free decay's
-    /// frequency differs from the model's (null otherwise).
+    /// frequency or the mode-1 shape differs from the model's (null
+    /// otherwise).
     pub physical: Option<PhysicalCause>,
     pub trials: Vec<TrialMisfit>,
     pub config: DiagnoseConfig,
@@ -1502,8 +1505,21 @@ pub fn diagnose(
         }
     }
 
-    // Stage 2b: the physical cause of a frequency change.
-    let physical = if cfg.physical.enabled && f_off {
+    // Stage 2b: the physical cause of a frequency or shape change.
+    let shape_dev = e.shape_deviation(&folds);
+    let shape_off = shape_dev > cfg.physical.shape_trigger_pp;
+    evidence.push(ev(
+        "mode_shape.pattern",
+        "held-out mean |ln gain| x 100 of the mode-1-dominated channels not flagged (mode-1 shape against the model's)",
+        shape_dev,
+        cfg.physical.shape_trigger_pp,
+        if shape_off {
+            "differs".into()
+        } else {
+            "agrees".into()
+        },
+    ));
+    let physical = if cfg.physical.enabled && (f_off || shape_off) {
         Some(e.physical(&adopted, &folds, before_structure)?)
     } else {
         None

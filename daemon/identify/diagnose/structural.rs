@@ -4,7 +4,12 @@
 //! Runs when stage 2 finds the decay frequency off the model's (the
 //! `structural_frequency` candidate, adopted or not: the decay is a direct
 //! measurement of the structure, and its held-out gain may be hidden by a
-//! build-up misfit stage 3 deals with). Every candidate of
+//! build-up misfit stage 3 deals with), or the mode-1 shape off: the held-
+//! out shape deviation of the base model (below) above
+//! `shape_trigger_pp` [1.0], evidence `mode_shape.pattern` (a pattern
+//! over many channels, each well within stage 1's `gain_tol`, as one
+//! outer stringer's loss makes before its frequency change shows). Every
+//! candidate of
 //! [`crate::updating::localise`] (one stringer's stiffness, all stringers',
 //! added deck mass, the bearings' vertical stiffness) is fitted per fold to
 //! what the training trials show: its value is the one whose FE mode 1
@@ -31,8 +36,9 @@
 //! difference smaller than the walkers' own load scatter is not evidence,
 //! whatever the J2 says (the same reason `load_factor` needs a scale off 1
 //! by more than that). One consistent
-//! candidate that also beats the model before stage 2 on held-out J2 is
-//! named; several are reported as `ambiguous` with the others as
+//! candidate that also beats the model before stage 2 on held-out J2, or
+//! the base shape's held-out deviation by more than max(`shape_margin_pp`,
+//! `margin_rel` x it), is named; several are reported as `ambiguous` with the others as
 //! alternatives (with mode 1 alone a softer centre stringer and a uniform
 //! change look the same); none as `unexplained`. The size is the value
 //! fitted on all trials, its uncertainty a jackknife over the folds:
@@ -50,6 +56,9 @@ pub struct PhysicalConfig {
     /// Held-out shape score (mean |ln gain ratio| x 100) a candidate may
     /// exceed the best one's by and stay consistent.
     pub shape_margin_pp: f64,
+    /// The step also runs, with the decay frequency agreeing, when the
+    /// base model's held-out shape deviation exceeds this.
+    pub shape_trigger_pp: f64,
     pub localise: LocaliseConfig,
 }
 
@@ -58,6 +67,7 @@ impl Default for PhysicalConfig {
         PhysicalConfig {
             enabled: true,
             shape_margin_pp: 0.5,
+            shape_trigger_pp: 1.0,
             localise: LocaliseConfig::default(),
         }
     }
@@ -114,6 +124,22 @@ pub struct PhysicalCause {
     pub summary: String,
 }
 
+/// Mean |ln(g_c / p_k)| x 100 over the channels `used` (c = used[k]) with
+/// a finite positive gain; 0 when there is none (no evidence either way).
+fn ln_deviation(used: &[usize], g: &[f64], p: &[f64]) -> f64 {
+    let v: Vec<f64> = used
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| g[c].is_finite() && g[c] > 0.0)
+        .map(|(k, &c)| 100.0 * (g[c] / p[k]).ln().abs())
+        .collect();
+    if v.is_empty() {
+        0.0
+    } else {
+        super::mean(v.into_iter())
+    }
+}
+
 fn jackknife(v: &[f64]) -> Option<f64> {
     let n = v.len();
     if n < 2 {
@@ -135,6 +161,19 @@ impl Engine<'_> {
             })
             .collect();
         median(&mut r)
+    }
+
+    /// Held-out shape deviation of the base model: per fold, stage 1's
+    /// gains of the held-out trials against 1, mean |ln| x 100 over the
+    /// shape channels; the mean over the folds.
+    pub(super) fn shape_deviation(&self, folds: &[Vec<usize>]) -> f64 {
+        let used = self.shape_channels();
+        let ones = vec![1.0; used.len()];
+        super::mean(
+            folds
+                .iter()
+                .map(|test| ln_deviation(&used, &self.shape_gains(test, &self.flagged), &ones)),
+        )
     }
 
     /// The channels the shape score uses.
@@ -210,29 +249,12 @@ impl Engine<'_> {
         let n = self.input.trials.len();
         let all: Vec<usize> = (0..n).collect();
         let used = self.shape_channels();
-        let ln_dev = |g: &[f64], p: &[f64]| {
-            let v: Vec<f64> = used
-                .iter()
-                .enumerate()
-                .filter(|(_, &c)| g[c].is_finite() && g[c] > 0.0)
-                .map(|(k, &c)| 100.0 * (g[c] / p[k]).ln().abs())
-                .collect();
-            // No channel to compare: the shape is no evidence either way.
-            if v.is_empty() {
-                0.0
-            } else {
-                super::mean(v.into_iter())
-            }
-        };
-        let ones = vec![1.0; used.len()];
-        let mut shape_before = Vec::new();
-        let mut test_gains = Vec::new();
-        for test in folds {
-            let g = self.shape_gains(test, &self.flagged);
-            shape_before.push(ln_dev(&g, &ones));
-            test_gains.push(g);
-        }
-        let shape_before = super::mean(shape_before.into_iter());
+        let ln_dev = |g: &[f64], p: &[f64]| ln_deviation(&used, g, p);
+        let test_gains: Vec<Vec<f64>> = folds
+            .iter()
+            .map(|test| self.shape_gains(test, &self.flagged))
+            .collect();
+        let shape_before = self.shape_deviation(folds);
         let fold_ratio: Vec<Option<f64>> = folds
             .iter()
             .map(|test| {
@@ -314,8 +336,14 @@ impl Engine<'_> {
         }
         let consistent: Vec<&PhysicalCandidate> = cands.iter().filter(|c| c.consistent).collect();
         let best = best.as_ref();
+        let shape_gain = |b: &PhysicalCandidate| {
+            shape_before - b.held_out_shape
+                > pc.shape_margin_pp.max(self.cfg.margin_rel * shape_before)
+        };
         let (verdict, named) = match (consistent.len(), best) {
-            (1, Some(b)) if self.improves(before, b.held_out_j2) => ("named", Some(b)),
+            (1, Some(b)) if self.improves(before, b.held_out_j2) || shape_gain(b) => {
+                ("named", Some(b))
+            }
             (k, Some(_)) if k >= 2 => ("ambiguous", None),
             _ => ("unexplained", None),
         };
