@@ -321,9 +321,8 @@ fn structural_frequency_shift_is_named() {
 /// The truth bridge of a physical change (SYNTHETIC): the campaign's
 /// nominal bridge changed as the FE model of the reference deck says at
 /// exactly `value` (every mode's frequency, mode 1's modal mass and its
-/// transverse profile across the deck; `updating::localise`). The
-/// simulator's shapes are sines along the span, so the bearings' effect on
-/// the shape along x is not in the data, only on frequency and modal mass.
+/// transverse profile across the deck and its end offset along the span;
+/// `updating::localise`).
 fn physical_truth(sc: &Scenario, param: PhysicalParam, value: f64) -> ModalModel {
     let d = LocaliseConfig::default();
     let cfg = match param {
@@ -460,23 +459,23 @@ fn added_deck_mass_is_named_as_mass() {
 }
 
 #[test]
-fn softened_support_is_not_named_as_something_else() {
+fn softened_support_is_named_as_support() {
     // Bearings of 3-8 kN/mm: mode 1 drops 3-7 %, its modal mass rises 3-9 %
-    // and, in the FE model, the deck ends move (the shape at the sensors
-    // near the supports rises by several %). The simulator's shapes are
-    // sines along the span, so that last part is not in these synthetic
-    // data: they show a frequency drop with a modal mass between a
-    // stiffness and a mass change, and the support's own shape is
-    // contradicted by the sensors. A named cause would then be wrong:
-    // diagnose must say ambiguous (or unexplained), not name one.
+    // and the deck ends move (the truth's mode 1 has the FE model's end
+    // offset along the span, ShapeKind::Profile): the shape at the sensors
+    // near the supports is what tells it from a stiffness or mass change.
     let k = draw(113, 3.0, 8.0);
     eprintln!("[support] drawn {k:.2} kN/mm");
     let mut sc = small_scenario();
     sc.bridge = Some(physical_truth(&sc, PhysicalParam::SupportVertical, k));
     let r = run("support", &sc, 22, false);
     let p = physical_of(&r);
-    assert_ne!(p.verdict, "named", "{p:?}");
-    assert!(p.parameter.is_none());
+    assert_eq!(p.verdict, "named", "{p:?}");
+    assert_eq!(p.parameter.as_deref(), Some("support:vertical"));
+    let v = p.value.unwrap();
+    let [lo, hi] = p.ci.unwrap();
+    assert!((v / k - 1.0).abs() < 0.25, "{v} vs {k}");
+    assert!(lo <= v && v <= hi);
 }
 
 #[test]

@@ -30,7 +30,16 @@ pub enum ShapeKind {
         half_waves: u32,
         y_m: Vec<f64>,
         transverse: Vec<f64>,
+        /// Along the span (1 - a) sin(n pi x / L) + a instead of the sine:
+        /// a part that does not vanish at the supports (the deck ends move,
+        /// as on soft bearings). 0 = the sine.
+        #[serde(default, skip_serializing_if = "is_zero")]
+        end_offset: f64,
     },
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 impl ShapeKind {
@@ -70,12 +79,22 @@ impl ShapeKind {
         }
     }
 
+    /// The along-span shape as (sine weight, constant): (1, 0) but for a
+    /// [`ShapeKind::Profile`] with an end offset a, (1 - a, a).
+    pub fn along(&self) -> (f64, f64) {
+        match self {
+            ShapeKind::Profile { end_offset, .. } => (1.0 - end_offset, *end_offset),
+            _ => (1.0, 0.0),
+        }
+    }
+
     /// phi(x, y); zero off the span because the deck ends on its supports.
     pub fn value(&self, span_m: f64, x_m: f64, y_m: f64) -> f64 {
         if !(0.0..=span_m).contains(&x_m) {
             return 0.0;
         }
-        self.transverse(y_m) * (self.half_waves() as f64 * PI * x_m / span_m).sin()
+        let (w, a) = self.along();
+        self.transverse(y_m) * (w * (self.half_waves() as f64 * PI * x_m / span_m).sin() + a)
     }
 
     /// d phi / dx, needed for the convective part of the contact velocity.
@@ -84,7 +103,7 @@ impl ShapeKind {
             return 0.0;
         }
         let k = self.half_waves() as f64 * PI / span_m;
-        self.transverse(y_m) * k * (k * x_m).cos()
+        self.transverse(y_m) * self.along().0 * k * (k * x_m).cos()
     }
 
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -100,9 +119,13 @@ impl ShapeKind {
                 check("half_width_m", *half_width_m, 0.0, true)?;
             }
             ShapeKind::Profile {
-                y_m, transverse, ..
+                y_m,
+                transverse,
+                end_offset,
+                ..
             } => {
-                let bad = y_m.is_empty()
+                let bad = !(0.0..1.0).contains(end_offset)
+                    || y_m.is_empty()
                     || y_m.len() != transverse.len()
                     || y_m
                         .windows(2)
@@ -235,6 +258,7 @@ mod tests {
             half_waves: 1,
             y_m: vec![-0.75, 0.0, 0.75],
             transverse: vec![1.2, 1.0, 0.9],
+            end_offset: 0.0,
         };
         assert!(s.validate().is_ok());
         assert!((s.transverse(-0.375) - 1.1).abs() < 1e-12);
@@ -243,6 +267,24 @@ mod tests {
         assert_eq!(s.transverse(2.0), 0.9);
         let v = s.value(9.7, 4.85, 0.375);
         assert!((v - 0.95).abs() < 1e-12, "{v}");
+        // An end offset: the ends move, midspan stays unit, the slope
+        // shrinks with the sine's weight.
+        let e = ShapeKind::Profile {
+            half_waves: 1,
+            y_m: vec![0.0],
+            transverse: vec![1.0],
+            end_offset: 0.1,
+        };
+        assert!(e.validate().is_ok());
+        assert!((e.value(9.7, 0.0, 0.0) - 0.1).abs() < 1e-12);
+        assert!((e.value(9.7, 4.85, 0.0) - 1.0).abs() < 1e-12);
+        let k = PI / 9.7;
+        assert!((e.slope_x(9.7, 0.0, 0.0) - 0.9 * k).abs() < 1e-12);
+        let mut bad = e.clone();
+        if let ShapeKind::Profile { end_offset, .. } = &mut bad {
+            *end_offset = 1.0;
+        }
+        assert!(bad.validate().is_err());
         for (y, t) in [
             (vec![0.0, 0.0], vec![1.0, 1.0]),
             (vec![0.0], vec![1.0, 1.0]),
@@ -253,6 +295,7 @@ mod tests {
                 half_waves: 1,
                 y_m: y,
                 transverse: t,
+                end_offset: 0.0,
             };
             assert!(bad.validate().is_err(), "{bad:?}");
         }

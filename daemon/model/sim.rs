@@ -132,6 +132,9 @@ struct Driver<'a, const N: usize> {
     i2: u64,
     t_exit: f64,
     amp: [f64; N],
+    /// The part of the shape that does not vanish at the supports
+    /// (`ShapeKind::along`): phi = amp sin + offs.
+    offs: [f64; N],
     /// amp x x'(t) n pi / L: turns the rotor's cosine into x' dphi/dx.
     damp: [f64; N],
     rot: [Complex; N],
@@ -196,7 +199,7 @@ impl<const N: usize> Driver<'_, N> {
             f: 0.0,
         };
         for j in 0..N {
-            p.phi[j] = on * self.amp[j] * self.rot[j].im;
+            p.phi[j] = on * (self.amp[j] * self.rot[j].im + self.offs[j]);
             p.dphi[j] = on * self.damp[j] * self.rot[j].re;
         }
         let z = match &self.phase {
@@ -696,12 +699,14 @@ impl Ctx<'_> {
         };
         let kx: [f64; N] =
             std::array::from_fn(|j| modes[j].shape.half_waves() as f64 * PI / model.span_m);
-        let amp: [f64; N] = std::array::from_fn(|j| modes[j].shape.transverse(r.y));
+        let across: [f64; N] = std::array::from_fn(|j| modes[j].shape.transverse(r.y));
+        let amp: [f64; N] = std::array::from_fn(|j| across[j] * modes[j].shape.along().0);
         let mut d = Driver::<N> {
             hh,
             i2: 0,
             t_exit: r.t_exit,
             amp,
+            offs: std::array::from_fn(|j| across[j] * modes[j].shape.along().1),
             damp: std::array::from_fn(|j| amp[j] * conv * r.xdot * kx[j]),
             rot: std::array::from_fn(|j| Complex::cis(kx[j] * r.x0)),
             drot: std::array::from_fn(|j| Complex::cis(kx[j] * r.xdot * hh)),
@@ -927,8 +932,22 @@ mod tests {
     #[test]
     fn fast_integrator_matches_naive_oracle() {
         // Three modes, off-centre lane so that the torsion modes are loaded,
-        // both directions, all three walker models.
-        let model = ModalModel::reference();
+        // both directions, all three walker models; again with mode 1 a
+        // tabulated profile across whose ends move (ShapeKind::Profile).
+        let mut profiled = ModalModel::reference();
+        profiled.modes[0].shape = ShapeKind::Profile {
+            half_waves: 1,
+            y_m: vec![-0.75, 0.0, 0.75],
+            transverse: vec![1.1, 1.0, 0.92],
+            end_offset: 0.08,
+        };
+        for model in [ModalModel::reference(), profiled] {
+            oracle_case(&model);
+        }
+    }
+
+    fn oracle_case(model: &ModalModel) {
+        let model = model.clone();
         let sensors = [
             MID,
             SensorPoint {

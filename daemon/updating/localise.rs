@@ -85,6 +85,10 @@ pub struct Response {
     /// Mode-1 transverse profile at midspan on the deck lines, over the
     /// unchanged model's (same normalisation).
     pub profile_ratio: Vec<f64>,
+    /// Change of mode 1's end offset a along the centre line (least squares
+    /// of (1 - a) sin(pi x / L) + a on the stations over the span) against
+    /// the unchanged model's ([`ShapeKind::Profile::end_offset`]).
+    pub end_offset: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -127,6 +131,7 @@ impl Table {
             mass_ratio: lerp(ra.mass_ratio, rb.mass_ratio),
             shape_ratio: lv(&ra.shape_ratio, &rb.shape_ratio),
             profile_ratio: lv(&ra.profile_ratio, &rb.profile_ratio),
+            end_offset: lerp(ra.end_offset, rb.end_offset),
         }
     }
 
@@ -185,6 +190,7 @@ struct Solved {
     peak: f64,
     shape: Vec<f64>,
     profile: Vec<f64>,
+    end_offset: f64,
 }
 
 impl Localiser {
@@ -220,6 +226,13 @@ impl Localiser {
             .flat_map(|f| lines.iter().map(move |&y| (f * span, y)))
             .collect();
         let mid: Vec<(f64, f64)> = lines.iter().map(|&y| (0.5 * span, y)).collect();
+        let along: Vec<(f64, f64)> = model
+            .mesh
+            .stations
+            .iter()
+            .filter(|&&x| x > 0.0 && x < span)
+            .map(|&x| (x, 0.0))
+            .collect();
         let centre = (0.5 * span, 0.0);
         let solve = |m: &FeModel, p: &FeParams, base: Option<(&[Vec<f64>], &[f64])>| {
             let mut ws = m.workspace();
@@ -255,6 +268,21 @@ impl Localiser {
                     peak: c.abs(),
                     shape: m.shape_at(fe1, points).into_iter().map(unit).collect(),
                     profile: m.shape_at(fe1, &mid).into_iter().map(unit).collect(),
+                    end_offset: {
+                        // X = (1 - a) s + a: X - s = a (1 - s).
+                        let (mut num, mut den) = (0.0, 0.0);
+                        for &(x, y) in &along {
+                            let sn = (std::f64::consts::PI * x / span).sin();
+                            let v = m.deflection(&fe1.shape, x, y) / c;
+                            num += (v - sn) * (1.0 - sn);
+                            den += (1.0 - sn) * (1.0 - sn);
+                        }
+                        if den > 0.0 {
+                            num / den
+                        } else {
+                            0.0
+                        }
+                    },
                 },
                 order
                     .iter()
@@ -283,6 +311,7 @@ impl Localiser {
                 .zip(&base.profile)
                 .map(|(a, b)| a / b)
                 .collect(),
+            end_offset: s.end_offset - base.end_offset,
         };
         let lin = |lo: f64, hi: f64| -> Vec<f64> {
             (0..g)
@@ -379,8 +408,8 @@ impl Localiser {
     /// `base` with the change of `table` at `value`: every mode's
     /// frequency times its ratio (modes the table does not follow keep
     /// theirs), mode 1's modal mass times its ratio, and a mode 1 of
-    /// bending shape given the changed transverse profile
-    /// ([`ShapeKind::Profile`]).
+    /// bending shape given the changed transverse profile and end offset
+    /// ([`ShapeKind::Profile`]; the offset clamped to [0, 0.5]).
     pub fn modal_model(&self, base: &ModalModel, table: usize, value: f64) -> ModalModel {
         let r = self.tables[table].at(value);
         let mut m = base.clone();
@@ -396,6 +425,7 @@ impl Localiser {
                     half_waves,
                     y_m: self.lines_m.clone(),
                     transverse: r.profile_ratio.clone(),
+                    end_offset: r.end_offset.clamp(0.0, 0.5),
                 };
             }
         }
@@ -466,6 +496,18 @@ mod tests {
         let stiff = &l.tables[5].responses[l.tables[5].responses.len() - 2];
         assert!(l.tables[5].values[3] > 300.0);
         assert!((stiff.frequency_ratio[0] - 1.0).abs() < 1e-3, "{stiff:?}");
+        // Soft bearings move the deck ends; nothing else does.
+        assert!(
+            l.tables[5].at(2.0).end_offset > 0.03,
+            "{:?}",
+            l.tables[5].at(2.0)
+        );
+        for t in 0..5 {
+            assert!(l.tables[t]
+                .responses
+                .iter()
+                .all(|r| r.end_offset.abs() < 0.01));
+        }
         // A uniform stiffness change leaves the modal mass; added mass
         // raises it about in proportion.
         let r = l.tables[3].at(0.8);

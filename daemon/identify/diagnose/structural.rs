@@ -357,10 +357,14 @@ impl Engine<'_> {
                 format!("{} {p:+.1} % ({a:+.1} to {b:+.1} %)", c.parameter)
             }
             (Some(p), None, _, _) => format!("{} {p:+.1} %", c.parameter),
-            (None, _, Some(v), Some([a, b])) => {
+            // A mass is a change (+ / -), a bearing stiffness a value.
+            (None, _, Some(v), Some([a, b])) if c.unit == "kg/m" => {
                 format!("{} {v:+.1} {} ({a:+.1} to {b:+.1})", c.parameter, c.unit)
             }
-            (None, _, Some(v), None) => format!("{} {v:+.1} {}", c.parameter, c.unit),
+            (None, _, Some(v), Some([a, b])) => {
+                format!("{} {v:.2} {} ({a:.2} to {b:.2})", c.parameter, c.unit)
+            }
+            (None, _, Some(v), None) => format!("{} {v:.2} {}", c.parameter, c.unit),
             _ => c.parameter.clone(),
         };
         let summary = match (verdict, named) {
