@@ -50,11 +50,16 @@ enum Command {
     /// The man page (roff) on stdout (`spanwatch man > /usr/local/share/man/man1/spanwatch.1`).
     Man,
     /// Which configuration the commands use, or (`--print-default`) a
-    /// commented configuration with every key, for a live site.
+    /// commented configuration with every key, for a live site, or
+    /// (`--print-structure`) the reference deck as a structure file.
     Config {
         /// Write the commented site template to stdout.
         #[arg(long)]
         print_default: bool,
+        /// Write the seed paper's deck as a structure file (`[bridge]
+        /// structure`) to stdout, to describe another deck from.
+        #[arg(long, conflicts_with = "print_default")]
+        print_structure: bool,
         #[arg(long, value_name = "FILE")]
         config: Option<PathBuf>,
     },
@@ -219,6 +224,9 @@ enum Command {
         /// Use every trial, not only those at the most common step frequency.
         #[arg(long)]
         all_trials: bool,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -261,6 +269,9 @@ enum Command {
         /// Threads for the solves (0 = every core); the output does not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report (heat map, tables) to DIR/index.html.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
@@ -309,6 +320,9 @@ enum Command {
         /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report to DIR/index.html.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
@@ -332,6 +346,9 @@ enum Command {
         /// One JSON document on stdout instead of tables.
         #[arg(long)]
         json: bool,
+        /// No progress lines even on a terminal.
+        #[arg(long)]
+        quiet: bool,
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
@@ -377,10 +394,16 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             .map_err(|e| cli::CliError::Other(format!("man page: {e}"))),
         Command::Config {
             print_default,
+            print_structure,
             config,
         } => {
             if print_default {
                 print!("{}", discover::SITE_TEMPLATE_TEXT);
+            } else if print_structure {
+                print!(
+                    "{}",
+                    spanwatch::config::structure::reference_structure_toml()
+                );
             } else {
                 let (path, found) = discover::locate(config.as_deref(), true)?;
                 let note = discover::note(&path, found)
@@ -483,6 +506,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             runs,
             seed,
             all_trials,
+            quiet,
             report,
         } => cli::identify::identify(
             &file,
@@ -491,6 +515,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             runs,
             seed,
             all_trials,
+            quiet,
             report.as_deref(),
         ),
         Command::Parametric {
@@ -513,6 +538,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threshold,
             threads,
+            quiet,
             report,
         } => cli::update::sensitivity(&cli::update::SensitivityArgs {
             config: config_file(config, true)?,
@@ -521,6 +547,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             threshold,
             threads,
             json,
+            quiet,
             report,
         }),
         Command::Update {
@@ -538,6 +565,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threads,
             json,
+            quiet,
             report,
             output,
         } => cli::update::update(&cli::update::UpdateArgs {
@@ -558,6 +586,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threads,
             json,
+            quiet,
             report,
             output,
         }),
@@ -566,6 +595,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             model,
             config,
             json,
+            quiet,
             report,
             structure,
         } => cli::diagnose(
@@ -573,6 +603,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             &config_file(config, true)?,
             model,
             json,
+            quiet,
             report.as_deref(),
             structure.as_deref(),
         ),

@@ -579,6 +579,7 @@ fn bundled_campaign_mf_names_hsi() {
         &file,
         &root.join("config/frp-footbridge.toml"),
         spanwatch::cli::predict::ModelKind::Mf,
+        true,
     )
     .unwrap();
     let r = &out.report;
@@ -618,9 +619,10 @@ fn diagnose_runs_on_a_structure_file() {
     let file = dir.join("updated.json");
     std::fs::write(&file, serde_json::to_string(&updated).unwrap()).unwrap();
     let from_config =
-        spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, None).unwrap();
+        spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, true, None).unwrap();
     let from_file =
-        spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, Some(&file)).unwrap();
+        spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, true, Some(&file))
+            .unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     let causes = |o: &DiagnoseOutput| o.report.causes.clone();
     assert!(

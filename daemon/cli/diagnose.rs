@@ -52,8 +52,14 @@ pub fn base_model(cfg: &Config, kind: ModelKind) -> Result<ModelSpec, CliError> 
     })
 }
 
-pub fn run(file: &Path, config: &Path, kind: ModelKind) -> Result<DiagnoseOutput, CliError> {
-    run_on(file, config, kind, None)
+/// `quiet`: no progress bar or progress lines even on a terminal.
+pub fn run(
+    file: &Path,
+    config: &Path,
+    kind: ModelKind,
+    quiet: bool,
+) -> Result<DiagnoseOutput, CliError> {
+    run_on(file, config, kind, quiet, None)
 }
 
 /// [`run`] from the structure of a modal model file (its first mode, as
@@ -62,6 +68,7 @@ pub fn run_on(
     file: &Path,
     config: &Path,
     kind: ModelKind,
+    quiet: bool,
     structure: Option<&Path>,
 ) -> Result<DiagnoseOutput, CliError> {
     let cfg = Config::load(config)?;
@@ -76,7 +83,7 @@ pub fn run_on(
         capture_trials: true,
         ..PipelineOptions::default()
     };
-    let rep = process_recording(&file, &cfg, opts, std::io::stderr().is_terminal())?;
+    let rep = process_recording(&file, &cfg, opts, !quiet && std::io::stderr().is_terminal())?;
     let data = |reason: String| CliError::Data {
         path: file.clone(),
         reason,
@@ -110,6 +117,9 @@ pub fn run_on(
             .map_err(|e| data(e.to_string()))?;
     let mut dcfg = DiagnoseConfig::default();
     dcfg.hsi.window.band = cfg.curve_band();
+    dcfg.progress = super::progress_lines(quiet).scoped("diagnose");
+    // The physical candidates on the configured deck (`[bridge] structure`).
+    dcfg.physical.structure = Some(cfg.structure_spec(config)?);
     let report = run_diagnosis(&input, &base, &dcfg).map_err(|e| data(e.to_string()))?;
     Ok(DiagnoseOutput {
         file: file.display().to_string(),
@@ -126,10 +136,11 @@ pub fn diagnose(
     config: &Path,
     kind: ModelKind,
     json: bool,
+    quiet: bool,
     report: Option<&Path>,
     structure: Option<&Path>,
 ) -> Result<(), CliError> {
-    let out = run_on(file, config, kind, structure)?;
+    let out = run_on(file, config, kind, quiet, structure)?;
     if let Some(dir) = report {
         let cfg = Config::load(config)?;
         let err = |e: String| CliError::Other(format!("report {}: {e}", dir.display()));

@@ -46,7 +46,7 @@
 //!    `mode_shape.pattern`, held-out mean |ln gain| x 100 above
 //!    `physical.shape_trigger_pp` [1.0]): each physical candidate of the deck's FE model (one
 //!    stringer's stiffness, all stringers', deck mass, bearing stiffness;
-//!    `crate::updating::localise`, on the reference FE model with table 3's
+//!    `crate::updating::localise`, on `physical.structure`, the configured deck, or the reference, with table 3's
 //!    values) fitted per fold to the decay frequency and scored held-out on
 //!    the comfort J2 and on the mode-1 shape at the sensors; one consistent
 //!    candidate is named with its size and a jackknife interval, several
@@ -88,6 +88,7 @@ use crate::model::{
 };
 use crate::oma::{free_decay, FreeDecayConfig};
 use crate::pipeline::capture::TrialCapture;
+use crate::progress::Progress;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -370,6 +371,10 @@ pub struct DiagnoseConfig {
     /// Stage 2b, the physical cause of a structural frequency change.
     #[serde(default)]
     pub physical: PhysicalConfig,
+    /// A step per held-out fold of each candidate (`held-out hsi: fold k/n`)
+    /// and the `hsi` identifications' runs.
+    #[serde(skip)]
+    pub progress: Progress,
 }
 
 impl Default for DiagnoseConfig {
@@ -410,6 +415,7 @@ impl Default for DiagnoseConfig {
             golden_iterations: 24,
             substeps: 2,
             physical: PhysicalConfig::default(),
+            progress: Progress::default(),
         }
     }
 }
@@ -1075,6 +1081,7 @@ impl<'a> Engine<'a> {
                     .collect();
                 let mut icfg = self.cfg.hsi.clone();
                 icfg.substeps = self.cfg.substeps;
+                icfg.progress = self.cfg.progress.scoped("hsi identification");
                 let r = identify_msda(&trials, &spec.structure, &icfg)?;
                 let p = r.params;
                 Ok(WalkerSpec::Msda {
@@ -1148,12 +1155,22 @@ impl<'a> Engine<'a> {
     ) -> Result<Vec<Pred>, DiagnoseError> {
         let n = self.input.trials.len();
         let mut out: Vec<Option<Pred>> = vec![None; n];
-        for test in folds {
+        let what = match set {
+            [] => "the embedded model".to_string(),
+            _ => set
+                .iter()
+                .map(|&c| candidate_id(self.input, c))
+                .collect::<Vec<_>>()
+                .join(" + "),
+        };
+        let task = format!("held-out {what}: fold");
+        for (k, test) in folds.iter().enumerate() {
             let train: Vec<usize> = (0..n).filter(|i| !test.contains(i)).collect();
             let spec = self.fit(set, &train)?;
             for (p, &i) in self.predict(&spec, test, false)?.into_iter().zip(test) {
                 out[i] = Some(p);
             }
+            self.cfg.progress.step(&task, k + 1, folds.len(), || None);
         }
         out.into_iter()
             .map(|p| p.ok_or(DiagnoseError::TooFewForHeldOut))

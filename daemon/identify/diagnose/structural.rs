@@ -60,6 +60,11 @@ pub struct PhysicalConfig {
     /// base model's held-out shape deviation exceeds this.
     pub shape_trigger_pp: f64,
     pub localise: LocaliseConfig,
+    /// The deck's FE description (`None`: the reference deck); the CLI
+    /// passes the configuration's (`[bridge] structure`). Table 3's nominal
+    /// properties.
+    #[serde(skip)]
+    pub structure: Option<crate::fe::StructureSpec>,
 }
 
 impl Default for PhysicalConfig {
@@ -69,6 +74,7 @@ impl Default for PhysicalConfig {
             shape_margin_pp: 0.5,
             shape_trigger_pp: 1.0,
             localise: LocaliseConfig::default(),
+            structure: None,
         }
     }
 }
@@ -219,8 +225,14 @@ impl Engine<'_> {
             .iter()
             .map(|c| (c.sensor.x_m, c.sensor.y_m))
             .collect();
-        let fe = FeModel::reference();
-        let loc = match Localiser::new(&fe, &FeParams::nominal(), &points, 1, &pc.localise) {
+        let fe = match &pc.structure {
+            None => Ok(FeModel::reference()),
+            Some(spec) => FeModel::new(spec.clone(), FeParams::nominal()),
+        };
+        let loc = match fe
+            .map_err(crate::updating::UpdatingError::from)
+            .and_then(|fe| Localiser::new(&fe, &FeParams::nominal(), &points, 1, &pc.localise))
+        {
             Ok(l) => l,
             // The FE model failing is no reason to lose the diagnosis.
             Err(e) => {
