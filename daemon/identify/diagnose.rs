@@ -44,14 +44,15 @@
 //!    2b. Physical cause ([`structural`]), when the decay frequency differs
 //!    (adopted or not) or the mode-1 shape at the sensors does (evidence
 //!    `mode_shape.pattern`, held-out mean |ln gain| x 100 above
-//!    `physical.shape_trigger_pp` [1.0]): each physical candidate of the deck's FE model (one
-//!    stringer's stiffness, all stringers', deck mass, bearing stiffness;
-//!    `crate::updating::localise`, on `physical.structure`, the configured deck, or the reference, with table 3's
-//!    values) fitted per fold to the decay frequency and scored held-out on
-//!    the comfort J2 and on the mode-1 shape at the sensors; one consistent
-//!    candidate is named with its size and a jackknife interval, several
-//!    are `ambiguous`. Reported in [`DiagnoseReport::physical`]; it does
-//!    not change `causes` or the extended model.
+//!    `physical.shape_trigger_pp` [1.0]): each physical candidate of the
+//!    deck's FE model (one stringer's stiffness, all stringers', deck mass,
+//!    bearing stiffness; `crate::updating::localise`, on `physical.structure`,
+//!    the configured deck, or the reference, with table 3's values) fitted per
+//!    fold to the decay frequency and scored held-out on the comfort J2 and on
+//!    the mode-1 shape at the sensors; one consistent candidate is named with
+//!    its size and a jackknife interval, several are `ambiguous`. Reported in
+//!    [`DiagnoseReport::physical`]; it does not change `causes` or the
+//!    extended model.
 //! 3. Build-up, only when the model of stage 2 still misfits (overall J2 >
 //!    `fits_pct` [5 %] or mean MTVV ratio off by > 10 %): candidates
 //!    `load_factor` (one GLF scale, golden section on the training J2) and
