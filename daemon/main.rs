@@ -352,6 +352,10 @@ enum Command {
         /// Write an HTML report to DIR/index.html.
         #[arg(long)]
         report: Option<PathBuf>,
+        /// The structure from a modal model file (`spanwatch update
+        /// --output`; its first mode) instead of the configuration's.
+        #[arg(long, value_name = "FILE")]
+        structure: Option<PathBuf>,
     },
 }
 
@@ -590,6 +594,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             json,
             quiet,
             report,
+            structure,
         } => cli::diagnose(
             &file,
             &config_file(config, true)?,
@@ -597,6 +602,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             json,
             quiet,
             report.as_deref(),
+            structure.as_deref(),
         ),
     }
 }
