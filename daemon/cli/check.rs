@@ -247,24 +247,31 @@ fn access_w(p: &Path) -> bool {
 
 /// `dir` can be written, or created in its nearest existing parent.
 fn writable(key: &str, dir: &Path, is_dir: bool) -> Check {
+    writable_as(key, dir, is_dir, &dir.display().to_string())
+}
+
+/// [`writable`], saying `shown` where the message names `dir` itself.
+fn writable_as(key: &str, dir: &Path, is_dir: bool, shown: &str) -> Check {
     let mut p = dir.to_path_buf();
     loop {
         if p.exists() {
-            if is_dir && !p.is_dir() {
-                return problem(format!("{key}: {} is not a directory", p.display()));
-            }
-            return if access_w(&p) {
-                if p == dir {
-                    ok(format!("{key}: {} writable", dir.display()))
-                } else {
-                    ok(format!(
-                        "{key}: {} (created by run in {}, writable)",
-                        dir.display(),
-                        p.display()
-                    ))
-                }
+            let at = if p == dir {
+                shown.to_string()
             } else {
-                problem(format!("{key}: {} is not writable", p.display()))
+                p.display().to_string()
+            };
+            if is_dir && !p.is_dir() {
+                return problem(format!("{key}: {at} is not a directory"));
+            }
+            return if !access_w(&p) {
+                problem(format!("{key}: {at} is not writable"))
+            } else if p == dir {
+                ok(format!("{key}: {shown} writable"))
+            } else {
+                ok(format!(
+                    "{key}: {shown} (created by run in {}, writable)",
+                    p.display()
+                ))
             };
         }
         match p.parent() {
@@ -280,14 +287,8 @@ fn writable_parent(key: &str, file: &Path) -> Check {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let c = writable(key, &dir, true);
-    Check {
-        what: c.what.replace(
-            &format!("{key}: {}", dir.display()),
-            &format!("{key}: {} in {}", file.display(), dir.display()),
-        ),
-        ..c
-    }
+    let shown = format!("{} in {}", file.display(), dir.display());
+    writable_as(key, &dir, true, &shown)
 }
 
 fn listen(addr: &str) -> Check {
