@@ -136,3 +136,124 @@ fn help_documents_exit_codes_units_and_positionals() {
     let oma = spanwatch(&["oma", "--help"]);
     assert!(String::from_utf8_lossy(&oma.stdout).contains("<FILE>  The recording"));
 }
+
+/// `[bridge] prediction_model` takes the modal model `update --output`
+/// writes as the prediction model: `predict` then simulates on the updated
+/// modes (the same as `predict --structure FILE --all-modes`), and a file that
+/// is missing, of another bridge or with a bad mode is exit 78 naming it.
+#[test]
+fn the_configured_prediction_model_is_the_updated_one() {
+    let dir = tmp("prediction-model");
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("updated.json");
+    let out = spanwatch(&[
+        "update",
+        "--runs",
+        "1",
+        "--population",
+        "6",
+        "--generations",
+        "2",
+        "--json",
+        "--output",
+        model.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let reference = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/frp-footbridge.toml"
+    ))
+    .unwrap();
+    let config = |name: &str, model_file: &str| {
+        let p = dir.join(name);
+        let text = reference.replacen(
+            "span_m = 9.7",
+            &format!("span_m = 9.7\nprediction_model = \"{model_file}\""),
+            1,
+        );
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let args = [
+        "--model",
+        "msda",
+        "--mass",
+        "70",
+        "--step-hz",
+        "1.9",
+        "--speed",
+        "1.3",
+        "--json",
+    ];
+    let with = |cfg: &std::path::Path, extra: &[&str]| {
+        let mut a = vec!["predict", "--config", cfg.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        a.extend_from_slice(extra);
+        let out = spanwatch(&a);
+        assert!(
+            out.status.success(),
+            "{a:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        json(&out)
+    };
+    let cfg = config("with-model.toml", "updated.json");
+    let p = with(&cfg, &[]);
+    assert_eq!(
+        p["structure"]["modes"], file["modes"],
+        "the file's modes are predicted on"
+    );
+    let plain = reference_cfg();
+    let q = with(
+        &plain,
+        &["--structure", model.to_str().unwrap(), "--all-modes"],
+    );
+    assert_eq!(
+        p["sensors"], q["sensors"],
+        "same as predict --structure FILE --all-modes"
+    );
+
+    let fails = |cfg: &std::path::Path| {
+        let mut a = vec!["predict", "--config", cfg.to_str().unwrap()];
+        a.extend_from_slice(&args);
+        let out = spanwatch(&a);
+        assert_eq!(
+            out.status.code(),
+            Some(78),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let e = fails(&config("missing.toml", "none.json"));
+    assert!(
+        e.contains("bridge.prediction_model") && e.contains("none.json"),
+        "{e}"
+    );
+    let mut other = file.clone();
+    other["span_m"] = serde_json::json!(14.0);
+    std::fs::write(dir.join("other.json"), other.to_string()).unwrap();
+    let e = fails(&config("other.toml", "other.json"));
+    assert!(e.contains("14 m span"), "{e}");
+    let mut bad = file.clone();
+    bad["modes"][0]["damping_ratio"] = serde_json::json!(1.4);
+    std::fs::write(dir.join("bad.json"), bad.to_string()).unwrap();
+    let e = fails(&config("bad.toml", "bad.json"));
+    assert!(
+        e.contains("bad.json") && e.contains("modes[0].damping_ratio"),
+        "{e}"
+    );
+}
+
+fn reference_cfg() -> std::path::PathBuf {
+    std::path::PathBuf::from(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/frp-footbridge.toml"
+    ))
+}

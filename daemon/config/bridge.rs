@@ -27,9 +27,60 @@ pub struct BridgeConfig {
     /// model from. Absent: the seed paper's deck (`config::deck`).
     #[serde(default)]
     pub deck: Option<std::path::PathBuf>,
+    /// A modal model file (JSON, as `spanwatch update --output` writes it:
+    /// `{span_m, modes}`; relative to the configuration) whose modes are the
+    /// prediction model instead of `prediction_modes`: the daemon's crossing
+    /// predictions, `predict`, `identify` and `diagnose` then use the updated
+    /// structure.
+    #[serde(default)]
+    pub prediction_model: Option<std::path::PathBuf>,
 }
 
 impl BridgeConfig {
+    /// Reads `prediction_model` into `prediction_modes`, checked as they are:
+    /// errors name the model file and its key (`modes[i]...`), or the
+    /// configuration's key when the file cannot be read or is not a model.
+    pub(super) fn load_prediction_model(
+        &mut self,
+        config_file: &std::path::Path,
+    ) -> Result<(), super::ConfigError> {
+        let Some(path) = self.prediction_model.clone() else {
+            return Ok(());
+        };
+        let at_config = |reason: String| super::ConfigError::Invalid {
+            file: config_file.to_path_buf(),
+            key: "bridge.prediction_model".into(),
+            line: super::discover::read(config_file)
+                .ok()
+                .and_then(|t| super::locate::line_of_key(&t, "bridge.prediction_model")),
+            reason,
+        };
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| at_config(format!("cannot read {}: {e}", path.display())))?;
+        let m: crate::model::ModalModel = serde_json::from_str(&text).map_err(|e| {
+            at_config(format!(
+                "{} is not a modal model file ({{span_m, modes}} as `update --output` writes): {e}",
+                path.display()
+            ))
+        })?;
+        let rel = (m.span_m / self.span_m - 1.0).abs();
+        if rel.is_nan() || rel > 0.01 {
+            return Err(at_config(format!(
+                "{} is a model of a {} m span, the bridge's is {} m",
+                path.display(),
+                m.span_m,
+                self.span_m
+            )));
+        }
+        self.prediction_modes = Some(m.modes);
+        self.check().map_err(|b| super::ConfigError::Invalid {
+            file: path.clone(),
+            key: b.key.replacen("bridge.prediction_modes", "modes", 1),
+            line: None,
+            reason: b.reason,
+        })
+    }
+
     /// The modes used for predictions (sec. 4.6 model by default).
     pub fn prediction_modes(&self) -> &[Mode] {
         match &self.prediction_modes {

@@ -145,6 +145,8 @@ impl Config {
         cfg.http.address_file.as_mut().map(resolve);
         resolve(&mut cfg.recording.dir);
         cfg.bridge.deck.as_mut().map(resolve);
+        cfg.bridge.prediction_model.as_mut().map(resolve);
+        cfg.bridge.load_prediction_model(path)?;
         cfg.baseline.state_file.as_mut().map(resolve);
         if cfg.history.db.is_relative() {
             // systemd's StateDirectory= says where state belongs; else beside the file.
