@@ -20,12 +20,6 @@ impl Config {
     /// reference deck when the bridge has its span. `config_file` names the
     /// configuration in errors (exit 78).
     pub fn deck_spec(&self, config_file: &Path) -> Result<StructureSpec, ConfigError> {
-        let invalid = |file: &Path, key: String, line, reason: String| ConfigError::Invalid {
-            file: file.to_path_buf(),
-            key,
-            line,
-            reason,
-        };
         let config_line = || {
             discover::read(config_file)
                 .ok()
@@ -34,53 +28,43 @@ impl Config {
         let spec = match &self.bridge.deck {
             None => StructureSpec::reference(),
             Some(path) => {
-                let text = std::fs::read_to_string(path).map_err(|e| {
-                    invalid(
-                        config_file,
-                        KEY.into(),
-                        config_line(),
-                        format!("cannot read the deck file {}: {e}", path.display()),
-                    )
+                let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Invalid {
+                    file: config_file.to_path_buf(),
+                    key: KEY.into(),
+                    line: config_line(),
+                    reason: format!("cannot read the deck file {}: {e}", path.display()),
                 })?;
-                let de = toml::Deserializer::parse(&text)
-                    .map_err(|e| locate::toml_error(path, &text, "", &e))?;
-                serde_path_to_error::deserialize(de).map_err(|e| {
-                    let key = e.path().to_string();
-                    let key = if key == "." { String::new() } else { key };
-                    locate::toml_error(path, &text, &key, e.inner())
-                })?
+                locate::deserialize(&text, path)?
             }
         };
         let rel = (spec.span_m / self.bridge.span_m - 1.0).abs();
         // NaN (a span of 0 or inf in the file) is a mismatch too.
         if rel.is_nan() || rel > SPAN_TOL {
-            let (file, what) = match &self.bridge.deck {
-                Some(p) => (p.as_path(), "the deck file's span_m"),
-                None => (config_file, "the built-in reference deck's span"),
-            };
-            return Err(invalid(
-                file,
-                if self.bridge.deck.is_some() {
-                    "span_m".into()
-                } else {
-                    KEY.into()
-                },
-                if self.bridge.deck.is_some() {
-                    None
-                } else {
-                    config_line()
-                },
-                format!(
-                    "{what} is {} m but bridge.span_m is {} m; {}",
-                    spec.span_m,
-                    self.bridge.span_m,
-                    if self.bridge.deck.is_some() {
-                        "they must describe the same bridge"
-                    } else {
-                        "describe this deck in a deck file (`spanwatch config --print-deck` writes the reference one to start from) and name it as bridge.deck"
-                    }
+            let (file, key, line, what, advice) = match &self.bridge.deck {
+                Some(p) => (
+                    p.clone(),
+                    "span_m",
+                    None,
+                    "the deck file's span_m",
+                    "they must describe the same bridge",
                 ),
-            ));
+                None => (
+                    config_file.to_path_buf(),
+                    KEY,
+                    config_line(),
+                    "the built-in reference deck's span",
+                    "describe this deck in a deck file (`spanwatch config --print-deck` writes the reference one to start from) and name it as bridge.deck",
+                ),
+            };
+            return Err(ConfigError::Invalid {
+                file,
+                key: key.into(),
+                line,
+                reason: format!(
+                    "{what} is {} m but bridge.span_m is {} m; {advice}",
+                    spec.span_m, self.bridge.span_m
+                ),
+            });
         }
         Ok(spec)
     }

@@ -20,6 +20,21 @@ pub(super) fn toml_error(file: &Path, text: &str, key: &str, e: &toml::de::Error
     }
 }
 
+/// `text` (the contents of `file`) deserialized as a `T`, an error naming
+/// the file, the dotted key and its line: the configuration and a deck
+/// file are read the same way.
+pub(super) fn deserialize<T: serde::de::DeserializeOwned>(
+    text: &str,
+    file: &Path,
+) -> Result<T, ConfigError> {
+    let de = toml::Deserializer::parse(text).map_err(|e| toml_error(file, text, "", &e))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let key = if key == "." { String::new() } else { key };
+        toml_error(file, text, &key, e.inner())
+    })
+}
+
 fn line_at(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())]
         .bytes()

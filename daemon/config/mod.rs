@@ -169,13 +169,7 @@ impl Config {
 
     /// Parses and validates configuration text; `file` is only used in errors.
     pub fn parse(text: &str, file: &Path) -> Result<Config, ConfigError> {
-        let de =
-            toml::Deserializer::parse(text).map_err(|e| locate::toml_error(file, text, "", &e))?;
-        let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
-            let key = e.path().to_string();
-            let key = if key == "." { String::new() } else { key };
-            locate::toml_error(file, text, &key, e.inner())
-        })?;
+        let cfg: Config = locate::deserialize(text, file)?;
         cfg.validate()
             .map_err(|Bad { key, reason }| ConfigError::Invalid {
                 file: file.to_path_buf(),
