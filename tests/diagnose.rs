@@ -623,7 +623,6 @@ fn diagnose_runs_on_a_structure_file() {
     let from_file =
         spanwatch::cli::diagnose::run_on(&rec, &config_file, ModelKind::Msda, true, Some(&file))
             .unwrap();
-    std::fs::remove_dir_all(&dir).unwrap();
     let causes = |o: &DiagnoseOutput| o.report.causes.clone();
     assert!(
         causes(&from_config).contains(&"structural_frequency".to_string()),
@@ -647,4 +646,29 @@ fn diagnose_runs_on_a_structure_file() {
     assert!(j["physical"]["candidates"].as_array().unwrap().len() == 6);
     let j = serde_json::to_value(&from_file).unwrap();
     assert!(j["physical"].is_null());
+    // Its report names the structure file among its inputs, with its SHA-256.
+    let page = file.with_extension("report");
+    spanwatch::cli::diagnose::diagnose(
+        &rec,
+        &config_file,
+        ModelKind::Msda,
+        true,
+        true,
+        Some(&page),
+        Some(&file),
+    )
+    .unwrap();
+    let html = std::fs::read_to_string(page.join("index.html")).unwrap();
+    let sum = std::process::Command::new("sha256sum")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let sum = String::from_utf8(sum.stdout).unwrap();
+    let sum = sum.split_whitespace().next().unwrap();
+    assert!(
+        html.contains(sum),
+        "the page does not name {} by {sum}",
+        file.display()
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

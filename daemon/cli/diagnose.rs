@@ -118,7 +118,7 @@ pub fn run_on(
     let mut dcfg = DiagnoseConfig::default();
     dcfg.hsi.window.band = cfg.curve_band();
     dcfg.progress = super::progress_lines(quiet).scoped("diagnose");
-    // The physical candidates on the configured deck (`[bridge] structure`).
+    // The physical candidates on the configured deck (`[bridge] deck`).
     dcfg.physical.structure = Some(cfg.deck_spec(config)?);
     let report = run_diagnosis(&input, &base, &dcfg).map_err(|e| data(e.to_string()))?;
     Ok(DiagnoseOutput {
@@ -146,7 +146,13 @@ pub fn diagnose(
         super::write_page(
             dir,
             crate::report::diagnose_page(&out, &cfg),
-            &super::provenance(&[file], Some(config)),
+            &super::provenance(
+                &[Some(file), structure]
+                    .into_iter()
+                    .flatten()
+                    .collect::<Vec<_>>(),
+                Some(config),
+            ),
             false,
         )?;
     }
