@@ -296,47 +296,85 @@ unsafe fn rows_avx(
     dst: *mut f64,
     rows: usize,
 ) {
-    use std::arch::x86_64::*;
     let (a, b) = (s0.as_mut_ptr() as *mut f64, s1.as_mut_ptr() as *mut f64);
     for r in 0..rows {
         let row = r * stride;
         let mut g0 = 0;
         while g0 < stride {
             let m = ((stride - g0) / LANES).min(GROUPS);
-            let mut xs = [_mm256_setzero_pd(); GROUPS];
             // SAFETY (this block): row + g0 + m * LANES <= rows * stride
             // (caller), and s * stride + g0 + m * LANES <= coef.len() * stride.
+            // A group size known at compile time keeps the group's vectors in
+            // registers; with a run-time count LLVM turned the loads and
+            // stores of a row into two memcpy calls (9 % of a replay).
             unsafe {
-                for (k, x) in xs.iter_mut().enumerate().take(m) {
-                    *x = _mm256_loadu_pd(src.add(row + g0 + k * LANES));
-                }
-                for (s, c) in coef.iter().enumerate() {
-                    let (c0, c1, c2) = (
-                        _mm256_set1_pd(c[0]),
-                        _mm256_set1_pd(c[1]),
-                        _mm256_set1_pd(c[2]),
-                    );
-                    let (c3, c4) = (_mm256_set1_pd(c[3]), _mm256_set1_pd(c[4]));
-                    for (k, x) in xs.iter_mut().enumerate().take(m) {
-                        let at = s * stride + g0 + k * LANES;
-                        let (ap, bp) = (a.add(at), b.add(at));
-                        // `step`: the same operations in the same order, no FMA.
-                        let y = _mm256_add_pd(_mm256_mul_pd(c0, *x), _mm256_load_pd(ap));
-                        let na = _mm256_add_pd(
-                            _mm256_sub_pd(_mm256_mul_pd(c1, *x), _mm256_mul_pd(c3, y)),
-                            _mm256_load_pd(bp),
-                        );
-                        let nb = _mm256_sub_pd(_mm256_mul_pd(c2, *x), _mm256_mul_pd(c4, y));
-                        _mm256_store_pd(ap, na);
-                        _mm256_store_pd(bp, nb);
-                        *x = y;
-                    }
-                }
-                for (k, x) in xs.iter().enumerate().take(m) {
-                    _mm256_storeu_pd(dst.add(row + g0 + k * LANES), *x);
+                let (x, y) = (src.add(row + g0), dst.add(row + g0));
+                match m {
+                    1 => group_avx::<1>(coef, a, b, stride, g0, x, y),
+                    2 => group_avx::<2>(coef, a, b, stride, g0, x, y),
+                    3 => group_avx::<3>(coef, a, b, stride, g0, x, y),
+                    4 => group_avx::<4>(coef, a, b, stride, g0, x, y),
+                    5 => group_avx::<5>(coef, a, b, stride, g0, x, y),
+                    6 => group_avx::<6>(coef, a, b, stride, g0, x, y),
+                    7 => group_avx::<7>(coef, a, b, stride, g0, x, y),
+                    _ => group_avx::<GROUPS>(coef, a, b, stride, g0, x, y),
                 }
             }
             g0 += m * LANES;
+        }
+    }
+}
+
+/// `M` groups of [`LANES`] channels of one row, from `src` to `dst`, through
+/// every section; the states of this group start at `g0` in each section's
+/// `stride` values of `a` and `b`.
+///
+/// # Safety
+/// As [`rows_avx`]: `M * LANES` values at `src` and `dst`, and
+/// `s * stride + g0 + M * LANES <= coef.len() * stride` in `a` and `b`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn group_avx<const M: usize>(
+    coef: &[Coef],
+    a: *mut f64,
+    b: *mut f64,
+    stride: usize,
+    g0: usize,
+    src: *const f64,
+    dst: *mut f64,
+) {
+    use std::arch::x86_64::*;
+    // SAFETY (this block): the caller's bounds above.
+    unsafe {
+        let mut xs = [_mm256_setzero_pd(); M];
+        for (k, x) in xs.iter_mut().enumerate() {
+            *x = _mm256_loadu_pd(src.add(k * LANES));
+        }
+        for (s, c) in coef.iter().enumerate() {
+            let (c0, c1, c2) = (
+                _mm256_set1_pd(c[0]),
+                _mm256_set1_pd(c[1]),
+                _mm256_set1_pd(c[2]),
+            );
+            let (c3, c4) = (_mm256_set1_pd(c[3]), _mm256_set1_pd(c[4]));
+            for (k, x) in xs.iter_mut().enumerate() {
+                let at = s * stride + g0 + k * LANES;
+                let (ap, bp) = (a.add(at), b.add(at));
+                // `step`: the same operations in the same order, no FMA.
+                let y = _mm256_add_pd(_mm256_mul_pd(c0, *x), _mm256_load_pd(ap));
+                let na = _mm256_add_pd(
+                    _mm256_sub_pd(_mm256_mul_pd(c1, *x), _mm256_mul_pd(c3, y)),
+                    _mm256_load_pd(bp),
+                );
+                let nb = _mm256_sub_pd(_mm256_mul_pd(c2, *x), _mm256_mul_pd(c4, y));
+                _mm256_store_pd(ap, na);
+                _mm256_store_pd(bp, nb);
+                *x = y;
+            }
+        }
+        for (k, x) in xs.iter().enumerate() {
+            _mm256_storeu_pd(dst.add(k * LANES), *x);
         }
     }
 }
@@ -473,14 +511,16 @@ mod tests {
     }
 
     /// Every channel of a bank, across the vector lanes and the padding
-    /// (5 and 18 channels: 4-lane vectors plus a partial one), is bit for bit
-    /// the single-channel filter of that channel, whatever the blocks.
+    /// (4-lane vectors plus a partial one), is bit for bit the
+    /// single-channel filter of that channel, whatever the blocks; the
+    /// channel counts give every group size of the AVX path (1..8 vectors a
+    /// group) and rows of more than one group (9 and 10 vectors).
     #[test]
     fn bank_is_the_scalar_filter_bit_for_bit_on_every_lane() {
         let sos = butter(4, BandKind::BandPass(1.0, 10.0), 5120.0).unwrap();
         let n = 2000;
         let base = signal(n);
-        for n_ch in [5usize, 18] {
+        for n_ch in [1usize, 5, 9, 13, 18, 21, 27, 29, 36, 38] {
             let inter: Vec<f32> = (0..n * n_ch)
                 .map(|i| {
                     let (k, c) = (i / n_ch, i % n_ch);

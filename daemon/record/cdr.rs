@@ -203,9 +203,14 @@ pub fn decode(
             channels: n_ch,
         });
     }
+    // Fixed-size chunks let the conversion compile to a copy on a
+    // little-endian machine (`chunks_exact` with indexing did not vectorise:
+    // 6 % of a replay).
     let data = bytes
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .as_chunks::<4>()
+        .0
+        .iter()
+        .map(|b| f32::from_le_bytes(*b))
         .collect();
     Ok(AccelBlock {
         first_sample_ns,
