@@ -189,6 +189,12 @@ impl ClipScan {
             return;
         }
         if data.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked on the line above.
+                unsafe { self.push_finite_avx2(t0_ns, dt_ns, data) };
+                return;
+            }
             self.push_finite(t0_ns, dt_ns, data);
         } else {
             self.push_each(t0_ns, dt_ns, data);
@@ -212,12 +218,21 @@ impl ClipScan {
         }
     }
 
+    /// [`Self::push_finite`] compiled for AVX2 (the row test is a vector
+    /// loop over the channels); the same operations.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn push_finite_avx2(&mut self, t0_ns: u64, dt_ns: u64, data: &[f32]) {
+        self.push_finite(t0_ns, dt_ns, data);
+    }
+
     /// [`Self::push`] of a block without a non-finite sample. Almost every
     /// sample differs from the one before and lies strictly inside the
     /// channel's range: all it does is start a run of one, which can never
     /// be a clip. Rows are scanned for the others (all channels at once);
     /// only their channels go through [`ClipChannel::sample`], after the run
     /// of one the skipped samples left is put in place.
+    #[inline(always)]
     fn push_finite(&mut self, t0_ns: u64, dt_ns: u64, data: &[f32]) {
         let l = self.ch.len();
         let min_run = self.min_run;

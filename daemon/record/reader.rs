@@ -578,12 +578,12 @@ impl<R: Read> Reader<R> {
         let records = c
             .take(usize::try_from(records_len).unwrap_or(usize::MAX))
             .ok_or(bad("records overrun the chunk record"))?;
-        self.chunk.clear();
         match compression {
             "" => {
                 if uncompressed_size != records_len {
                     return Err(bad("uncompressed size disagrees with records length"));
                 }
+                self.chunk.clear();
                 self.chunk.extend_from_slice(records);
                 self.chunk_base = off + 9 + start as u64;
                 self.compressed_chunk_at = None;
@@ -595,6 +595,9 @@ impl<R: Read> Reader<R> {
                         limit: self.opts.max_chunk_size,
                     });
                 }
+                // Both decoders write every byte of the stated size or fail,
+                // so the buffer is only zeroed where it grows (a memset of
+                // every chunk was 3 % of a zstd replay).
                 self.chunk.resize(uncompressed_size as usize, 0);
                 if compression == "zstd" {
                     unzstd(&mut self.zstd, records, &mut self.chunk)?;
