@@ -704,7 +704,9 @@ fn unlz4(src: &[u8], out: &mut [u8]) -> Result<(), Damage> {
 /// A reader's items with the byte offset after each, read on a thread of
 /// their own when there is a second core to run it, so that decoding
 /// overlaps the consumer's work; directly otherwise. The same items in the
-/// same order either way; at most [`READ_AHEAD_ITEMS`] wait in between.
+/// same order either way; at most [`READ_AHEAD_ITEMS`] wait in between,
+/// handed over [`READ_AHEAD_BATCH`] at a time (one hand-over per item woke
+/// the other thread 12,000 times in a 10-minute file: 2.6 % of `oma`).
 pub struct ReadAhead<R: Read + Send + 'static> {
     inner: Ahead<R>,
 }
@@ -713,10 +715,14 @@ pub struct ReadAhead<R: Read + Send + 'static> {
 /// source queue: 64 blocks, about 1.2 MB for 18 channels x 256 samples).
 pub const READ_AHEAD_ITEMS: usize = 64;
 
+/// Items handed from the reading thread to the consumer at once.
+pub const READ_AHEAD_BATCH: usize = 16;
+
 enum Ahead<R: Read + Send + 'static> {
     Direct(Box<Reader<R>>),
     Thread {
-        rx: Option<std::sync::mpsc::Receiver<(Item, u64)>>,
+        rx: Option<std::sync::mpsc::Receiver<Vec<(Item, u64)>>>,
+        batch: std::vec::IntoIter<(Item, u64)>,
         handle: Option<std::thread::JoinHandle<()>>,
     },
 }
@@ -726,12 +732,18 @@ impl<R: Read + Send + 'static> ReadAhead<R> {
     /// the CPU affinity: `taskset -c 0` gives 1) is at least 2.
     pub fn new(reader: Reader<R>) -> ReadAhead<R> {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        if cores < 2 {
+        Self::on_thread(reader, cores >= 2)
+    }
+
+    /// On a thread of its own if `threaded` (and a thread can be started).
+    pub(crate) fn on_thread(reader: Reader<R>, threaded: bool) -> ReadAhead<R> {
+        if !threaded {
             return ReadAhead {
                 inner: Ahead::Direct(Box::new(reader)),
             };
         }
-        let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD_ITEMS);
+        // Queued batches plus the one being filled: READ_AHEAD_ITEMS.
+        let (tx, rx) = std::sync::mpsc::sync_channel(READ_AHEAD_ITEMS / READ_AHEAD_BATCH - 1);
         // The reader is handed over once the thread runs, so that it is
         // still here to be read directly if no thread can be started.
         let (give, take) = std::sync::mpsc::channel::<Reader<R>>();
@@ -739,10 +751,19 @@ impl<R: Read + Send + 'static> ReadAhead<R> {
             .name("read-ahead".into())
             .spawn(move || {
                 let Ok(mut reader) = take.recv() else { return };
+                let mut batch = Vec::with_capacity(READ_AHEAD_BATCH);
                 while let Some(item) = reader.next() {
-                    if tx.send((item, reader.byte_offset())).is_err() {
-                        return; // the consumer is gone
+                    batch.push((item, reader.byte_offset()));
+                    if batch.len() == READ_AHEAD_BATCH {
+                        let full =
+                            std::mem::replace(&mut batch, Vec::with_capacity(READ_AHEAD_BATCH));
+                        if tx.send(full).is_err() {
+                            return; // the consumer is gone
+                        }
                     }
+                }
+                if !batch.is_empty() {
+                    let _ = tx.send(batch);
                 }
             });
         match spawned {
@@ -750,6 +771,7 @@ impl<R: Read + Send + 'static> ReadAhead<R> {
                 Ok(()) => ReadAhead {
                     inner: Ahead::Thread {
                         rx: Some(rx),
+                        batch: Vec::new().into_iter(),
                         handle: Some(handle),
                     },
                 },
@@ -770,14 +792,19 @@ impl<R: Read + Send + 'static> Iterator for ReadAhead<R> {
     fn next(&mut self) -> Option<(Item, u64)> {
         match &mut self.inner {
             Ahead::Direct(r) => r.next().map(|item| (item, r.byte_offset())),
-            Ahead::Thread { rx, .. } => rx.as_ref()?.recv().ok(),
+            Ahead::Thread { rx, batch, .. } => loop {
+                if let Some(next) = batch.next() {
+                    return Some(next);
+                }
+                *batch = rx.as_ref()?.recv().ok()?.into_iter();
+            },
         }
     }
 }
 
 impl<R: Read + Send + 'static> Drop for ReadAhead<R> {
     fn drop(&mut self) {
-        if let Ahead::Thread { rx, handle } = &mut self.inner {
+        if let Ahead::Thread { rx, handle, .. } = &mut self.inner {
             // Hang up first, so a thread blocked on a full queue ends.
             drop(rx.take());
             if let Some(h) = handle.take() {
@@ -997,6 +1024,36 @@ mod tests {
             .iter()
             .map(|c| (c.chunk_start_offset, c.chunk_start_offset + c.chunk_length))
             .collect()
+    }
+
+    /// On its thread, in batches, the reader gives the items and offsets it
+    /// gives directly, for a whole file and for one cut short (its damage
+    /// last); a consumer that stops early does not leave the thread hanging.
+    #[test]
+    fn read_ahead_on_a_thread_gives_what_the_reader_gives() {
+        // 40 blocks + trials + metadata + /rms: not a multiple of the batch.
+        let bytes = sample_file(&blocks(40, 3, 16), 2048);
+        for cut in [bytes.len(), bytes.len() * 2 / 3] {
+            let open =
+                || Reader::stream(Cursor::new(bytes[..cut].to_vec()), ReaderOptions::default());
+            let seen = |threaded| -> Vec<String> {
+                ReadAhead::on_thread(open(), threaded)
+                    .map(|(item, at)| format!("{item:?} @{at}"))
+                    .collect()
+            };
+            let direct = seen(false);
+            assert!(direct.len() > READ_AHEAD_BATCH && direct.len() % READ_AHEAD_BATCH != 0);
+            assert_eq!(seen(true), direct, "cut at {cut}");
+            if cut < bytes.len() {
+                assert!(direct.last().unwrap().starts_with("Damage"));
+            }
+        }
+        let mut early = ReadAhead::on_thread(
+            Reader::stream(Cursor::new(bytes.clone()), ReaderOptions::default()),
+            true,
+        );
+        assert!(early.next().is_some());
+        drop(early); // joins the thread: returns only if it ended
     }
 
     #[test]
