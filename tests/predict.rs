@@ -257,3 +257,243 @@ fn reference_cfg() -> std::path::PathBuf {
         "/config/frp-footbridge.toml"
     ))
 }
+
+/// `update --output` writes the FE modes' own shapes (issue 14): each mode
+/// a `profile` (transverse factor at the antinode; along the span an end
+/// offset and harmonics) with the modal mass of its unit point, so the model
+/// loaded through `[bridge] prediction_model` gives at the sensors the FE's
+/// mass-normalised shapes, and `predict` on it follows the FE shape where
+/// the configured sine kinds would not.
+///
+/// Tolerance: the profile is separable, T(y) ((1 - a) S(x) + a), T taken at
+/// the antinode across (exact on the deck lines, where the sensors are) and
+/// S five harmonics fitted on the 16 stations inside the span; what is left
+/// is the FE shape's departure from that form. Measured: 0.17 % of the
+/// mode's largest sensor value for mode 1, 1.05 % for the torsional modes
+/// (at 3/8 and 5/8 of the span). 1.5 % is allowed; the configured sine
+/// kinds miss the torsional modes by 10 % and more (their vertical part is
+/// far leaner than a sine near the supports), which the test also checks.
+#[test]
+fn the_updated_model_carries_the_fe_shapes_and_predicts_with_them() {
+    use spanwatch::model::{ModalModel, ShapeKind};
+    let dir = tmp("fe-shapes");
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("updated.json");
+    let out = spanwatch(&[
+        "update",
+        "--runs",
+        "1",
+        "--population",
+        "6",
+        "--generations",
+        "2",
+        "--quiet",
+        "--output",
+        model.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let reference = std::fs::read_to_string(reference_cfg()).unwrap();
+    let cfg = dir.join("with-model.toml");
+    std::fs::write(
+        &cfg,
+        reference.replacen(
+            "span_m = 9.7",
+            "span_m = 9.7\nprediction_model = \"updated.json\"",
+            1,
+        ),
+    )
+    .unwrap();
+    let predict = |extra: &[&str]| {
+        let mut a = vec![
+            "predict",
+            "--model",
+            "msda",
+            "--mass",
+            "70",
+            "--step-hz",
+            "1.9",
+            "--json",
+        ];
+        a.extend_from_slice(extra);
+        let out = spanwatch(&a);
+        assert!(
+            out.status.success(),
+            "{a:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        json(&out)
+    };
+    let p = predict(&["--config", cfg.to_str().unwrap()]);
+    // The loaded model: every mode a profile, its values over sqrt(m) the
+    // FE's mass-normalised shape at every sensor.
+    let loaded: ModalModel = serde_json::from_value(p["structure"].clone()).unwrap();
+    assert_eq!(loaded.modes.len(), 3);
+    let layout = spanwatch::campaign::reference_layout(9.7);
+    let ids: Vec<String> = serde_json::from_value(file["sensors"].clone()).unwrap();
+    let fe: Vec<Vec<f64>> = serde_json::from_value(file["shapes_at_sensors"].clone()).unwrap();
+    let at = |id: &str| {
+        let s = layout.iter().find(|s| s.id == id).unwrap();
+        (s.x_m, s.y_m)
+    };
+    let a11 = ids.iter().position(|i| i == "A11").unwrap();
+    let a12 = ids.iter().position(|i| i == "A12").unwrap();
+    // The configured kinds with the modal mass of their unit point from the
+    // same FE shapes (what update wrote before): mode 1 bending, unit at
+    // A11 (midspan centre), modes 2-3 torsion, unit at A12 (midspan, outer
+    // stringer).
+    let sine_phi = |k: usize, x: f64, y: f64| {
+        let s = (std::f64::consts::PI * x / 9.7).sin();
+        if k == 0 {
+            s * fe[0][a11]
+        } else {
+            s * y / 0.75 * fe[k][a12]
+        }
+    };
+    for (k, mode) in loaded.modes.iter().enumerate() {
+        assert!(
+            matches!(mode.shape, ShapeKind::Profile { .. }),
+            "mode {k}: {:?}",
+            mode.shape
+        );
+        let big = fe[k].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let (mut worst, mut sine_worst) = (0.0f64, 0.0f64);
+        for (id, want) in ids.iter().zip(&fe[k]) {
+            let (x, y) = at(id);
+            let got = loaded.phi(k, x, y) / mode.modal_mass_kg.sqrt();
+            worst = worst.max((got - want).abs() / big);
+            sine_worst = sine_worst.max((sine_phi(k, x, y) - want).abs() / big);
+        }
+        eprintln!("mode {k}: profile vs FE {worst:.5}, sine kind vs FE {sine_worst:.5}");
+        assert!(
+            worst < if k == 0 { 0.003 } else { 0.015 },
+            "mode {k}: {worst}"
+        );
+        if k > 0 {
+            assert!(sine_worst > 0.10, "mode {k}: {sine_worst}");
+        }
+    }
+
+    let mut sine = file.clone();
+    for k in 0..3 {
+        let (shape, unit) = if k == 0 {
+            (
+                serde_json::json!({"kind": "bending", "half_waves": 1}),
+                fe[0][a11],
+            )
+        } else {
+            (
+                serde_json::json!({"kind": "torsion", "half_waves": 1, "half_width_m": 0.75}),
+                fe[k][a12],
+            )
+        };
+        sine["modes"][k]["shape"] = shape;
+        sine["modes"][k]["modal_mass_kg"] = serde_json::json!(1.0 / (unit * unit));
+    }
+    let sine_path = dir.join("sine.json");
+    std::fs::write(&sine_path, sine.to_string()).unwrap();
+    let q = predict(&["--structure", sine_path.to_str().unwrap(), "--all-modes"]);
+    // Centre-line sensors, centre lane: only mode 1 moves them, so the
+    // response at each over the comfort channel's is mode 1's shape ratio:
+    // the FE's (fuller than the sine: +0.6 % at L/8) with the profile, the
+    // sine's with the sine.
+    let mtvv = |r: &serde_json::Value, id: &str| {
+        r["sensors"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|s| s["id"] == id)
+            .map(|s| num(s, "mtvv_mps2"))
+            .unwrap()
+    };
+    let mut moved = 0;
+    for (s, id) in ids.iter().enumerate() {
+        let (x, y) = at(id);
+        if y != 0.0 || id == "A11" {
+            continue;
+        }
+        let fe_ratio = fe[0][s] / fe[0][a11];
+        let sine_ratio = (std::f64::consts::PI * x / 9.7).sin();
+        let with_fe = mtvv(&p, id) / mtvv(&p, "A11");
+        let with_sine = mtvv(&q, id) / mtvv(&q, "A11");
+        eprintln!(
+            "{id} x {x:.3}: shape FE {fe_ratio:.5} sine {sine_ratio:.5}; predicted {with_fe:.5} / {with_sine:.5}"
+        );
+        assert!((with_sine - sine_ratio).abs() < 1e-4, "{id}");
+        assert!((with_fe - fe_ratio).abs() < 5e-4, "{id}");
+        let d = fe_ratio - sine_ratio;
+        if d.abs() > 1e-3 {
+            assert_eq!((with_fe - with_sine).signum(), d.signum(), "{id}");
+            moved += 1;
+        }
+    }
+    assert!(
+        moved >= 2,
+        "mode 1 departs from the sine at {moved} sensors"
+    );
+
+    // Off-centre lane: the twist (right minus left stringer: the torsional
+    // modes alone, mode 1 being symmetric) near the ends against midspan.
+    // The FE's torsional shapes are lean near the supports, so the twist
+    // predicted at L/8 is about their ratio there (0.21-0.24), where the
+    // sine kinds give sin(pi/8) = 0.383.
+    let twist = |extra: &[&str], name: &str| {
+        let h = dir.join(name);
+        let mut a = vec![
+            "predict",
+            "--model",
+            "msda",
+            "--mass",
+            "70",
+            "--step-hz",
+            "1.9",
+            "--lane",
+            "0.6",
+            "--history",
+            h.to_str().unwrap(),
+        ];
+        a.extend_from_slice(extra);
+        let out = spanwatch(&a);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = std::fs::read_to_string(&h).unwrap();
+        let mut lines = text.lines();
+        let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+        let col = |id: &str| head.iter().position(|c| *c == id).unwrap();
+        let (a01, a03, a10, a12) = (col("A01"), col("A03"), col("A10"), col("A12"));
+        let (mut end, mut mid) = (0.0, 0.0);
+        for l in lines {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            end += (v[a03] - v[a01]).powi(2);
+            mid += (v[a12] - v[a10]).powi(2);
+        }
+        (end / mid).sqrt()
+    };
+    let with_fe = twist(&["--config", cfg.to_str().unwrap()], "fe.csv");
+    let with_sine = twist(
+        &["--structure", sine_path.to_str().unwrap(), "--all-modes"],
+        "sine.csv",
+    );
+    let a03 = ids.iter().position(|i| i == "A03").unwrap();
+    let rho: Vec<f64> = (1..3).map(|k| fe[k][a03] / fe[k][a12]).collect();
+    eprintln!(
+        "twist L/8 over midspan: FE {with_fe:.4} (shape ratios {rho:?}), sine {with_sine:.4}"
+    );
+    assert!(
+        (with_sine - (std::f64::consts::PI / 8.0).sin()).abs() < 2e-3,
+        "{with_sine}"
+    );
+    let (lo, hi) = (rho[0].min(rho[1]), rho[0].max(rho[1]));
+    assert!(
+        with_fe > lo - 0.03 && with_fe < hi + 0.03,
+        "{with_fe} {rho:?}"
+    );
+}

@@ -256,17 +256,19 @@ fn parse_params(list: &str) -> Result<Vec<crate::updating::UParam>, CliError> {
 }
 
 /// The modal model of the updated deck: per measured mode the matched FE
-/// mode's frequency, the configured damping and shape kind, and the modal
-/// mass for that kind's unit peak (bending: midspan centre line; torsion:
-/// midspan on the outer stringer line) from the mass-normalised shape:
-/// m = 1 / phi_peak^2.
+/// mode's frequency, the configured damping, the FE mode's own shape as a
+/// [`crate::model::ShapeKind::Profile`] (`updating::localise::fe_profile_of`:
+/// its transverse factor at the antinode and its end offset along the span)
+/// and the modal mass for that profile's unit point from the
+/// mass-normalised shape: m = 1 / phi_unit^2.
 #[derive(Debug, serde::Serialize)]
 pub struct UpdatedModalModel {
     pub span_m: f64,
     pub modes: Vec<crate::model::Mode>,
     pub source: String,
     pub sensors: Vec<String>,
-    /// Mass-normalised vertical shapes at the sensors (1/sqrt(kg)).
+    /// Mass-normalised vertical shapes at the sensors (1/sqrt(kg)), signed
+    /// as the mode's profile (positive at its unit point).
     pub shapes_at_sensors: Vec<Vec<f64>>,
 }
 
@@ -275,7 +277,7 @@ fn modal_model(
     cfg: &Config,
     r: &crate::updating::UpdateResult,
 ) -> Result<UpdatedModalModel, CliError> {
-    use crate::model::{Mode, ShapeKind};
+    use crate::model::Mode;
     let mut ws = ev.model.workspace();
     let (_, a) = ev
         .evaluate(&r.updated_params, r.updated_slip, &mut ws)
@@ -287,26 +289,22 @@ fn modal_model(
     for (k, row) in r.modes.iter().enumerate() {
         let Some(j) = row.fe_mode_after else { continue };
         let fe = &a.modes[j];
-        let (damping, shape) = conf
-            .modes
-            .get(k)
-            .map_or((0.015, ShapeKind::Bending { half_waves: 1 }), |m| {
-                (m.damping_ratio, m.shape.clone())
-            });
-        let y = match shape {
-            ShapeKind::Bending { .. } | ShapeKind::Profile { .. } => 0.0,
-            ShapeKind::Torsion { half_width_m, .. } => half_width_m,
-        };
-        let n = shape.half_waves().max(1) as f64;
-        // The kind's unit point: the first antinode along x.
-        let peak = ev.model.deflection(&fe.shape, span / (2.0 * n), y).abs();
+        let damping = conf.modes.get(k).map_or(0.015, |m| m.damping_ratio);
+        let p = crate::updating::localise::fe_profile_of(&ev.model, &fe.shape);
+        let sign = p.unit_value.signum();
         modes.push(Mode {
             frequency_hz: fe.frequency_hz,
             damping_ratio: damping,
-            modal_mass_kg: 1.0 / (peak * peak),
-            shape,
+            modal_mass_kg: p.modal_mass_kg(),
+            shape: p.shape(),
         });
-        shapes.push(ev.model.shape_at(fe, &ev.targets.points));
+        shapes.push(
+            ev.model
+                .shape_at(fe, &ev.targets.points)
+                .into_iter()
+                .map(|v| sign * v)
+                .collect(),
+        );
     }
     Ok(UpdatedModalModel {
         span_m: span,

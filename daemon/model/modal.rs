@@ -20,7 +20,8 @@ pub enum ShapeKind {
     /// phi = (y / b) sin(n pi x / L): rigid rotation of the cross-section,
     /// zero on the centre line, unit at y = +b (the outer stringer).
     Torsion { half_waves: u32, half_width_m: f64 },
-    /// phi = T(y) sin(n pi x / L) with the across-the-width factor T
+    /// phi = T(y) sin(n pi x / L) (or its own harmonics along, below)
+    /// with the across-the-width factor T
     /// tabulated at `y_m` (ascending; linear between the points, held at
     /// the end values beyond them): a bending mode whose cross-section
     /// does not move as one, e.g. an FE mode where one stringer is softer
@@ -35,8 +36,18 @@ pub enum ShapeKind {
         /// as on soft bearings). 0 = the sine.
         #[serde(default, skip_serializing_if = "is_zero")]
         end_offset: f64,
+        /// Along the span sum_h c_h sin(h n pi x / L) (h = 1, 2, ...)
+        /// instead of the sine, in that (1 - a) S + a: the FE mode's own
+        /// shape along (`update --output`; a torsional FE mode's vertical
+        /// part is far leaner than a sine near the supports). Empty = [1],
+        /// the sine; at most [`MAX_HARMONICS`].
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        harmonics: Vec<f64>,
     },
 }
+
+/// Most harmonics a [`ShapeKind::Profile`] carries along the span.
+pub const MAX_HARMONICS: usize = 8;
 
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
@@ -88,13 +99,31 @@ impl ShapeKind {
         }
     }
 
+    /// The along-span harmonics' coefficients c_h of sin(h n pi x / L),
+    /// h = 1, 2, ...: [1] (the sine) but for a [`ShapeKind::Profile`] that
+    /// carries its own.
+    pub fn harmonics(&self) -> &[f64] {
+        match self {
+            ShapeKind::Profile { harmonics, .. } if !harmonics.is_empty() => harmonics,
+            _ => &[1.0],
+        }
+    }
+
     /// phi(x, y); zero off the span because the deck ends on its supports.
     pub fn value(&self, span_m: f64, x_m: f64, y_m: f64) -> f64 {
         if !(0.0..=span_m).contains(&x_m) {
             return 0.0;
         }
         let (w, a) = self.along();
-        self.transverse(y_m) * (w * (self.half_waves() as f64 * PI * x_m / span_m).sin() + a)
+        let arg = self.half_waves() as f64 * PI * x_m / span_m;
+        let c = self.harmonics();
+        let s = c[1..]
+            .iter()
+            .enumerate()
+            .fold(c[0] * arg.sin(), |acc, (h, ch)| {
+                acc + ch * ((h + 2) as f64 * arg).sin()
+            });
+        self.transverse(y_m) * (w * s + a)
     }
 
     /// d phi / dx, needed for the convective part of the contact velocity.
@@ -103,7 +132,15 @@ impl ShapeKind {
             return 0.0;
         }
         let k = self.half_waves() as f64 * PI / span_m;
-        self.transverse(y_m) * self.along().0 * k * (k * x_m).cos()
+        let c = self.harmonics();
+        let d = c[1..]
+            .iter()
+            .enumerate()
+            .fold(c[0] * k * (k * x_m).cos(), |acc, (h, ch)| {
+                let kh = (h + 2) as f64 * k;
+                acc + ch * kh * (kh * x_m).cos()
+            });
+        self.transverse(y_m) * self.along().0 * d
     }
 
     pub fn validate(&self) -> Result<(), ModelError> {
@@ -122,9 +159,12 @@ impl ShapeKind {
                 y_m,
                 transverse,
                 end_offset,
+                harmonics,
                 ..
             } => {
                 let bad = !(0.0..1.0).contains(end_offset)
+                    || harmonics.len() > MAX_HARMONICS
+                    || harmonics.iter().any(|v| !v.is_finite())
                     || y_m.is_empty()
                     || y_m.len() != transverse.len()
                     || y_m
@@ -259,6 +299,7 @@ mod tests {
             y_m: vec![-0.75, 0.0, 0.75],
             transverse: vec![1.2, 1.0, 0.9],
             end_offset: 0.0,
+            harmonics: vec![],
         };
         assert!(s.validate().is_ok());
         assert!((s.transverse(-0.375) - 1.1).abs() < 1e-12);
@@ -274,6 +315,7 @@ mod tests {
             y_m: vec![0.0],
             transverse: vec![1.0],
             end_offset: 0.1,
+            harmonics: vec![],
         };
         assert!(e.validate().is_ok());
         assert!((e.value(9.7, 0.0, 0.0) - 0.1).abs() < 1e-12);
@@ -285,6 +327,33 @@ mod tests {
             *end_offset = 1.0;
         }
         assert!(bad.validate().is_err());
+        // Harmonics along: sin + 0.2 sin 3: unit at midspan is 1 - 0.2,
+        // the slope against a central difference; [1] is the sine.
+        let h = ShapeKind::Profile {
+            half_waves: 1,
+            y_m: vec![0.0],
+            transverse: vec![1.0],
+            end_offset: 0.0,
+            harmonics: vec![1.0, 0.0, 0.2],
+        };
+        assert!(h.validate().is_ok());
+        assert!((h.value(9.7, 4.85, 0.0) - 0.8).abs() < 1e-12);
+        let x = 2.0;
+        let want = (PI * x / 9.7).sin() + 0.2 * (3.0 * PI * x / 9.7).sin();
+        assert!((h.value(9.7, x, 0.0) - want).abs() < 1e-12);
+        let d = (h.value(9.7, x + 1e-6, 0.0) - h.value(9.7, x - 1e-6, 0.0)) / 2e-6;
+        assert!((h.slope_x(9.7, x, 0.0) - d).abs() < 1e-6);
+        let sine = ShapeKind::Bending { half_waves: 1 };
+        let mut one = h.clone();
+        if let ShapeKind::Profile { harmonics, .. } = &mut one {
+            *harmonics = vec![1.0];
+        }
+        assert_eq!(one.value(9.7, x, 0.0), sine.value(9.7, x, 0.0));
+        let mut many = h.clone();
+        if let ShapeKind::Profile { harmonics, .. } = &mut many {
+            *harmonics = vec![1.0; MAX_HARMONICS + 1];
+        }
+        assert!(many.validate().is_err());
         for (y, t) in [
             (vec![0.0, 0.0], vec![1.0, 1.0]),
             (vec![0.0], vec![1.0, 1.0]),
@@ -296,6 +365,7 @@ mod tests {
                 y_m: y,
                 transverse: t,
                 end_offset: 0.0,
+                harmonics: vec![],
             };
             assert!(bad.validate().is_err(), "{bad:?}");
         }

@@ -34,7 +34,7 @@
 //! ends (all known: q'' at the new end is the next step's first stage). The
 //! default 5120 Hz output uses 4 samples per step (h = 1/1280 s).
 
-use super::modal::ModalModel;
+use super::modal::{ModalModel, MAX_HARMONICS};
 use super::transfer::{g_h, Complex};
 use super::walker::{Direction, Path, StepFrequency, WalkerModel};
 use super::ModelError;
@@ -137,6 +137,12 @@ struct Driver<'a, const N: usize> {
     offs: [f64; N],
     /// amp x x'(t) n pi / L: turns the rotor's cosine into x' dphi/dx.
     damp: [f64; N],
+    /// Harmonics h = 2.. of a `ShapeKind::Profile` along the span
+    /// (`ShapeKind::harmonics`): their amp and damp as above, on rot^h;
+    /// `nh` = 1 for a sine.
+    hamp: [[f64; MAX_HARMONICS]; N],
+    hdamp: [[f64; MAX_HARMONICS]; N],
+    nh: [usize; N],
     rot: [Complex; N],
     drot: [Complex; N],
     /// Base rotor e^{j theta} and its half-step increment (constant f_a).
@@ -199,8 +205,18 @@ impl<const N: usize> Driver<'_, N> {
             f: 0.0,
         };
         for j in 0..N {
-            p.phi[j] = on * (self.amp[j] * self.rot[j].im + self.offs[j]);
-            p.dphi[j] = on * self.damp[j] * self.rot[j].re;
+            let r = self.rot[j];
+            let (mut s, mut c) = (self.amp[j] * r.im, self.damp[j] * r.re);
+            if self.nh[j] > 1 {
+                let mut rh = r;
+                for h in 1..self.nh[j] {
+                    rh = rh * r;
+                    s += self.hamp[j][h] * rh.im;
+                    c += self.hdamp[j][h] * rh.re;
+                }
+            }
+            p.phi[j] = on * (s + self.offs[j]);
+            p.dphi[j] = on * c;
         }
         let z = match &self.phase {
             PhaseSrc::Constant => self.z,
@@ -700,7 +716,21 @@ impl Ctx<'_> {
         let kx: [f64; N] =
             std::array::from_fn(|j| modes[j].shape.half_waves() as f64 * PI / model.span_m);
         let across: [f64; N] = std::array::from_fn(|j| modes[j].shape.transverse(r.y));
-        let amp: [f64; N] = std::array::from_fn(|j| across[j] * modes[j].shape.along().0);
+        let amp: [f64; N] = std::array::from_fn(|j| {
+            across[j] * modes[j].shape.along().0 * modes[j].shape.harmonics()[0]
+        });
+        let nh: [usize; N] =
+            std::array::from_fn(|j| modes[j].shape.harmonics().len().min(MAX_HARMONICS));
+        let hamp: [[f64; MAX_HARMONICS]; N] = std::array::from_fn(|j| {
+            let c = modes[j].shape.harmonics();
+            std::array::from_fn(|h| {
+                if h < nh[j] {
+                    across[j] * modes[j].shape.along().0 * c[h]
+                } else {
+                    0.0
+                }
+            })
+        });
         let mut d = Driver::<N> {
             hh,
             i2: 0,
@@ -708,6 +738,11 @@ impl Ctx<'_> {
             amp,
             offs: std::array::from_fn(|j| across[j] * modes[j].shape.along().1),
             damp: std::array::from_fn(|j| amp[j] * conv * r.xdot * kx[j]),
+            hdamp: std::array::from_fn(|j| {
+                std::array::from_fn(|h| hamp[j][h] * conv * r.xdot * kx[j] * (h + 1) as f64)
+            }),
+            hamp,
+            nh,
             rot: std::array::from_fn(|j| Complex::cis(kx[j] * r.x0)),
             drot: std::array::from_fn(|j| Complex::cis(kx[j] * r.xdot * hh)),
             z,
@@ -940,8 +975,23 @@ mod tests {
             y_m: vec![-0.75, 0.0, 0.75],
             transverse: vec![1.1, 1.0, 0.92],
             end_offset: 0.08,
+            harmonics: vec![],
         };
-        for model in [ModalModel::reference(), profiled] {
+        // And with harmonics along the span (`update --output`'s FE
+        // shapes): mode 1 fuller, the torsional mode 3 leaner near the
+        // ends, as the FE modes are.
+        let mut harmonic = profiled.clone();
+        if let ShapeKind::Profile { harmonics, .. } = &mut harmonic.modes[0].shape {
+            *harmonics = vec![1.0, 0.0, 0.05];
+        }
+        harmonic.modes[2].shape = ShapeKind::Profile {
+            half_waves: 1,
+            y_m: vec![-0.75, 0.0, 0.75],
+            transverse: vec![-1.0, 0.0, 1.0],
+            end_offset: 0.0,
+            harmonics: vec![1.1, 0.02, -0.1, 0.0, 0.03],
+        };
+        for model in [ModalModel::reference(), profiled, harmonic] {
             oracle_case(&model);
         }
     }

@@ -225,15 +225,6 @@ impl Localiser {
             .iter()
             .flat_map(|f| lines.iter().map(move |&y| (f * span, y)))
             .collect();
-        let mid: Vec<(f64, f64)> = lines.iter().map(|&y| (0.5 * span, y)).collect();
-        let along: Vec<(f64, f64)> = model
-            .mesh
-            .stations
-            .iter()
-            .filter(|&&x| x > 0.0 && x < span)
-            .map(|&x| (x, 0.0))
-            .collect();
-        let centre = (0.5 * span, 0.0);
         let solve = |m: &FeModel, p: &FeParams, base: Option<(&[Vec<f64>], &[f64])>| {
             let mut ws = m.workspace();
             let a = m.analyse(p, cfg.n_fe_modes, &mut ws)?;
@@ -257,32 +248,18 @@ impl Localiser {
                 UpdatingError::Targets("mode 1 not found among the FE modes".into())
             })?;
             let fe1 = &a.modes[m1];
-            let c = m.deflection(&fe1.shape, centre.0, centre.1);
-            let unit = |v: f64| v / c;
+            let p = fe_profile(m, &fe1.shape, 1, 0.0);
+            let unit = |v: f64| v / p.unit_value;
             Ok::<_, UpdatingError>((
                 Solved {
                     freq: order
                         .iter()
                         .map(|o| o.map_or(f64::NAN, |j| freqs[j]))
                         .collect(),
-                    peak: c.abs(),
+                    peak: p.unit_value.abs(),
                     shape: m.shape_at(fe1, points).into_iter().map(unit).collect(),
-                    profile: m.shape_at(fe1, &mid).into_iter().map(unit).collect(),
-                    end_offset: {
-                        // X = (1 - a) s + a: X - s = a (1 - s).
-                        let (mut num, mut den) = (0.0, 0.0);
-                        for &(x, y) in &along {
-                            let sn = (std::f64::consts::PI * x / span).sin();
-                            let v = m.deflection(&fe1.shape, x, y) / c;
-                            num += (v - sn) * (1.0 - sn);
-                            den += (1.0 - sn) * (1.0 - sn);
-                        }
-                        if den > 0.0 {
-                            num / den
-                        } else {
-                            0.0
-                        }
-                    },
+                    profile: p.transverse,
+                    end_offset: p.end_offset,
                 },
                 order
                     .iter()
@@ -408,8 +385,9 @@ impl Localiser {
     /// `base` with the change of `table` at `value`: every mode's
     /// frequency times its ratio (modes the table does not follow keep
     /// theirs), mode 1's modal mass times its ratio, and a mode 1 of
-    /// bending shape given the changed transverse profile and end offset
-    /// ([`ShapeKind::Profile`]; the offset clamped to [0, 0.5]).
+    /// bending or profile shape given its transverse factor times the
+    /// change's and its end offset plus the change's ([`ShapeKind::Profile`];
+    /// the offset clamped to [0, 0.5]).
     pub fn modal_model(&self, base: &ModalModel, table: usize, value: f64) -> ModalModel {
         let r = self.tables[table].at(value);
         let mut m = base.clone();
@@ -420,12 +398,54 @@ impl Localiser {
         }
         if let Some(m1) = m.modes.first_mut() {
             m1.modal_mass_kg *= r.mass_ratio;
-            if let ShapeKind::Bending { half_waves } = m1.shape {
-                m1.shape = ShapeKind::Profile {
+            let base_profile = match &m1.shape {
+                ShapeKind::Bending { half_waves } => {
+                    Some((*half_waves, Vec::new(), 0.0, Vec::new()))
+                }
+                ShapeKind::Profile {
+                    half_waves,
+                    y_m,
+                    end_offset,
+                    harmonics,
+                    ..
+                } => Some((*half_waves, y_m.clone(), *end_offset, harmonics.clone())),
+                ShapeKind::Torsion { .. } => None,
+            };
+            if let Some((half_waves, base_y, a0, harmonics)) = base_profile {
+                // The base's factor times the change's ratio on both sets
+                // of lines (a Profile from `update --output` has its own);
+                // the centre is unchanged by either (ratio 1 there), so the
+                // mass ratio, which refers to it, still applies.
+                let ratio = ShapeKind::Profile {
                     half_waves,
                     y_m: self.lines_m.clone(),
                     transverse: r.profile_ratio.clone(),
-                    end_offset: r.end_offset.clamp(0.0, 0.5),
+                    end_offset: 0.0,
+                    harmonics: Vec::new(),
+                };
+                let mut y_m = self.lines_m.clone();
+                for y in base_y {
+                    if !y_m.iter().any(|v| (v - y).abs() < 1e-9) {
+                        y_m.push(y);
+                    }
+                }
+                y_m.sort_by(f64::total_cmp);
+                let transverse = y_m
+                    .iter()
+                    .map(|&y| {
+                        let q = match self.lines_m.iter().position(|&v| v == y) {
+                            Some(k) => r.profile_ratio[k],
+                            None => ratio.transverse(y),
+                        };
+                        m1.shape.transverse(y) * q
+                    })
+                    .collect();
+                m1.shape = ShapeKind::Profile {
+                    half_waves,
+                    y_m,
+                    transverse,
+                    end_offset: (a0 + r.end_offset).clamp(0.0, 0.5),
+                    harmonics,
                 };
             }
         }
@@ -440,6 +460,212 @@ pub fn stringer_key(name: &str) -> String {
     format!("stringer_{}", last.to_lowercase())
 }
 
+/// An FE mode as a modal model's [`ShapeKind::Profile`]: its vertical
+/// deflection across the deck at the first antinode x = L / 2n (the
+/// transverse factor T on the deck lines, unit at the unit point) and along
+/// the unit point's line the end offset a of (1 - a) sin(n pi x / L) + a,
+/// least squares on the stations inside the span.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeProfile {
+    pub half_waves: u32,
+    /// Deck lines (y, m), ascending.
+    pub y_m: Vec<f64>,
+    /// T on `y_m`, 1 at the unit point.
+    pub transverse: Vec<f64>,
+    /// The least-squares end offset, unclamped (negative: the FE shape is
+    /// leaner than the sine near the supports).
+    pub end_offset: f64,
+    /// The along-span shape S of (1 - a) S + a (a clamped as in
+    /// [`FeProfile::shape`]) as harmonics sin(h n pi x / L), h = 1..=5,
+    /// least squares on the stations inside the span, scaled so that
+    /// S = 1 at the unit point.
+    pub harmonics: Vec<f64>,
+    /// The unit point (x = L / 2n, y).
+    pub unit_point: (f64, f64),
+    /// The mass-normalised FE deflection there (1/sqrt(kg), signed): the
+    /// modal mass of the profile is 1 / unit_value^2.
+    pub unit_value: f64,
+}
+
+impl FeProfile {
+    /// The profile as a shape kind, the end offset clamped to [0, 0.5] (a
+    /// modal model's shape does not go through zero between its supports).
+    pub fn shape(&self) -> ShapeKind {
+        ShapeKind::Profile {
+            half_waves: self.half_waves,
+            y_m: self.y_m.clone(),
+            transverse: self.transverse.clone(),
+            end_offset: self.end_offset.clamp(0.0, 0.5),
+            harmonics: self.harmonics.clone(),
+        }
+    }
+
+    /// The modal mass for the unit point (kg).
+    pub fn modal_mass_kg(&self) -> f64 {
+        1.0 / (self.unit_value * self.unit_value)
+    }
+}
+
+/// The profile of the mass-normalised mode `phys` with `half_waves` half
+/// waves, unit on the deck line at `unit_y` (`diagnose`'s candidates: mode
+/// 1 on the centre line).
+pub fn fe_profile(model: &FeModel, phys: &[f64], half_waves: u32, unit_y: f64) -> FeProfile {
+    let span = model.spec.span_m;
+    let n = f64::from(half_waves.max(1));
+    let x0 = span / (2.0 * n);
+    let c = model.deflection(phys, x0, unit_y);
+    let lines = &model.mesh.lines;
+    let transverse: Vec<f64> = lines
+        .iter()
+        .map(|&y| model.deflection(phys, x0, y) / c)
+        .collect();
+    // X = (1 - a) s + a: X - s = a (1 - s).
+    let (mut num, mut den) = (0.0, 0.0);
+    for &x in model.mesh.stations.iter().filter(|&&x| x > 0.0 && x < span) {
+        let sn = (n * std::f64::consts::PI * x / span).sin();
+        let v = model.deflection(phys, x, unit_y) / c;
+        num += (v - sn) * (1.0 - sn);
+        den += (1.0 - sn) * (1.0 - sn);
+    }
+    let end_offset = if den > 0.0 { num / den } else { 0.0 };
+    // S = (X - a) / (1 - a) on the harmonics, by the normal equations.
+    let a = end_offset.clamp(0.0, 0.5);
+    let inside: Vec<f64> = model
+        .mesh
+        .stations
+        .iter()
+        .copied()
+        .filter(|&x| x > 0.0 && x < span)
+        .collect();
+    let nh = (inside.len() / 3).clamp(1, 5);
+    let basis = |x: f64| -> Vec<f64> {
+        (1..=nh)
+            .map(|h| (h as f64 * n * std::f64::consts::PI * x / span).sin())
+            .collect()
+    };
+    let mut ata = vec![vec![0.0; nh]; nh];
+    let mut atb = vec![0.0; nh];
+    for &x in &inside {
+        let b = basis(x);
+        let v = (model.deflection(phys, x, unit_y) / c - a) / (1.0 - a);
+        for i in 0..nh {
+            atb[i] += b[i] * v;
+            for j in 0..nh {
+                ata[i][j] += b[i] * b[j];
+            }
+        }
+    }
+    let mut harmonics = solve_small(ata, atb).unwrap_or_else(|| {
+        let mut one = vec![0.0; nh];
+        one[0] = 1.0;
+        one
+    });
+    let at_unit: f64 = basis(x0).iter().zip(&harmonics).map(|(b, c)| b * c).sum();
+    if at_unit.is_finite() && at_unit.abs() > 1e-6 {
+        for h in &mut harmonics {
+            *h /= at_unit;
+        }
+    }
+    FeProfile {
+        half_waves: half_waves.max(1),
+        y_m: lines.clone(),
+        transverse,
+        end_offset,
+        harmonics,
+        unit_point: (x0, unit_y),
+        unit_value: c,
+    }
+}
+
+/// `A x = b` for a small dense A by Gaussian elimination with partial
+/// pivoting; `None` when A is singular.
+fn solve_small(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
+    let n = b.len();
+    for k in 0..n {
+        let p = (k..n).max_by(|&i, &j| a[i][k].abs().total_cmp(&a[j][k].abs()))?;
+        if a[p][k].abs() == 0.0 || a[p][k].is_nan() {
+            return None;
+        }
+        a.swap(k, p);
+        b.swap(k, p);
+        let pivot = a[k].clone();
+        for i in k + 1..n {
+            let f = a[i][k] / pivot[k];
+            for (v, q) in a[i][k..].iter_mut().zip(&pivot[k..]) {
+                *v -= f * q;
+            }
+            b[i] -= f * b[k];
+        }
+    }
+    let mut x = vec![0.0; n];
+    for k in (0..n).rev() {
+        let s: f64 = (k + 1..n).map(|j| a[k][j] * x[j]).sum();
+        x[k] = (b[k] - s) / a[k][k];
+    }
+    Some(x)
+}
+
+/// [`fe_profile`] with what the mode itself says: the half waves are the
+/// sign changes + 1 of the deflection along its largest deck line
+/// (stations inside the span, values under 1 % of the largest ignored),
+/// and the unit point is on the centre line when the mode moves it by at
+/// least half its largest deflection across at the antinode (a bending
+/// mode: its modal mass then refers to midspan on the centre line, as the
+/// paper's 405 kg), else on the deck line of the largest deflection there
+/// (a torsional mode: the outer stringer, as [`ShapeKind::Torsion`]; of
+/// two lines alike, the one at larger y).
+pub fn fe_profile_of(model: &FeModel, phys: &[f64]) -> FeProfile {
+    let span = model.spec.span_m;
+    let lines = &model.mesh.lines;
+    let inside: Vec<f64> = model
+        .mesh
+        .stations
+        .iter()
+        .copied()
+        .filter(|&x| x > 0.0 && x < span)
+        .collect();
+    // The largest line, over every inside station.
+    let (mut big, mut big_line) = (0.0f64, 0.0);
+    for &y in lines.iter().rev() {
+        for &x in &inside {
+            let v = model.deflection(phys, x, y).abs();
+            if v > big * (1.0 + 1e-9) {
+                big = v;
+                big_line = y;
+            }
+        }
+    }
+    let mut sign = 0.0f64;
+    let mut changes = 0u32;
+    for &x in &inside {
+        let v = model.deflection(phys, x, big_line);
+        if v.abs() < 0.01 * big {
+            continue;
+        }
+        if sign != 0.0 && v.signum() != sign {
+            changes += 1;
+        }
+        sign = v.signum();
+    }
+    let half_waves = changes + 1;
+    let x0 = span / (2.0 * f64::from(half_waves));
+    let across: Vec<f64> = lines
+        .iter()
+        .map(|&y| model.deflection(phys, x0, y))
+        .collect();
+    let (mut unit_y, mut largest) = (0.0, 0.0f64);
+    for (&y, v) in lines.iter().zip(&across).rev() {
+        if v.abs() > largest * (1.0 + 1e-9) {
+            largest = v.abs();
+            unit_y = y;
+        }
+    }
+    if model.deflection(phys, x0, 0.0).abs() >= 0.5 * largest {
+        unit_y = 0.0;
+    }
+    fe_profile(model, phys, half_waves, unit_y)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -452,6 +678,83 @@ mod tests {
             ..LocaliseConfig::default()
         };
         Localiser::new(&m, &FeParams::nominal(), &pts, 3, &cfg).unwrap()
+    }
+
+    /// The FE modes as profiles: the bending mode unit on the centre line
+    /// and nearly flat across, the torsional ones unit on the outer line
+    /// and zero on the centre, the two-half-wave mode found as such; the
+    /// modal mass is 1 / phi^2 at the unit point; a profile base takes a
+    /// candidate's change as a bending base does.
+    #[test]
+    fn fe_modes_become_profiles_with_their_unit_points() {
+        let m = FeModel::reference();
+        let mut ws = m.workspace();
+        let a = m
+            .analyse_with_slip(&FeParams::nominal(), 0.1, 6, &mut ws)
+            .unwrap();
+        let span = m.spec.span_m;
+        let p: Vec<FeProfile> = a
+            .modes
+            .iter()
+            .map(|md| fe_profile_of(&m, &md.shape))
+            .collect();
+        assert_eq!(p[0].half_waves, 1);
+        assert_eq!(p[0].unit_point, (span / 2.0, 0.0));
+        assert!(
+            p[0].transverse.iter().all(|t| (t - 1.0).abs() < 0.01),
+            "{:?}",
+            p[0]
+        );
+        let c = m.deflection(&a.modes[0].shape, span / 2.0, 0.0);
+        assert!((p[0].modal_mass_kg() - 1.0 / (c * c)).abs() < 1e-9);
+        for k in [1, 2] {
+            assert_eq!(p[k].half_waves, 1, "{k}");
+            assert!((p[k].unit_point.1.abs() - 0.75).abs() < 1e-12, "{:?}", p[k]);
+            let mid = p[k].y_m.iter().position(|&y| y == 0.0).unwrap();
+            assert!(p[k].transverse[mid].abs() < 1e-6, "{:?}", p[k]);
+        }
+        // 27 Hz: second vertical bending, antinode at L/4.
+        assert_eq!(p[4].half_waves, 2, "{:?}", p[4]);
+        assert_eq!(p[4].unit_point, (span / 4.0, 0.0));
+        // The profile reproduces the mode where it is tabulated, the
+        // mass-normalised value over sqrt(m).
+        let shape = p[2].shape();
+        let (x, y) = (span / 2.0, -0.375);
+        let want = m.deflection(&a.modes[2].shape, x, y) * p[2].unit_value.signum();
+        let got = shape.value(span, x, y) / p[2].modal_mass_kg().sqrt();
+        assert!((got - want).abs() < 1e-9 * want.abs(), "{got} {want}");
+
+        let l = small();
+        let flat = ModalModel {
+            span_m: span,
+            modes: vec![crate::model::Mode {
+                shape: ShapeKind::Profile {
+                    half_waves: 1,
+                    y_m: vec![-0.75, 0.0, 0.75],
+                    transverse: vec![1.0; 3],
+                    end_offset: 0.0,
+                    harmonics: vec![],
+                },
+                ..ModalModel::prediction().modes[0].clone()
+            }],
+        };
+        let (a, b) = (
+            l.modal_model(&ModalModel::prediction(), 0, 0.7),
+            l.modal_model(&flat, 0, 0.7),
+        );
+        assert_eq!(a.modes[0].modal_mass_kg, b.modes[0].modal_mass_kg);
+        for y in [-0.75, -0.5, 0.0, 0.3, 0.75] {
+            let (u, v) = (
+                a.modes[0].shape.transverse(y),
+                b.modes[0].shape.transverse(y),
+            );
+            assert!((u - v).abs() < 1e-12, "{y}: {u} {v}");
+        }
+        assert!(
+            a.modes[0].shape.transverse(-0.75) > 1.05,
+            "{:?}",
+            a.modes[0]
+        );
     }
 
     #[test]
