@@ -269,6 +269,10 @@ enum Command {
         /// Threads for the solves (0 = every core); the output does not depend on it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
+        /// Without the deck connection (clamp_slip at its nominal): table 3's 19
+        /// parameters alone, as the paper.
+        #[arg(long)]
+        no_connection: bool,
         /// No progress lines even on a terminal.
         #[arg(long)]
         quiet: bool,
@@ -535,6 +539,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threshold,
             threads,
+            no_connection,
             quiet,
             report,
         } => cli::update::sensitivity(&cli::update::SensitivityArgs {
@@ -543,6 +548,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             seed,
             threshold,
             threads,
+            no_connection,
             json,
             quiet,
             report,

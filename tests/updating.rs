@@ -45,10 +45,25 @@ fn sensitivity_is_the_same_whatever_the_thread_count_and_writes_the_heat_map() {
         a["parameters"], c["parameters"],
         "another seed, another design"
     );
-    assert_eq!(a["parameters"].as_array().unwrap().len(), 19);
+    // Table 3's 19 and the clamp slip; without the connection table 3's
+    // alone, the same samples of them.
+    assert_eq!(a["parameters"].as_array().unwrap().len(), 20);
+    assert_eq!(a["parameters"][19]["name"], "clamp_slip");
+    let paper = ok(&[
+        "sensitivity",
+        "--samples",
+        "40",
+        "--seed",
+        "5",
+        "--no-connection",
+        "--json",
+    ]);
+    assert_eq!(paper["parameters"].as_array().unwrap().len(), 19);
+    assert_ne!(paper["parameters"][0]["rho"], a["parameters"][0]["rho"]);
     assert_eq!(a["responses"].as_array().unwrap().len(), 7);
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
     assert!(html.contains("<svg") && html.contains("Spearman"));
+    assert!(html.contains("k_slip/k_slip,0") && html.contains("log-uniform"));
 }
 
 #[test]
@@ -211,6 +226,20 @@ fn update_takes_targets_from_a_file_and_parameters_from_a_sensitivity() {
         .map(|p| p["name"].as_str().unwrap())
         .collect();
     assert_eq!(names, ["e1_c", "rho_gfrp", "clamp_slip"]);
+    // A sensitivity that found the clamp slip influential: it once.
+    std::fs::write(&sens, r#"{"influential": ["clamp_slip", "e1_c"]}"#).unwrap();
+    let r = json(&update(&[
+        "--parameters-from",
+        sens.to_str().unwrap(),
+        "--json",
+    ]));
+    let names: Vec<&str> = r["parameters"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["clamp_slip", "e1_c"]);
 }
 
 #[test]

@@ -5,7 +5,7 @@
 use super::{usage_range, CliError};
 use crate::config::Config;
 use crate::fe::FeModel;
-use crate::updating::{run_sensitivity, Evaluator, SensitivityConfig, Targets};
+use crate::updating::{run_sensitivity_with, Evaluator, SensitivityConfig, Targets};
 use std::path::{Path, PathBuf};
 
 pub struct SensitivityArgs {
@@ -14,6 +14,8 @@ pub struct SensitivityArgs {
     pub seed: u64,
     pub threshold: f64,
     pub threads: usize,
+    /// The clamp slip not sampled (table 3 alone, as the paper).
+    pub no_connection: bool,
     pub json: bool,
     /// No progress lines even on a terminal.
     pub quiet: bool,
@@ -57,7 +59,7 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
     let targets = reference_targets(&cfg, &model)?;
     let ev = Evaluator::new(model, targets);
     let t0 = std::time::Instant::now();
-    let r = run_sensitivity(
+    let r = run_sensitivity_with(
         &ev,
         &SensitivityConfig {
             samples: a.samples,
@@ -66,6 +68,7 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
             threads: a.threads,
             progress: super::progress_lines(a.quiet).scoped("sensitivity"),
         },
+        !a.no_connection,
     );
     eprintln!(
         "sensitivity: {} samples in {:.1} s",
@@ -88,16 +91,22 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
         return Ok(());
     }
     println!(
-        "sec. 4.3.1 sensitivity: {} Latin-hypercube samples of table 3, seed {}; Spearman's rho",
-        a.samples, a.seed
+        "sec. 4.3.1 sensitivity: {} Latin-hypercube samples of table 3{}, seed {}; Spearman's rho",
+        a.samples,
+        if a.no_connection {
+            ""
+        } else {
+            " and the clamp slip (log-uniform x0.01..x1)"
+        },
+        a.seed
     );
-    print!("{:<10}", "param");
+    print!("{:<16}", "param");
     for n in &r.responses {
         print!(" {n:>6}");
     }
     println!("  influential");
     for q in &r.parameters {
-        print!("{:<10}", q.symbol);
+        print!("{:<16}", q.symbol);
         for v in &q.rho {
             print!(" {v:>6.2}");
         }
@@ -382,7 +391,9 @@ pub fn update(a: &UpdateArgs) -> Result<(), CliError> {
             if v.is_empty() {
                 return Err(bad(path, "no influential parameter".into()));
             }
-            v.push(UParam::ClampSlip);
+            if !v.contains(&UParam::ClampSlip) {
+                v.push(UParam::ClampSlip);
+            }
             v
         }
         (None, None) => {

@@ -99,7 +99,8 @@ pub fn sensitivity_page(r: &SensitivityResult) -> Result<String, ReportError> {
     p.paragraph(format!(
         "{} Latin-hypercube samples (seed {}) of table 3's 19 parameters, each from its law truncated to the \
          table's limits (normal; two-parameter Weibull with the shape from the table's coefficient of variation; \
-         log-normal), independent. Each sample is one modal and static analysis of the deck model; its modes are \
+         log-normal), and, beyond the paper, of the deck connection's clamp slip factor (k_slip/k_slip,0, \
+         log-uniform over x0.01..x1, the box update searches), independent. Each sample is one modal and static analysis of the deck model; its modes are \
          matched to the measured ones by MAC. {}",
         r.config.samples, r.config.seed, r.rule
     ));
@@ -128,6 +129,7 @@ pub fn sensitivity_page(r: &SensitivityResult) -> Result<String, ReportError> {
             crate::updating::dist::Law::Normal { .. } => "normal".to_string(),
             crate::updating::dist::Law::Weibull { shape, .. } => format!("Weibull k={shape:.2}"),
             crate::updating::dist::Law::LogNormal { .. } => "log-normal".to_string(),
+            crate::updating::dist::Law::LogUniform { .. } => "log-uniform".to_string(),
         };
         let mut row = vec![
             format!("{} ({})", q.symbol, q.unit),

@@ -21,9 +21,24 @@ use serde::Serialize;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum Law {
-    Normal { mean: f64, std: f64 },
-    Weibull { shape: f64, scale: f64 },
-    LogNormal { mu: f64, sigma: f64 },
+    Normal {
+        mean: f64,
+        std: f64,
+    },
+    Weibull {
+        shape: f64,
+        scale: f64,
+    },
+    LogNormal {
+        mu: f64,
+        sigma: f64,
+    },
+    /// ln x uniform on [ln lo, ln hi] (the deck connection's clamp slip,
+    /// beyond table 3).
+    LogUniform {
+        lo: f64,
+        hi: f64,
+    },
 }
 
 /// A table 3 row: its law (from the table's mean/std) and its limits (SI).
@@ -81,6 +96,13 @@ impl Law {
                     normal_cdf((x.ln() - mu) / sigma)
                 }
             }
+            Law::LogUniform { lo, hi } => {
+                if x <= lo {
+                    0.0
+                } else {
+                    ((x / lo).ln() / (hi / lo).ln()).min(1.0)
+                }
+            }
         }
     }
 
@@ -90,6 +112,7 @@ impl Law {
             Law::Normal { mean, std } => mean + std * normal_quantile(p),
             Law::Weibull { shape, scale } => scale * (-(-p).ln_1p()).powf(1.0 / shape),
             Law::LogNormal { mu, sigma } => (mu + sigma * normal_quantile(p)).exp(),
+            Law::LogUniform { lo, hi } => lo * (hi / lo).powf(p),
         }
     }
 
@@ -106,7 +129,33 @@ impl Law {
                 let m = (mu + 0.5 * sigma * sigma).exp();
                 (m, m * ((sigma * sigma).exp() - 1.0).sqrt())
             }
+            Law::LogUniform { lo, hi } => {
+                let l = (hi / lo).ln();
+                let m = (hi - lo) / l;
+                let m2 = (hi * hi - lo * lo) / (2.0 * l);
+                (m, (m2 - m * m).max(0.0).sqrt())
+            }
         }
+    }
+}
+
+/// The deck connection's clamp slip factor (`UParam::ClampSlip`, beyond
+/// table 3) as `sensitivity` samples it: log-uniform over the box `update`
+/// searches, x0.01..x1 of the nominal dowel stiffness (the drawings give no
+/// value to centre a law on; uniform in ln, as `update`'s prior).
+pub fn clamp_slip_prior() -> Prior {
+    let (lo, hi) = (
+        10f64.powf(super::update::CLAMP_SLIP_LOG10.0),
+        10f64.powf(super::update::CLAMP_SLIP_LOG10.1),
+    );
+    let law = Law::LogUniform { lo, hi };
+    let (mean, std) = law.moments();
+    Prior {
+        law,
+        mean,
+        std,
+        lo,
+        hi,
     }
 }
 

@@ -14,7 +14,9 @@ pub mod update;
 
 pub use eval::{Evaluator, Response, Targets};
 pub use modes::{mac, match_modes, MeasuredMode};
-pub use sensitivity::{run_sensitivity, SensitivityConfig, SensitivityResult};
+pub use sensitivity::{
+    run_sensitivity, run_sensitivity_with, SensitivityConfig, SensitivityResult,
+};
 pub use update::{run_update, UParam, UpdateConfig, UpdateResult, Weights};
 
 /// What can go wrong setting up or running an updating.

@@ -1,5 +1,8 @@
 //! Global sensitivity analysis (sec. 4.3.1): Latin-hypercube samples of
-//! table 3's 19 parameters (each from its truncated law, independent), the
+//! table 3's 19 parameters (each from its truncated law, independent) and,
+//! beyond the paper, of the deck connection's clamp slip factor (the
+//! parameter `update` fits as `UParam::ClampSlip`; log-uniform over its
+//! x0.01..x1 box, [`super::dist::clamp_slip_prior`]), the
 //! model's responses for each (the matched modes' frequencies and MACs, the
 //! sag), and the Spearman rank correlation of every parameter with every
 //! response (fig. 8). A parameter is influential when |rho| >= the
@@ -15,7 +18,7 @@
 //! solve depends on its sample only: the result is the same whatever the
 //! thread count.
 
-use super::dist::{table3, Prior};
+use super::dist::{clamp_slip_prior, table3, Prior};
 use super::eval::{Evaluator, Response};
 use crate::fe::{FeParams, ParamId};
 use crate::identify::parametric::spearman;
@@ -106,6 +109,9 @@ pub struct SensitivityResult {
     pub values: Vec<Vec<f64>>,
     #[serde(skip)]
     pub design: Vec<FeParams>,
+    /// The clamp slip factor of every sample (not in the JSON).
+    #[serde(skip)]
+    pub slip: Vec<f64>,
 }
 
 fn response_vector(r: &Response) -> Vec<f64> {
@@ -115,24 +121,43 @@ fn response_vector(r: &Response) -> Vec<f64> {
     v
 }
 
-/// The design: `n` parameter sets of table 3 from the seed.
-pub fn design(n: usize, seed: u64) -> Vec<FeParams> {
+/// The design: `n` parameter sets of table 3 and clamp slip factors from
+/// the seed (the slip the hypercube's last dimension, so table 3's columns
+/// are drawn as without it).
+pub fn design(n: usize, seed: u64) -> Vec<(FeParams, f64)> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let priors: Vec<Prior> = ParamId::ALL.iter().map(|&p| table3(p)).collect();
-    latin_hypercube(n, priors.len(), &mut rng)
+    let slip = clamp_slip_prior();
+    latin_hypercube(n, priors.len() + 1, &mut rng)
         .into_iter()
         .map(|u| {
             let mut p = FeParams::nominal();
             for (k, id) in ParamId::ALL.iter().enumerate() {
                 p.set(*id, priors[k].sample(u[k]));
             }
-            p
+            (p, slip.sample(u[priors.len()]))
         })
         .collect()
 }
 
+/// [`run_sensitivity_with`] the clamp slip sampled.
 pub fn run_sensitivity(ev: &Evaluator, cfg: &SensitivityConfig) -> SensitivityResult {
-    let design = design(cfg.samples, cfg.seed);
+    run_sensitivity_with(ev, cfg, true)
+}
+
+/// The sensitivity analysis; `connection` false keeps the clamp slip at
+/// its nominal (table 3's 19 parameters alone, the paper's analysis: the
+/// same samples of them, and no clamp slip row).
+pub fn run_sensitivity_with(
+    ev: &Evaluator,
+    cfg: &SensitivityConfig,
+    connection: bool,
+) -> SensitivityResult {
+    let (design, mut slip): (Vec<FeParams>, Vec<f64>) =
+        design(cfg.samples, cfg.seed).into_iter().unzip();
+    if !connection {
+        slip.iter_mut().for_each(|s| *s = 1.0);
+    }
     let n_modes = ev.targets.modes.len();
     let n_resp = 2 * n_modes + 1;
     let threads = if cfg.threads == 0 {
@@ -154,7 +179,7 @@ pub fn run_sensitivity(ev: &Evaluator, cfg: &SensitivityConfig) -> SensitivityRe
                     if i >= design.len() {
                         break;
                     }
-                    let v = match ev.evaluate(&design[i], 1.0, &mut ws) {
+                    let v = match ev.evaluate(&design[i], slip[i], &mut ws) {
                         Ok((r, _)) => response_vector(&r),
                         Err(_) => vec![f64::NAN; n_resp],
                     };
@@ -210,6 +235,20 @@ pub fn run_sensitivity(ev: &Evaluator, cfg: &SensitivityConfig) -> SensitivityRe
             influential: max_abs_rho >= cfg.threshold,
         });
     }
+    if connection {
+        let rho: Vec<f64> = cols.iter().map(|c| spearman_finite(&slip, c).0).collect();
+        let max_abs_rho = rho.iter().fold(0.0f64, |a, r| a.max(r.abs()));
+        let u = super::UParam::ClampSlip;
+        parameters.push(ParamRow {
+            name: u.key().into(),
+            symbol: u.symbol().into(),
+            unit: u.unit().into(),
+            distribution: clamp_slip_prior(),
+            rho,
+            max_abs_rho,
+            influential: max_abs_rho >= cfg.threshold,
+        });
+    }
     let influential = parameters
         .iter()
         .filter(|p| p.influential)
@@ -241,6 +280,7 @@ pub fn run_sensitivity(ev: &Evaluator, cfg: &SensitivityConfig) -> SensitivityRe
         response_std,
         values,
         design,
+        slip,
     }
 }
 
@@ -290,10 +330,78 @@ mod tests {
         assert!((r - 0.6).abs() < 1e-12, "{r}");
     }
 
+    /// The clamp slip's row: a stiffer connection makes the deck work as
+    /// a partial top flange (`fe` module docs), so every frequency rises
+    /// and the sag falls with it; over x0.01..x1 it moves the torsional
+    /// modes by about a third (`fe` module docs: 13.49 / 20.19 Hz at x1,
+    /// 10.98 / 14.86 at x0.1), more than any table 3 parameter within its
+    /// limits does (its rank correlation stays below 1: under about x0.05
+    /// the connection hardly works any more and the others rank the
+    /// samples). 40 samples: a spurious |rho| is about 1/sqrt(39) = 0.16.
+    #[test]
+    fn the_clamp_slip_is_sampled_and_correlates_as_physics_says() {
+        let m = crate::fe::FeModel::reference();
+        let t = super::super::Targets::from_modal(
+            &crate::model::ModalModel::reference(),
+            &crate::campaign::reference_layout(9.7),
+            12.8,
+            "test",
+        );
+        let ev = Evaluator::new(m, t);
+        let r = run_sensitivity(
+            &ev,
+            &SensitivityConfig {
+                samples: 40,
+                seed: 11,
+                threshold: PAPER_THRESHOLD,
+                threads: 2,
+                progress: Progress::default(),
+            },
+        );
+        assert_eq!(r.parameters.len(), ParamId::ALL.len() + 1);
+        assert!(r.slip.iter().all(|s| (0.01..=1.0).contains(s)));
+        let row = r.parameters.last().unwrap();
+        assert_eq!(row.name, "clamp_slip");
+        let at = |n: &str| r.responses.iter().position(|x| x == n).unwrap();
+        let rho = |n: &str| row.rho[at(n)];
+        eprintln!("{:?} {:?}", r.responses, row.rho);
+        for f in ["f1", "f2", "f3"] {
+            assert!(rho(f) > 0.5, "{f}: {}", rho(f));
+        }
+        assert!(rho("sag") < -0.5, "{}", rho("sag"));
+        assert!(row.influential && r.influential.iter().any(|n| n == "clamp_slip"));
+        for q in &r.parameters[..ParamId::ALL.len()] {
+            for f in ["f2", "f3"] {
+                assert!(q.rho[at(f)].abs() < rho(f), "{} {f}", q.name);
+            }
+        }
+    }
+
     #[test]
     fn the_design_follows_table_3_stratified_within_its_limits() {
         let n = 400;
-        let d = design(n, 3);
+        let (d, slip): (Vec<FeParams>, Vec<f64>) = design(n, 3).into_iter().unzip();
+        // The clamp slip: within x0.01..x1, one sample per 1/n of ln.
+        let pr = clamp_slip_prior();
+        assert!((pr.lo - 0.01).abs() < 1e-15 && pr.hi == 1.0, "{pr:?}");
+        let mut seen = vec![0; n];
+        for &v in &slip {
+            assert!((0.01..=1.0).contains(&v), "{v}");
+            let u = (v / 0.01).ln() / 100f64.ln();
+            seen[((u * n as f64) as usize).min(n - 1)] += 1;
+        }
+        assert!(seen.iter().filter(|&&c| c == 1).count() >= n - 4);
+        // Log-uniform moments: mean (hi - lo) / ln(hi / lo) = 0.2150.
+        assert!((pr.mean - 0.99 / 100f64.ln()).abs() < 1e-12, "{}", pr.mean);
+        let m = slip.iter().sum::<f64>() / n as f64;
+        assert!((m / pr.mean - 1.0).abs() < 0.01, "{m}");
+        // Table 3's columns are drawn as without the slip's.
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let u = latin_hypercube(n, ParamId::ALL.len(), &mut rng);
+        assert_eq!(
+            d[7].get(ParamId::ALL[2]),
+            table3(ParamId::ALL[2]).sample(u[7][2])
+        );
         for id in ParamId::ALL {
             let pr = table3(id);
             let x: Vec<f64> = d.iter().map(|p| p.get(id)).collect();
