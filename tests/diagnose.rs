@@ -456,6 +456,38 @@ fn added_deck_mass_is_named_as_mass() {
     let [lo, hi] = p.ci.unwrap();
     assert!((v - dm).abs() < 0.25 * dm, "{v} vs {dm}");
     assert!(lo <= v && v <= hi);
+    check_physical_on_page(&r);
+}
+
+/// The diagnose page shows the named physical cause: its verdict line and
+/// its row in the candidate table, marked consistent.
+fn check_physical_on_page(r: &DiagnoseReport) {
+    let p = r.physical.as_ref().unwrap();
+    let out = DiagnoseOutput {
+        file: "campaign".into(),
+        model: ModelKind::Msda,
+        structure: "configuration".into(),
+        skipped: vec![],
+        report: r.clone(),
+    };
+    let html = spanwatch::report::diagnose_page(&out, &config()).unwrap();
+    let name = p.parameter.as_deref().unwrap();
+    assert!(
+        html.contains(&format!("Physical cause (named): {name}")),
+        "{html}"
+    );
+    let row = html
+        .split("<tr>")
+        .find(|r| r.starts_with(&format!("<td>{name}</td>")))
+        .unwrap_or_else(|| panic!("no row for {name}"));
+    assert!(row.contains("<td>yes</td>"), "{row}");
+    for c in &p.candidates {
+        assert!(
+            html.contains(&format!("<tr><td>{}</td>", c.parameter)),
+            "{} has a row",
+            c.parameter
+        );
+    }
 }
 
 #[test]

@@ -769,6 +769,68 @@ fn before_after_means(trials: &[&TrialCurves]) -> (Vec<Vec<f64>>, Vec<f64>, Vec<
 /// `spanwatch diagnose`: the verdict, the before-and-after figure (measured
 /// running RMS against the embedded and the extended model, held out), the
 /// evidence, the candidates and the per-trial misfits.
+/// Stage 2b on the diagnose page: the verdict line and every physical
+/// candidate with its fitted change, interval, held-out scores and whether
+/// it is consistent with the data.
+fn physical_section(p: &mut Page, ph: &crate::identify::diagnose::PhysicalCause, held_out: &str) {
+    p.heading("Physical cause");
+    p.paragraph(format!(
+        "The free decay's frequency or the mode-1 shape at the sensors differs from the embedded model, so the \
+         change was looked for in the deck's finite-element model: each physical candidate (one stringer's \
+         stiffness, all stringers', added deck mass, the bearings' vertical stiffness) was fitted to the decay \
+         frequency on each fold ({held_out}) and scored on the crossings left out: comfort J2 (%) and the \
+         mode-1 shape at the sensors (mean 100 x |ln| of the measured gains over the candidate's shape). The \
+         interval is a jackknife over the folds. Consistent: as good as the best on both scores within their \
+         margins. One consistent candidate is named; several that the data cannot tell apart are reported as \
+         ambiguous. Held-out J2 before: {}; shape score of the unchanged shape: {}.",
+        f(ph.held_out_before, 2),
+        f(ph.shape_before, 2)
+    ));
+    let line = format!("Physical cause ({}): {}", ph.verdict, ph.summary);
+    if ph.verdict == "named" {
+        p.paragraph(line);
+    } else {
+        p.warning(line);
+    }
+    let mut t = Table::new(
+        "Physical candidates",
+        &[
+            "candidate",
+            "unit",
+            "unchanged",
+            "fitted",
+            "change %",
+            "interval",
+            "held-out J2 %",
+            "held-out shape",
+            "mode-1 modal mass ratio",
+            "consistent",
+        ],
+    );
+    for c in &ph.candidates {
+        let value = c.value.unwrap_or(f64::NAN);
+        let change = c.change_pct.map_or("-".to_string(), |v| format!("{v:+.1}"));
+        let interval = match (c.ci, c.ci_pct) {
+            (_, Some([a, b])) => format!("{a:+.1} .. {b:+.1} %"),
+            (Some([a, b]), None) => format!("{} .. {} {}", f(a, 3), f(b, 3), c.unit),
+            (None, None) => "-".to_string(),
+        };
+        t.row(vec![
+            c.parameter.clone(),
+            c.unit.clone(),
+            f(c.before, 3),
+            f(value, 3),
+            change,
+            interval,
+            f(c.held_out_j2, 2),
+            f(c.held_out_shape, 2),
+            f(c.modal_mass_ratio, 3),
+            if c.consistent { "yes" } else { "no" }.into(),
+        ]);
+    }
+    p.table(t);
+}
+
 pub fn diagnose_page(o: &DiagnoseOutput, cfg: &Config) -> Result<String, ReportError> {
     let r = &o.report;
     let limits = ComfortLimits::from_config(&cfg.comfort);
@@ -974,6 +1036,9 @@ pub fn diagnose_page(o: &DiagnoseOutput, cfg: &Config) -> Result<String, ReportE
             }
         }
         p.table(t);
+    }
+    if let Some(ph) = &r.physical {
+        physical_section(&mut p, ph, &r.held_out);
     }
     if !r.extended_model.parameters.is_empty() {
         let mut t = Table::new(
@@ -1597,6 +1662,74 @@ mod tests {
         );
         assert_eq!(data_lines(&svgs[0]), 2, "measured mean and before");
         assert!(!html.contains("after: extended"));
+        assert!(!html.contains("Physical cause"), "none without stage 2b");
+    }
+
+    /// Stage 2b on the page: the verdict line (a warning unless named) and
+    /// the candidate table with change, interval, held-out J2, shape score
+    /// and consistency.
+    #[test]
+    fn diagnose_page_shows_the_physical_cause_and_its_candidates() {
+        use crate::identify::diagnose::{PhysicalCandidate, PhysicalCause};
+        let cand =
+            |name: &str, v: f64, ci: [f64; 2], j2: f64, consistent: bool| PhysicalCandidate {
+                parameter: name.into(),
+                unit: "factor".into(),
+                before: 1.0,
+                value: Some(v),
+                change_pct: Some(100.0 * (v - 1.0)),
+                ci: Some(ci),
+                ci_pct: Some([100.0 * (ci[0] - 1.0), 100.0 * (ci[1] - 1.0)]),
+                modal_mass_ratio: 1.0123,
+                held_out_j2: j2,
+                held_out_shape: 1.25,
+                consistent,
+            };
+        let mut o = diagnose_output(true);
+        o.report.physical = Some(PhysicalCause {
+            verdict: "named".into(),
+            parameter: Some("stiffness:stringer_left".into()),
+            unit: Some("factor".into()),
+            value: Some(0.748),
+            change_pct: Some(-25.2),
+            ci: Some([0.741, 0.755]),
+            ci_pct: Some([-25.9, -24.5]),
+            held_out_before: 7.31,
+            held_out_after: 5.12,
+            shape_before: 9.87,
+            alternatives: vec![],
+            candidates: vec![
+                cand("stiffness:stringer_left", 0.748, [0.741, 0.755], 5.12, true),
+                cand("stiffness:stringers", 0.93, [0.92, 0.94], 6.4, false),
+            ],
+            summary: "stiffness:stringer_left -25.2 % (-25.9 .. -24.5 %)".into(),
+        });
+        let html = diagnose_page(&o, &cfg()).unwrap();
+        check_page(
+            &html,
+            &[
+                "Physical cause (named): stiffness:stringer_left -25.2 % (-25.9 .. -24.5 %)",
+                "<td>stiffness:stringer_left</td><td>factor</td><td class=\"num\">1.000</td><td class=\"num\">0.748</td>",
+                "-25.9 .. -24.5 %",
+                "<td class=\"num\">5.12</td>",
+                "<td>yes</td>",
+                "<td>stiffness:stringers</td>",
+                "<td>no</td>",
+                "Held-out J2 before: 7.31",
+            ],
+        );
+        // Ambiguous: the line is a warning.
+        if let Some(ph) = &mut o.report.physical {
+            ph.verdict = "ambiguous".into();
+            ph.summary = "ambiguous: stiffness:stringer_left, stiffness:stringers".into();
+        }
+        let html = diagnose_page(&o, &cfg()).unwrap();
+        assert!(
+            html.contains(
+                "class=\"warn\">Physical cause (ambiguous): ambiguous: stiffness:stringer_left"
+            ),
+            "{html}"
+        );
     }
 
     #[test]
