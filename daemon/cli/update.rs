@@ -5,7 +5,7 @@
 use super::{usage_range, CliError};
 use crate::config::Config;
 use crate::fe::FeModel;
-use crate::updating::{run_sensitivity, Evaluator, SensitivityConfig, Targets};
+use crate::updating::{run_sensitivity_with, Evaluator, SensitivityConfig, Targets};
 use std::path::{Path, PathBuf};
 
 pub struct SensitivityArgs {
@@ -14,6 +14,8 @@ pub struct SensitivityArgs {
     pub seed: u64,
     pub threshold: f64,
     pub threads: usize,
+    /// The clamp slip not sampled (table 3 alone, as the paper).
+    pub no_connection: bool,
     pub json: bool,
     /// No progress lines even on a terminal.
     pub quiet: bool,
@@ -57,7 +59,7 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
     let targets = reference_targets(&cfg, &model)?;
     let ev = Evaluator::new(model, targets);
     let t0 = std::time::Instant::now();
-    let r = run_sensitivity(
+    let r = run_sensitivity_with(
         &ev,
         &SensitivityConfig {
             samples: a.samples,
@@ -66,6 +68,7 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
             threads: a.threads,
             progress: super::progress_lines(a.quiet).scoped("sensitivity"),
         },
+        !a.no_connection,
     );
     eprintln!(
         "sensitivity: {} samples in {:.1} s",
@@ -88,16 +91,22 @@ pub fn sensitivity(a: &SensitivityArgs) -> Result<(), CliError> {
         return Ok(());
     }
     println!(
-        "sec. 4.3.1 sensitivity: {} Latin-hypercube samples of table 3, seed {}; Spearman's rho",
-        a.samples, a.seed
+        "sec. 4.3.1 sensitivity: {} Latin-hypercube samples of table 3{}, seed {}; Spearman's rho",
+        a.samples,
+        if a.no_connection {
+            ""
+        } else {
+            " and the clamp slip (log-uniform x0.01..x1)"
+        },
+        a.seed
     );
-    print!("{:<10}", "param");
+    print!("{:<16}", "param");
     for n in &r.responses {
         print!(" {n:>6}");
     }
     println!("  influential");
     for q in &r.parameters {
-        print!("{:<10}", q.symbol);
+        print!("{:<16}", q.symbol);
         for v in &q.rho {
             print!(" {v:>6.2}");
         }
@@ -256,17 +265,19 @@ fn parse_params(list: &str) -> Result<Vec<crate::updating::UParam>, CliError> {
 }
 
 /// The modal model of the updated deck: per measured mode the matched FE
-/// mode's frequency, the configured damping and shape kind, and the modal
-/// mass for that kind's unit peak (bending: midspan centre line; torsion:
-/// midspan on the outer stringer line) from the mass-normalised shape:
-/// m = 1 / phi_peak^2.
+/// mode's frequency, the configured damping, the FE mode's own shape as a
+/// [`crate::model::ShapeKind::Profile`] (`updating::localise::fe_profile_of`:
+/// its transverse factor at the antinode and its end offset along the span)
+/// and the modal mass for that profile's unit point from the
+/// mass-normalised shape: m = 1 / phi_unit^2.
 #[derive(Debug, serde::Serialize)]
 pub struct UpdatedModalModel {
     pub span_m: f64,
     pub modes: Vec<crate::model::Mode>,
     pub source: String,
     pub sensors: Vec<String>,
-    /// Mass-normalised vertical shapes at the sensors (1/sqrt(kg)).
+    /// Mass-normalised vertical shapes at the sensors (1/sqrt(kg)), signed
+    /// as the mode's profile (positive at its unit point).
     pub shapes_at_sensors: Vec<Vec<f64>>,
 }
 
@@ -275,7 +286,7 @@ fn modal_model(
     cfg: &Config,
     r: &crate::updating::UpdateResult,
 ) -> Result<UpdatedModalModel, CliError> {
-    use crate::model::{Mode, ShapeKind};
+    use crate::model::Mode;
     let mut ws = ev.model.workspace();
     let (_, a) = ev
         .evaluate(&r.updated_params, r.updated_slip, &mut ws)
@@ -287,26 +298,22 @@ fn modal_model(
     for (k, row) in r.modes.iter().enumerate() {
         let Some(j) = row.fe_mode_after else { continue };
         let fe = &a.modes[j];
-        let (damping, shape) = conf
-            .modes
-            .get(k)
-            .map_or((0.015, ShapeKind::Bending { half_waves: 1 }), |m| {
-                (m.damping_ratio, m.shape.clone())
-            });
-        let y = match shape {
-            ShapeKind::Bending { .. } | ShapeKind::Profile { .. } => 0.0,
-            ShapeKind::Torsion { half_width_m, .. } => half_width_m,
-        };
-        let n = shape.half_waves().max(1) as f64;
-        // The kind's unit point: the first antinode along x.
-        let peak = ev.model.deflection(&fe.shape, span / (2.0 * n), y).abs();
+        let damping = conf.modes.get(k).map_or(0.015, |m| m.damping_ratio);
+        let p = crate::updating::localise::fe_profile_of(&ev.model, &fe.shape);
+        let sign = p.unit_value.signum();
         modes.push(Mode {
             frequency_hz: fe.frequency_hz,
             damping_ratio: damping,
-            modal_mass_kg: 1.0 / (peak * peak),
-            shape,
+            modal_mass_kg: p.modal_mass_kg(),
+            shape: p.shape(),
         });
-        shapes.push(ev.model.shape_at(fe, &ev.targets.points));
+        shapes.push(
+            ev.model
+                .shape_at(fe, &ev.targets.points)
+                .into_iter()
+                .map(|v| sign * v)
+                .collect(),
+        );
     }
     Ok(UpdatedModalModel {
         span_m: span,
@@ -384,7 +391,9 @@ pub fn update(a: &UpdateArgs) -> Result<(), CliError> {
             if v.is_empty() {
                 return Err(bad(path, "no influential parameter".into()));
             }
-            v.push(UParam::ClampSlip);
+            if !v.contains(&UParam::ClampSlip) {
+                v.push(UParam::ClampSlip);
+            }
             v
         }
         (None, None) => {
