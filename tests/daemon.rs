@@ -76,6 +76,21 @@ fn accelerated_replay_metrics_webhook_sigterm_and_the_recording() {
         "{m}"
     );
     assert_eq!(metric(&m, "spanwatch_source_done"), Some(1.0));
+    // The last block was taken during this replay (wall clock, seconds).
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let last = metric(&m, "spanwatch_last_block_timestamp_seconds").unwrap();
+    assert!(
+        now - 60.0 < last && last <= now + 1.0,
+        "{last} vs now {now}"
+    );
+    let info = format!(
+        "spanwatch_build_info{{version=\"{}\"}}",
+        env!("CARGO_PKG_VERSION")
+    );
+    assert_eq!(metric(&m, &info), Some(1.0));
     assert_eq!(metric(&m, "spanwatch_recordings_pruned_total"), Some(1.0));
     assert!(!stale.exists());
     // At the end A11 is quiet again: its running RMS is the 0.01 sine's.

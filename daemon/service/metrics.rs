@@ -424,6 +424,35 @@ pub fn render(s: &Shared) -> String {
         "spanwatch_uptime_seconds {}",
         num(s.started.elapsed().as_secs_f64())
     );
+    // Timestamps rather than ages, as Prometheus prefers: the age is
+    // `time() - x` in a query, and a daemon that stops answering cannot
+    // report a stale age of its own. 0 = never.
+    for (name, stamp, help) in [
+        (
+            "spanwatch_last_block_timestamp_seconds",
+            &c.last_block_unix_ms,
+            "Unix time the pipeline last took a block of samples (0: none yet).",
+        ),
+        (
+            "spanwatch_last_oma_timestamp_seconds",
+            &c.last_oma_unix_ms,
+            "Unix time of the last OMA analysis that gave a result (0: none yet).",
+        ),
+    ] {
+        head(&mut out, name, "gauge", help);
+        let _ = writeln!(out, "{name} {}", num(Counters::get(stamp) as f64 / 1e3));
+    }
+    head(
+        &mut out,
+        "spanwatch_build_info",
+        "gauge",
+        "Always 1; the labels say which spanwatch this is.",
+    );
+    let _ = writeln!(
+        out,
+        "spanwatch_build_info{{version=\"{}\"}} 1",
+        esc(env!("CARGO_PKG_VERSION"))
+    );
     out
 }
 
@@ -437,6 +466,36 @@ mod tests {
         text.lines()
             .filter(|l| !l.starts_with('#'))
             .find_map(|l| l.strip_prefix(series)?.strip_prefix(' ')?.parse().ok())
+    }
+
+    /// The staleness stamps are 0 until set, then the wall clock in
+    /// seconds; build info carries the crate's version.
+    #[test]
+    fn staleness_stamps_and_build_info() {
+        let s = Shared::new();
+        let t = render(&s);
+        assert_eq!(
+            value(&t, "spanwatch_last_block_timestamp_seconds"),
+            Some(0.0)
+        );
+        assert_eq!(value(&t, "spanwatch_last_oma_timestamp_seconds"), Some(0.0));
+        let before = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_secs_f64();
+        Counters::stamp(&s.counters.last_block_unix_ms);
+        let t = render(&s);
+        let at = value(&t, "spanwatch_last_block_timestamp_seconds").unwrap();
+        assert!(
+            (before - 0.001..before + 5.0).contains(&at),
+            "{at} vs {before}"
+        );
+        assert_eq!(value(&t, "spanwatch_last_oma_timestamp_seconds"), Some(0.0));
+        let info = format!(
+            "spanwatch_build_info{{version=\"{}\"}}",
+            env!("CARGO_PKG_VERSION")
+        );
+        assert_eq!(value(&t, &info), Some(1.0));
     }
 
     #[test]

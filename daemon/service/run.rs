@@ -357,6 +357,7 @@ impl Stages {
     fn block(&mut self, b: AccelBlock, arrived: Instant) {
         let c = &self.shared.counters;
         Counters::inc(&c.blocks);
+        Counters::stamp(&c.last_block_unix_ms);
         if self
             .channels
             .as_ref()
@@ -793,6 +794,7 @@ fn oma_worker(
             }
         };
         Counters::inc(&shared.counters.oma_runs);
+        Counters::stamp(&shared.counters.last_oma_unix_ms);
         last_t_ns = job.t_ns;
         tracker.update(job.t_ns, &mut res.modes);
         super::log::events().write(

@@ -50,6 +50,12 @@ pub struct Counters {
     pub config_reloads: AtomicU64,
     /// Reloads refused because the file did not load.
     pub config_reload_errors: AtomicU64,
+    /// Wall-clock Unix time in ms of the last block the pipeline took
+    /// (0: none yet), for "seconds since the last sample" in PromQL.
+    pub last_block_unix_ms: AtomicU64,
+    /// Wall-clock Unix time in ms of the last OMA analysis that gave a
+    /// result (0: none yet).
+    pub last_oma_unix_ms: AtomicU64,
 }
 
 impl Counters {
@@ -61,6 +67,13 @@ impl Counters {
     }
     pub fn get(c: &AtomicU64) -> u64 {
         c.load(Ordering::Relaxed)
+    }
+    /// Sets a `_unix_ms` stamp to the wall clock now.
+    pub fn stamp(c: &AtomicU64) {
+        let ms = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64);
+        c.store(ms, Ordering::Relaxed);
     }
 }
 
