@@ -141,11 +141,9 @@ fn help_documents_exit_codes_units_and_positionals() {
 /// writes as the prediction model: `predict` then simulates on the updated
 /// modes (the same as `predict --structure FILE --all-modes`), and a file that
 /// is missing, of another bridge or with a bad mode is exit 78 naming it.
-#[test]
-fn the_configured_prediction_model_is_the_updated_one() {
-    let dir = tmp("prediction-model");
-    std::fs::create_dir_all(&dir).unwrap();
-    let model = dir.join("updated.json");
+/// A short `spanwatch update` (1 run, 6 x 2) writing its modal model to
+/// `model`; `flag` is `--json` or `--quiet`.
+fn quick_update(model: &std::path::Path, flag: &str) {
     let out = spanwatch(&[
         "update",
         "--runs",
@@ -154,7 +152,7 @@ fn the_configured_prediction_model_is_the_updated_one() {
         "6",
         "--generations",
         "2",
-        "--json",
+        flag,
         "--output",
         model.to_str().unwrap(),
     ]);
@@ -163,6 +161,14 @@ fn the_configured_prediction_model_is_the_updated_one() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn the_configured_prediction_model_is_the_updated_one() {
+    let dir = tmp("prediction-model");
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = dir.join("updated.json");
+    quick_update(&model, "--json");
     let file: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
     let reference = std::fs::read_to_string(concat!(
@@ -279,23 +285,7 @@ fn the_updated_model_carries_the_fe_shapes_and_predicts_with_them() {
     let dir = tmp("fe-shapes");
     std::fs::create_dir_all(&dir).unwrap();
     let model = dir.join("updated.json");
-    let out = spanwatch(&[
-        "update",
-        "--runs",
-        "1",
-        "--population",
-        "6",
-        "--generations",
-        "2",
-        "--quiet",
-        "--output",
-        model.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    quick_update(&model, "--quiet");
     let file: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
     let reference = std::fs::read_to_string(reference_cfg()).unwrap();

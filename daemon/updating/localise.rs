@@ -530,13 +530,7 @@ pub fn fe_profile(model: &FeModel, phys: &[f64], half_waves: u32, unit_y: f64) -
     let end_offset = if den > 0.0 { num / den } else { 0.0 };
     // S = (X - a) / (1 - a) on the harmonics, by the normal equations.
     let a = end_offset.clamp(0.0, 0.5);
-    let inside: Vec<f64> = model
-        .mesh
-        .stations
-        .iter()
-        .copied()
-        .filter(|&x| x > 0.0 && x < span)
-        .collect();
+    let inside = inside_stations(model);
     let nh = (inside.len() / 3).clamp(1, 5);
     let basis = |x: f64| -> Vec<f64> {
         (1..=nh)
@@ -614,16 +608,22 @@ fn solve_small(mut a: Vec<Vec<f64>>, mut b: Vec<f64>) -> Option<Vec<f64>> {
 /// paper's 405 kg), else on the deck line of the largest deflection there
 /// (a torsional mode: the outer stringer, as [`ShapeKind::Torsion`]; of
 /// two lines alike, the one at larger y).
-pub fn fe_profile_of(model: &FeModel, phys: &[f64]) -> FeProfile {
+/// The mesh's stations strictly inside the span (the supports excluded).
+fn inside_stations(model: &FeModel) -> Vec<f64> {
     let span = model.spec.span_m;
-    let lines = &model.mesh.lines;
-    let inside: Vec<f64> = model
+    model
         .mesh
         .stations
         .iter()
         .copied()
         .filter(|&x| x > 0.0 && x < span)
-        .collect();
+        .collect()
+}
+
+pub fn fe_profile_of(model: &FeModel, phys: &[f64]) -> FeProfile {
+    let span = model.spec.span_m;
+    let lines = &model.mesh.lines;
+    let inside = inside_stations(model);
     // The largest line, over every inside station.
     let (mut big, mut big_line) = (0.0f64, 0.0);
     for &y in lines.iter().rev() {
