@@ -82,63 +82,51 @@ pub fn decimated_recording(
         comfort: false,
         ..PipelineOptions::default()
     };
-    let mut scan: Option<ClipScan> = None;
-    let mut raw_rate = 0.0;
-    let mut next_ns: Option<u64> = None;
-    let mut block_tap = |b: &AccelBlock| {
-        let l = b.n_channels();
-        let dt_ns = (1e9 / b.sample_rate_hz).round() as u64;
-        let s = scan.get_or_insert_with(|| ClipScan::new(l, CLIP_MIN_RUN));
-        if s.n_channels() != l {
-            s.reset(l);
-        }
-        if next_ns.is_some_and(|t| t.abs_diff(b.first_sample_ns) > dt_ns / 2) {
-            s.break_runs(dt_ns);
-        }
-        raw_rate = b.sample_rate_hz;
-        s.push(b.first_sample_ns, dt_ns, &b.data);
-        next_ns = Some(
-            b.first_sample_ns + (b.n_samples() as f64 * 1e9 / b.sample_rate_hz).round() as u64,
-        );
-    };
-    let report = process_recording_tapped(
-        file,
-        cfg,
-        opts,
-        progress,
-        &mut |e: &Event| match e {
-            Event::Decimated {
-                first_t_ns,
-                sample_rate_hz,
-                channels,
-                rows,
-                fresh,
-            } => {
-                let r = out.get_or_insert_with(|| DecimatedRecording {
-                    sample_rate_hz: *sample_rate_hz,
-                    channels: channels.to_vec(),
-                    segments: Vec::new(),
-                    raw_rate_hz: 0.0,
-                    decimation: 1,
-                    clips: Vec::new(),
-                    faults: 0,
-                    trials: Vec::new(),
-                });
-                if *fresh || r.segments.is_empty() {
-                    r.segments.push(TimedSegment {
-                        first_ns: *first_t_ns,
-                        rows: Vec::new(),
+    // The clip scan reads every raw sample once more; on a thread of its own
+    // it runs beside the decimation instead of after it.
+    let (report, raw) = std::thread::scope(|scope| {
+        let mut raw = RawScan::on_thread(scope);
+        let report = process_recording_tapped(
+            file,
+            cfg,
+            opts,
+            progress,
+            &mut |e: &Event| match e {
+                Event::Decimated {
+                    first_t_ns,
+                    sample_rate_hz,
+                    channels,
+                    rows,
+                    fresh,
+                } => {
+                    let r = out.get_or_insert_with(|| DecimatedRecording {
+                        sample_rate_hz: *sample_rate_hz,
+                        channels: channels.to_vec(),
+                        segments: Vec::new(),
+                        raw_rate_hz: 0.0,
+                        decimation: 1,
+                        clips: Vec::new(),
+                        faults: 0,
+                        trials: Vec::new(),
                     });
+                    if *fresh || r.segments.is_empty() {
+                        r.segments.push(TimedSegment {
+                            first_ns: *first_t_ns,
+                            rows: Vec::new(),
+                        });
+                    }
+                    if let Some(seg) = r.segments.last_mut() {
+                        seg.rows.extend_from_slice(rows);
+                    }
                 }
-                if let Some(seg) = r.segments.last_mut() {
-                    seg.rows.extend_from_slice(rows);
-                }
-            }
-            Event::Fault(_) => faults += 1,
-            _ => {}
-        },
-        &mut block_tap,
-    )?;
+                Event::Fault(_) => faults += 1,
+                _ => {}
+            },
+            &mut |b| raw.push(b),
+        )?;
+        Ok::<_, CliError>((report, raw.finish()))
+    })?;
+    let (scan, raw_rate) = raw;
     let mut out = out.ok_or_else(|| CliError::Data {
         path: file.to_path_buf(),
         reason: "no usable accelerations in the recording".into(),
@@ -154,6 +142,105 @@ pub fn decimated_recording(
         .map(|t| (t.trial.clone(), t.enter_ns, t.exit_ns))
         .collect();
     Ok(out)
+}
+
+/// Raw blocks handed to the clip-scan thread at a time: one hand-over per
+/// 16 blocks rather than per block.
+const SCAN_BATCH: usize = 16;
+
+/// [`ClipScan`] over the raw blocks, its runs broken at every gap, and the
+/// raw rate.
+#[derive(Default)]
+struct RawScanState {
+    scan: Option<ClipScan>,
+    raw_rate: f64,
+    next_ns: Option<u64>,
+}
+
+impl RawScanState {
+    fn push(&mut self, b: &AccelBlock) {
+        let l = b.n_channels();
+        let dt_ns = (1e9 / b.sample_rate_hz).round() as u64;
+        let s = self
+            .scan
+            .get_or_insert_with(|| ClipScan::new(l, CLIP_MIN_RUN));
+        if s.n_channels() != l {
+            s.reset(l);
+        }
+        if self
+            .next_ns
+            .is_some_and(|t| t.abs_diff(b.first_sample_ns) > dt_ns / 2)
+        {
+            s.break_runs(dt_ns);
+        }
+        self.raw_rate = b.sample_rate_hz;
+        s.push(b.first_sample_ns, dt_ns, &b.data);
+        self.next_ns = Some(
+            b.first_sample_ns + (b.n_samples() as f64 * 1e9 / b.sample_rate_hz).round() as u64,
+        );
+    }
+}
+
+/// [`RawScanState`] on a scoped thread of its own, fed in batches; inline
+/// when no thread can be had. The same result either way.
+struct RawScan<'scope> {
+    batch: Vec<AccelBlock>,
+    worker: Option<(
+        std::sync::mpsc::SyncSender<Vec<AccelBlock>>,
+        std::thread::ScopedJoinHandle<'scope, RawScanState>,
+    )>,
+    inline: RawScanState,
+}
+
+impl<'scope> RawScan<'scope> {
+    fn on_thread<'env>(scope: &'scope std::thread::Scope<'scope, 'env>) -> RawScan<'scope> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<AccelBlock>>(4);
+        let worker = std::thread::Builder::new()
+            .name("clip-scan".into())
+            .spawn_scoped(scope, move || {
+                let mut state = RawScanState::default();
+                for batch in rx {
+                    batch.iter().for_each(|b| state.push(b));
+                }
+                state
+            })
+            .ok();
+        RawScan {
+            batch: Vec::with_capacity(SCAN_BATCH),
+            worker: worker.map(|w| (tx, w)),
+            inline: RawScanState::default(),
+        }
+    }
+
+    fn push(&mut self, b: AccelBlock) {
+        let Some((tx, _)) = &self.worker else {
+            self.inline.push(&b);
+            return;
+        };
+        self.batch.push(b);
+        if self.batch.len() >= SCAN_BATCH {
+            let full = std::mem::replace(&mut self.batch, Vec::with_capacity(SCAN_BATCH));
+            // A send fails only if the thread panicked; `finish` raises it.
+            let _ = tx.send(full);
+        }
+    }
+
+    /// The scan and the raw rate, once every block has been pushed.
+    fn finish(mut self) -> (Option<ClipScan>, f64) {
+        let state = match self.worker.take() {
+            None => self.inline,
+            Some((tx, worker)) => {
+                if !self.batch.is_empty() {
+                    let _ = tx.send(std::mem::take(&mut self.batch));
+                }
+                drop(tx);
+                worker
+                    .join()
+                    .unwrap_or_else(|p| std::panic::resume_unwind(p))
+            }
+        };
+        (state.scan, state.raw_rate)
+    }
 }
 
 /// Memory of the anti-alias decimator: twice the time its slowest pole takes

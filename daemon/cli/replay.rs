@@ -254,16 +254,16 @@ pub fn process_recording_with(
     process_recording_tapped(path, cfg, opts, progress, tap, &mut |_| {})
 }
 
-/// [`process_recording_with`], also showing every raw `/accel` block to
-/// `blocks` before the pipeline sees it (OMA scans the raw samples for
-/// clipping this way).
+/// [`process_recording_with`], also handing every raw `/accel` block to
+/// `blocks` once the pipeline has seen it (OMA scans the raw samples for
+/// clipping this way, on a thread of its own: the block is given, not lent).
 pub fn process_recording_tapped(
     path: &Path,
     cfg: &Config,
     opts: PipelineOptions,
     progress: bool,
     tap: &mut dyn FnMut(&Event),
-    blocks: &mut dyn FnMut(&crate::block::AccelBlock),
+    blocks: &mut dyn FnMut(crate::block::AccelBlock),
 ) -> Result<ReplayReport, CliError> {
     let reader = Reader::open(path).map_err(|e| CliError::NoInput {
         path: path.to_path_buf(),
@@ -300,11 +300,11 @@ pub fn process_recording_tapped(
     for (item, byte_offset_after) in crate::record::reader::ReadAhead::new(reader) {
         match item {
             Item::Accel(b) => {
-                blocks(&b);
                 first_ns.get_or_insert(b.first_sample_ns);
                 last_end_ns = last_end_ns.max(b.end_ns());
                 report.blocks += 1;
                 pipeline.push(&b, &mut events);
+                blocks(b);
             }
             Item::Trial(t) => {
                 report.trial_messages.push(t.clone());

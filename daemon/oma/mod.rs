@@ -3,8 +3,8 @@
 //! damping, a sliding window for the daemon and mode tracking over time.
 //!
 //! Pure numerics: no I/O, no clocks; the only threads are [`run_oma`]'s
-//! scoped ones for its independent SSI runs (results independent of their
-//! number). The daemon feeds an
+//! scoped ones for its independent SSI jobs (`jobs`: results independent of
+//! their number). The daemon feeds an
 //! [`OmaWindow`] with decimated blocks, takes a [`Record`] snapshot when
 //! [`OmaWindow::due`] says so, runs [`run_oma`] off the ingest path and hands the
 //! modes to a [`ModeTracker`].
@@ -14,6 +14,7 @@
 
 pub mod baseline;
 mod decay;
+mod jobs;
 pub mod pca;
 pub mod prep;
 pub mod reliability;
@@ -292,74 +293,34 @@ fn with_settings(cfg: &SsiConfig, s: &SsiSettings) -> SsiConfig {
 }
 
 /// SSI-data, stability marks and selection for each of `settings`, in
-/// that order. Settings
-/// with the same block rows share one projection and SVD
-/// (`ssi::ssi_data_shared`: the same numbers as separate runs); the groups
-/// are independent, so they are spread over up to `threads` scoped threads,
-/// largest first. Each group runs sequentially in itself and lands in its
-/// own slots, so the result does not depend on the thread count or on which
-/// thread ran what. The first error in `settings` order is returned.
+/// that order, on up to `threads` threads (`ssi::ssi_data_many`: settings
+/// with the same block rows share one projection; every eigenproblem is a
+/// job of its own). The result does not depend on the thread count. The
+/// first error in `settings` order is returned.
 fn diagrams_and_modes(
     record: &Record,
     settings: &[SsiSettings],
     config: &OmaConfig,
     threads: usize,
 ) -> Result<Vec<(StabilizationDiagram, Vec<Mode>)>, OmaError> {
-    let mut groups: Vec<Vec<usize>> = Vec::new();
-    for (k, s) in settings.iter().enumerate() {
-        match groups
-            .iter_mut()
-            .find(|g| settings[g[0]].block_rows == s.block_rows)
-        {
-            Some(g) => g.push(k),
-            None => groups.push(vec![k]),
-        }
-    }
-    let run = |g: &[usize]| -> Vec<Result<(StabilizationDiagram, Vec<Mode>), OmaError>> {
-        let cfgs: Vec<SsiConfig> = g
-            .iter()
-            .map(|&k| with_settings(&config.ssi, &settings[k]))
-            .collect();
-        ssi::ssi_data_shared(record, &cfgs)
-            .into_iter()
-            .map(|d| {
-                let mut diagram = d?;
-                diagram.mark_stability(&config.stability);
-                let modes = select_modes(&diagram, &config.stability, &config.selection);
-                Ok((diagram, modes))
-            })
-            .collect()
-    };
-    let mut slots: Vec<Option<Result<_, OmaError>>> = settings.iter().map(|_| None).collect();
-    let threads = threads.clamp(1, groups.len().max(1));
-    if threads == 1 {
-        for g in &groups {
-            for (&k, r) in g.iter().zip(run(g)) {
-                slots[k] = Some(r);
-            }
-        }
-    } else {
-        groups.sort_by_key(|g| std::cmp::Reverse(settings[g[0]].block_rows));
-        let next = std::sync::atomic::AtomicUsize::new(0);
-        let done = std::sync::Mutex::new(&mut slots);
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(|| loop {
-                    let j = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    let Some(g) = groups.get(j) else { break };
-                    let results = run(g);
-                    let mut slots = done.lock().unwrap_or_else(|e| e.into_inner());
-                    for (&k, r) in g.iter().zip(results) {
-                        slots[k] = Some(r);
-                    }
-                });
-            }
-        });
-    }
-    slots
+    let cfgs: Vec<SsiConfig> = settings
+        .iter()
+        .map(|s| with_settings(&config.ssi, s))
+        .collect();
+    let diagrams = ssi::ssi_data_many(record, &cfgs, threads)
         .into_iter()
-        .map(|r| r.unwrap_or_else(|| Err(OmaError::Numerical("an SSI run did not finish".into()))))
-        .collect()
+        .map(|d| d.map(std::sync::Mutex::new))
+        .collect::<Result<Vec<_>, _>>()?;
+    let modes = jobs::run(&diagrams, threads, |d| {
+        let mut d = d.lock().unwrap_or_else(|e| e.into_inner());
+        d.mark_stability(&config.stability);
+        select_modes(&d, &config.stability, &config.selection)
+    });
+    Ok(diagrams
+        .into_iter()
+        .map(|d| d.into_inner().unwrap_or_else(|e| e.into_inner()))
+        .zip(modes)
+        .collect())
 }
 
 /// SSI-data, stabilization, automated selection and the reliability rules of

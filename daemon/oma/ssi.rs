@@ -239,31 +239,132 @@ pub fn ssi_data_with_timings(
     cfg: &SsiConfig,
 ) -> Result<(StabilizationDiagram, SsiTimings), OmaError> {
     let (p, mut t) = projection(record, cfg)?;
-    let (d, poles_s) = p.diagram(cfg, &p.settings);
-    t.poles_s = poles_s;
-    Ok((d, t))
+    let t0 = Instant::now();
+    let orders = p.settings.orders();
+    let model = p.order_model(p.settings.max_order);
+    let poles = orders.iter().map(|&n| model.poles(n, cfg)).collect();
+    t.poles_s = t0.elapsed().as_secs_f64();
+    Ok((p.diagram(orders, poles), t))
 }
 
-/// SSI-data for several configurations that resolve to the same block rows
-/// and references (the base setting and a cross-check with a lower highest
-/// order): the projection and its SVD, which do not depend on the orders,
-/// are computed once and give each its diagram, exactly as [`ssi_data`]
-/// would. One result per configuration.
-pub(crate) fn ssi_data_shared(
+/// SSI-data for several configurations at once, on up to `threads` threads,
+/// one result per configuration; the result does not depend on `threads`.
+///
+/// Configurations that resolve to the same block rows, references and band
+/// share one projection and SVD (they do not depend on the orders) and one
+/// shift solution at the highest order any of them asks for: the poles of
+/// order n come from the leading n columns of that solution (module doc), so
+/// a lower-order configuration gets, at each of its orders, the very poles
+/// of the higher one, and a run of its own gives them again to rounding
+/// (a QR of fewer columns). Each projection and each (projection, order)
+/// eigenproblem is a job of its own ([`super::jobs`]), so both cores stay
+/// busy to the end.
+pub(crate) fn ssi_data_many(
     record: &Record,
     cfgs: &[SsiConfig],
+    threads: usize,
 ) -> Vec<Result<StabilizationDiagram, OmaError>> {
-    let Some(first) = cfgs.first() else {
-        return Vec::new();
-    };
-    let p = match projection(record, first) {
-        Ok((p, _)) => p,
-        Err(e) => return cfgs.iter().map(|_| Err(e.clone())).collect(),
-    };
-    cfgs.iter()
+    type Key = (usize, Vec<usize>, u64, u64);
+    let l = record.channels.len();
+    let seg_lens: Vec<usize> = record.segments.iter().map(|s| s.len() / l).collect();
+    let planned: Vec<Result<(Key, SsiSettings), OmaError>> = cfgs
+        .iter()
         .map(|cfg| {
-            let set = p.settings_for(record, cfg)?;
-            Ok(p.diagram(cfg, &set).0)
+            let refs = references(cfg, l)?;
+            let set = cfg
+                .resolve(l, refs.len(), record.sample_rate_hz, &seg_lens)
+                .settings;
+            check_config(cfg, &set, l, refs.len())?;
+            let key = (
+                set.block_rows,
+                refs,
+                cfg.freq_min_hz.to_bits(),
+                cfg.freq_max_hz.to_bits(),
+            );
+            Ok((key, set))
+        })
+        .collect();
+    // Groups, the largest projection first; each with its first configuration
+    // and its highest order.
+    let mut groups: Vec<(Key, usize, usize)> = Vec::new();
+    for (k, p) in planned.iter().enumerate() {
+        let Ok((key, set)) = p else { continue };
+        match groups.iter_mut().find(|g| g.0 == *key) {
+            Some(g) => g.2 = g.2.max(set.max_order),
+            None => groups.push((key.clone(), k, set.max_order)),
+        }
+    }
+    groups.sort_by_key(|g| std::cmp::Reverse(g.0 .0));
+    let group_of = |key: &Key| {
+        groups
+            .iter()
+            .position(|g| g.0 == *key)
+            .expect("grouped above")
+    };
+
+    // One job per projection, the largest first, then one per eigenproblem,
+    // the smallest projection's first and the largest orders first: the
+    // thread that finishes the small projection goes on with its orders
+    // while the large one is still being computed, and the last jobs are
+    // small. A job whose projection is not ready waits for it (OnceLock).
+    enum Job {
+        Project(usize),
+        Poles(usize, usize),
+    }
+    let mut order_jobs: Vec<(usize, usize)> = planned
+        .iter()
+        .flatten()
+        .flat_map(|(key, set)| {
+            let g = group_of(key);
+            set.orders().into_iter().map(move |n| (g, n))
+        })
+        .collect();
+    order_jobs.sort_by_key(|&(g, n)| (std::cmp::Reverse(g), std::cmp::Reverse(n)));
+    order_jobs.dedup();
+    let job_list: Vec<Job> = (0..groups.len())
+        .map(Job::Project)
+        .chain(order_jobs.iter().map(|&(g, n)| Job::Poles(g, n)))
+        .collect();
+    let runs: Vec<std::sync::OnceLock<Result<(Projection, OrderModel), OmaError>>> =
+        groups.iter().map(|_| std::sync::OnceLock::new()).collect();
+    let run = |g: usize| {
+        runs[g].get_or_init(|| {
+            let (_, first, nmax) = &groups[g];
+            projection(record, &cfgs[*first]).map(|(p, _)| {
+                let model = p.order_model(*nmax);
+                (p, model)
+            })
+        })
+    };
+    let mut poles = super::jobs::run(&job_list, threads, |job| match *job {
+        Job::Project(g) => {
+            run(g);
+            Vec::new()
+        }
+        Job::Poles(g, n) => match run(g) {
+            Ok((_, model)) => model.poles(n, &cfgs[groups[g].1]),
+            Err(_) => Vec::new(),
+        },
+    });
+    let poles = poles.split_off(groups.len());
+    let poles_of = |g: usize, n: usize| {
+        let k = order_jobs
+            .binary_search_by_key(&(std::cmp::Reverse(g), std::cmp::Reverse(n)), |&(g, n)| {
+                (std::cmp::Reverse(g), std::cmp::Reverse(n))
+            })
+            .expect("every asked order was a job");
+        poles[k].clone()
+    };
+
+    planned
+        .into_iter()
+        .map(|p| {
+            let (key, set) = p?;
+            let g = group_of(&key);
+            let (proj, _) = run(g).as_ref().map_err(Clone::clone)?;
+            let orders = set.orders();
+            let poles = orders.iter().map(|&n| poles_of(g, n)).collect();
+            Ok(proj.diagram(orders, poles))
         })
         .collect()
 }
@@ -272,7 +373,6 @@ pub(crate) fn ssi_data_shared(
 /// every order of one SSI run is taken from.
 pub(crate) struct Projection {
     settings: SsiSettings,
-    refs: Vec<usize>,
     u: Mat<f64>,
     sv: Vec<f64>,
     l: usize,
@@ -315,16 +415,12 @@ fn projection(record: &Record, cfg: &SsiConfig) -> Result<(Projection, SsiTiming
     t.factorization_s = t0.elapsed().as_secs_f64();
 
     let t0 = Instant::now();
-    let svd = r21
-        .thin_svd()
-        .map_err(|e| OmaError::Numerical(format!("SVD: {e:?}")))?;
+    let (u, sv) = left_svd(r21.as_ref())?;
     t.svd_s = t0.elapsed().as_secs_f64();
-    let sv: Vec<f64> = (0..svd.S().dim()).map(|k| svd.S()[k]).collect();
     Ok((
         Projection {
             settings: set,
-            refs,
-            u: svd.U().to_owned(),
+            u,
             sv,
             l,
             fs: record.sample_rate_hz,
@@ -334,47 +430,102 @@ fn projection(record: &Record, cfg: &SsiConfig) -> Result<(Projection, SsiTiming
     ))
 }
 
-impl Projection {
-    /// The settings `cfg` resolves to, checked, if they share this
-    /// projection (same block rows and references).
-    fn settings_for(&self, record: &Record, cfg: &SsiConfig) -> Result<SsiSettings, OmaError> {
-        let refs = references(cfg, self.l)?;
-        let seg_lens: Vec<usize> = record.segments.iter().map(|s| s.len() / self.l).collect();
-        let set = cfg.resolve(self.l, refs.len(), self.fs, &seg_lens).settings;
-        check_config(cfg, &set, self.l, refs.len())?;
-        if set.block_rows != self.settings.block_rows || refs != self.refs {
-            return Err(OmaError::BadConfig(
-                "settings sharing a projection need the same block rows and references".into(),
-            ));
-        }
-        Ok(set)
-    }
+/// The thin SVD's singular values and left vectors, without the right ones
+/// (nothing uses them; skipping them saves a third of the SVD).
+fn left_svd(a: MatRef<'_, f64>) -> Result<(Mat<f64>, Vec<f64>), OmaError> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::svd::{svd, svd_scratch, ComputeSvdVectors};
+    let size = a.nrows().min(a.ncols());
+    let mut u = Mat::<f64>::zeros(a.nrows(), size);
+    let mut s = faer::diag::Diag::<f64>::zeros(size);
+    let scratch = svd_scratch::<f64>(
+        a.nrows(),
+        a.ncols(),
+        ComputeSvdVectors::Thin,
+        ComputeSvdVectors::No,
+        Par::Seq,
+        Default::default(),
+    );
+    svd(
+        a,
+        s.as_mut(),
+        Some(u.as_mut()),
+        None,
+        Par::Seq,
+        MemStack::new(&mut MemBuffer::new(scratch)),
+        Default::default(),
+    )
+    .map_err(|e| OmaError::Numerical(format!("SVD: {e:?}")))?;
+    Ok((u, (0..size).map(|k| s[k]).collect()))
+}
 
-    /// The diagram of `set`'s orders, and the seconds its poles took.
-    fn diagram(&self, cfg: &SsiConfig, set: &SsiSettings) -> (StabilizationDiagram, f64) {
-        let t0 = Instant::now();
-        let orders: Vec<usize> = (set.min_order..=set.max_order)
-            .step_by(set.order_step)
-            .collect();
-        let poles = poles_all_orders(
+/// Eigenvalues (real and imaginary parts) and right eigenvectors of a real
+/// matrix in the real form (a complex pair as two real columns); `None` if
+/// the QR iteration did not converge.
+fn real_eigen(a: MatRef<'_, f64>) -> Option<(Vec<f64>, Vec<f64>, Mat<f64>)> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::evd::{evd_real, evd_scratch, ComputeEigenvectors};
+    let n = a.nrows();
+    let mut u = Mat::<f64>::zeros(n, n);
+    let mut s_re = faer::diag::Diag::<f64>::zeros(n);
+    let mut s_im = faer::diag::Diag::<f64>::zeros(n);
+    let params: faer::Spec<faer::linalg::evd::EvdParams, f64> = Default::default();
+    let scratch = evd_scratch::<f64>(
+        n,
+        ComputeEigenvectors::No,
+        ComputeEigenvectors::Yes,
+        Par::Seq,
+        params,
+    );
+    evd_real(
+        a,
+        s_re.as_mut(),
+        s_im.as_mut(),
+        None,
+        Some(u.as_mut()),
+        Par::Seq,
+        MemStack::new(&mut MemBuffer::new(scratch)),
+        params,
+    )
+    .ok()?;
+    Some((
+        (0..n).map(|k| s_re[k]).collect(),
+        (0..n).map(|k| s_im[k]).collect(),
+        u,
+    ))
+}
+
+impl SsiSettings {
+    /// The model orders of the diagram, lowest first.
+    pub fn orders(&self) -> Vec<usize> {
+        (self.min_order..=self.max_order)
+            .step_by(self.order_step.max(1))
+            .collect()
+    }
+}
+
+impl Projection {
+    /// The shift solution for every order up to `nmax`.
+    fn order_model(&self, nmax: usize) -> OrderModel {
+        OrderModel::new(
             self.u.as_ref(),
             &self.sv,
             self.l,
-            set.block_rows,
-            &orders,
+            self.settings.block_rows,
+            nmax,
             self.fs,
-            cfg,
-        );
-        (
-            StabilizationDiagram {
-                sample_rate_hz: self.fs,
-                channels: self.channels.clone(),
-                orders,
-                poles,
-                singular_values: self.sv.clone(),
-            },
-            t0.elapsed().as_secs_f64(),
         )
+    }
+
+    /// The diagram of `orders` with their poles.
+    fn diagram(&self, orders: Vec<usize>, poles: Vec<Vec<Pole>>) -> StabilizationDiagram {
+        StabilizationDiagram {
+            sample_rate_hz: self.fs,
+            channels: self.channels.clone(),
+            orders,
+            poles,
+            singular_values: self.sv.clone(),
+        }
     }
 }
 
@@ -539,69 +690,91 @@ pub(crate) fn projection_factor(g11: Mat<f64>, g21: Mat<f64>) -> Result<Mat<f64>
     Ok(z.transpose().to_owned())
 }
 
-fn poles_all_orders(
-    u: MatRef<'_, f64>,
-    sv: &[f64],
+/// Gamma = U1 S1^1/2 at the highest order and the QR of its Gamma_up: order
+/// n takes A_n = R_nn^-1 (Q^T Gamma_down)_nn and C_n from the leading n
+/// columns, so every order is an independent eigenproblem.
+struct OrderModel {
+    gamma: Mat<f64>,
+    rr: Mat<f64>,
+    m: Mat<f64>,
     l: usize,
-    i: usize,
-    orders: &[usize],
     fs: f64,
-    cfg: &SsiConfig,
-) -> Vec<Vec<Pole>> {
-    let nmax = *orders.last().unwrap_or(&0);
-    let gamma = Mat::<f64>::from_fn(i * l, nmax, |r, c| u[(r, c)] * sv[c].max(0.0).sqrt());
-    let up = gamma.subrows(0, (i - 1) * l);
-    let down = gamma.subrows(l, (i - 1) * l);
-    let qr = up.qr();
-    let q = qr.compute_thin_Q();
-    let rr = qr.thin_R();
-    let mut m = Mat::<f64>::zeros(nmax, nmax);
-    matmul(
-        m.as_mut(),
-        Accum::Replace,
-        q.transpose(),
-        down,
-        1.0,
-        Par::Seq,
-    );
+}
 
-    let mut out = Vec::with_capacity(orders.len());
-    for &n in orders {
-        let mut a = m.submatrix(0, 0, n, n).to_owned();
-        rr.submatrix(0, 0, n, n)
+impl OrderModel {
+    fn new(u: MatRef<'_, f64>, sv: &[f64], l: usize, i: usize, nmax: usize, fs: f64) -> Self {
+        let gamma = Mat::<f64>::from_fn(i * l, nmax, |r, c| u[(r, c)] * sv[c].max(0.0).sqrt());
+        let up = gamma.subrows(0, (i - 1) * l);
+        let down = gamma.subrows(l, (i - 1) * l);
+        let qr = up.qr();
+        let q = qr.compute_thin_Q();
+        let rr = qr.thin_R().to_owned();
+        let mut m = Mat::<f64>::zeros(nmax, nmax);
+        matmul(
+            m.as_mut(),
+            Accum::Replace,
+            q.transpose(),
+            down,
+            1.0,
+            Par::Seq,
+        );
+        OrderModel {
+            gamma,
+            rr,
+            m,
+            l,
+            fs,
+        }
+    }
+
+    /// The poles of order `n` inside `cfg`'s band, lowest frequency first.
+    fn poles(&self, n: usize, cfg: &SsiConfig) -> Vec<Pole> {
+        let (l, fs) = (self.l, self.fs);
+        let mut a = self.m.submatrix(0, 0, n, n).to_owned();
+        self.rr
+            .submatrix(0, 0, n, n)
             .solve_upper_triangular_in_place(a.as_mut());
         if a.col_iter()
             .flat_map(|c| c.iter().copied())
             .any(|v| !v.is_finite())
         {
             // A rank-deficient Gamma_up at this order: no model, no poles.
-            out.push(Vec::new());
-            continue;
+            return Vec::new();
         }
         // A non-converged eigensolution loses this order only, not the analysis.
-        let Ok(eig) = faer::linalg::solvers::Eigen::new_from_real(a.as_ref()) else {
-            out.push(Vec::new());
-            continue;
+        let Some((s_re, s_im, u)) = real_eigen(a.as_ref()) else {
+            return Vec::new();
         };
-        let c = gamma.submatrix(0, 0, l, n);
+        let c = self.gamma.submatrix(0, 0, l, n);
         let mut poles = Vec::new();
-        for k in 0..n {
-            let lam = eig.S()[k];
-            if lam.im <= 0.0 {
-                continue; // real poles and the negative-frequency conjugates
+        // Real Schur form: a complex pair (k, k+1) has the eigenvectors
+        // u_k +- i u_k+1 for s_re +- i s_im[k]; only the one with a positive
+        // imaginary part is a pole (real poles and the negative-frequency
+        // conjugates are left out).
+        let mut k = 0;
+        while k < n {
+            if s_im[k] == 0.0 {
+                k += 1;
+                continue;
             }
+            let (lam, sign) = if s_im[k] > 0.0 {
+                (c64::new(s_re[k], s_im[k]), 1.0)
+            } else {
+                (c64::new(s_re[k], -s_im[k]), -1.0)
+            };
+            let (vr, vi) = (u.col(k), u.col(k + 1));
+            k += 2;
             let lc = lam.ln() * fs;
             let wn = lc.norm();
             let f = wn / (2.0 * std::f64::consts::PI);
             if !(f >= cfg.freq_min_hz && f <= cfg.freq_max_hz) || wn == 0.0 {
                 continue;
             }
-            let psi = eig.U().col(k);
             let mut shape: Vec<c64> = (0..l)
                 .map(|p| {
                     let mut s = c64::new(0.0, 0.0);
                     for q in 0..n {
-                        s += psi[q] * c[(p, q)];
+                        s += c64::new(vr[q], sign * vi[q]) * c[(p, q)];
                     }
                     s
                 })
@@ -622,9 +795,8 @@ fn poles_all_orders(
             });
         }
         poles.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
-        out.push(poles);
+        poles
     }
-    out
 }
 
 impl StabilizationDiagram {
@@ -669,8 +841,11 @@ mod tests {
     use super::super::synthetic;
     use super::*;
 
-    /// Two configurations sharing a projection give, each, the diagram a
-    /// run of its own gives: the same poles to the last bit.
+    /// Configurations sharing a projection: the highest-order one gets what a
+    /// run of its own gives, to the last bit; a lower-order one gets the very
+    /// poles of the higher one at its orders, which its own run (a QR of fewer
+    /// columns) gives again to rounding; other block rows are a run of their
+    /// own. Whatever the thread count.
     #[test]
     fn a_shared_projection_gives_what_separate_runs_give() {
         let l = crate::campaign::reference_layout(9.7);
@@ -683,8 +858,11 @@ mod tests {
             max_order: Some(n),
             ..SsiConfig::paper()
         };
+        let other = SsiConfig {
+            block_rows: Some(12),
+            ..cfg(36)
+        };
         let (a, b) = (cfg(60), cfg(36));
-        let shared = ssi_data_shared(&rec, &[a.clone(), b.clone()]);
         let key = |d: &StabilizationDiagram| {
             let poles: Vec<(usize, u64, u64)> = d
                 .poles
@@ -694,19 +872,46 @@ mod tests {
                 .collect();
             (d.orders.clone(), poles, d.singular_values.clone())
         };
-        for (cfg, got) in [a, b].iter().zip(&shared) {
-            let want = ssi_data(&rec, cfg).unwrap();
-            let got = got.as_ref().unwrap();
-            assert_eq!(key(got), key(&want));
-            assert!(want.poles.iter().flatten().count() > 0);
+        let cfgs = [b.clone(), a.clone(), other.clone()];
+        let one: Vec<_> = ssi_data_many(&rec, &cfgs, 1)
+            .into_iter()
+            .map(Result::unwrap)
+            .collect();
+        for threads in [2, 3] {
+            let many = ssi_data_many(&rec, &cfgs, threads);
+            for (x, y) in one.iter().zip(&many) {
+                assert_eq!(key(x), key(y.as_ref().unwrap()), "{threads} threads");
+            }
         }
-        assert_eq!(shared[1].as_ref().unwrap().orders.last(), Some(&36));
-        // Other block rows cannot share it.
-        let other = SsiConfig {
-            block_rows: Some(12),
-            ..cfg(36)
-        };
-        assert!(ssi_data_shared(&rec, &[cfg(60), other])[1].is_err());
+        let (low, high, own_rows) = (&one[0], &one[1], &one[2]);
+        assert_eq!(key(high), key(&ssi_data(&rec, &a).unwrap()));
+        assert_eq!(key(own_rows), key(&ssi_data(&rec, &other).unwrap()));
+        assert_eq!(low.orders.last(), Some(&36));
+        for (k, n) in low.orders.iter().enumerate() {
+            let j = high.orders.iter().position(|m| m == n).unwrap();
+            let bits = |p: &[Pole]| -> Vec<(u64, u64)> {
+                p.iter()
+                    .map(|p| (p.frequency_hz.to_bits(), p.damping_ratio.to_bits()))
+                    .collect()
+            };
+            assert_eq!(bits(&low.poles[k]), bits(&high.poles[j]), "order {n}");
+        }
+        let alone = ssi_data(&rec, &b).unwrap();
+        assert_eq!(alone.orders, low.orders);
+        let (mut worst_f, mut worst_z, mut worst_mac) = (0.0f64, 0.0f64, 0.0f64);
+        for (x, y) in alone.poles.iter().zip(&low.poles) {
+            assert_eq!(x.len(), y.len());
+            for (p, q) in x.iter().zip(y) {
+                worst_f = worst_f.max((p.frequency_hz - q.frequency_hz).abs() / p.frequency_hz);
+                worst_z = worst_z.max((p.damping_ratio - q.damping_ratio).abs());
+                worst_mac = worst_mac.max(1.0 - mac_complex(&p.shape, &q.shape));
+            }
+        }
+        assert!(alone.poles.iter().flatten().count() > 0);
+        assert!(
+            worst_f < 1e-9 && worst_z < 1e-9 && worst_mac < 1e-9,
+            "frequency {worst_f:e}, damping {worst_z:e}, 1 - MAC {worst_mac:e}"
+        );
     }
 
     /// The obviously-correct route: build H explicitly, Householder QR of H^T
