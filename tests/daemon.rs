@@ -94,7 +94,11 @@ fn accelerated_replay_metrics_webhook_sigterm_and_the_recording() {
     assert_eq!(metric(&m, "spanwatch_recordings_pruned_total"), Some(1.0));
     assert!(!stale.exists());
     // At the end A11 is quiet again: its running RMS is the 0.01 sine's.
-    let a11 = metric(&m, "spanwatch_rms_mps2{channel=\"A11\"}").unwrap();
+    let a11 = metric(
+        &m,
+        "spanwatch_rms_meters_per_second_squared{channel=\"A11\"}",
+    )
+    .unwrap();
     assert!(a11 < 0.01, "{a11}");
     promtool(&m);
 
@@ -305,6 +309,7 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
     };
     let m1 = near(7.66 * (1.0 + shift));
     assert_eq!(m1["reference"], "config");
+    assert_eq!(m1["mode"], "1", "the first configured mode");
     assert_eq!(m1["reference_frequency_hz"].as_f64(), Some(7.66));
     let zeta = m1["damping_ratio"].as_f64().unwrap();
     assert!((zeta - 0.014).abs() < 0.004, "mode 1 damping {zeta}");
@@ -318,11 +323,17 @@ fn oma_in_the_daemon_tracks_the_modes_and_alerts_a_shifted_one() {
         metric(&m, "spanwatch_oma_runs_total").unwrap() >= 1.0,
         "{m}"
     );
-    let series = format!(
-        "spanwatch_mode_reference_frequency_hz{{track=\"{}\",reference=\"config\"}}",
-        m1["track"]
+    let series = "spanwatch_mode_reference_frequency_hertz{mode=\"1\",reference=\"config\"}";
+    assert_eq!(metric(&m, series), Some(7.66), "{m}");
+    assert!(
+        metric(
+            &m,
+            "spanwatch_alerts_total{kind=\"modal_shift\",channel=\"\"}"
+        )
+        .unwrap()
+            >= 1.0,
+        "{m}"
     );
-    assert_eq!(metric(&m, &series), Some(7.66), "{m}");
     promtool(&m);
     stop(d);
     let shifts = alerts_of(&alerts, "modal_shift");

@@ -19,13 +19,15 @@ Usage:
 every figure comes from the same run; otherwise DIR/spanwatch.json is read.
 
 The whole command (issue 12, item 4):
-  python run_peers.py --whole REC.mcap --spanwatch BIN [--config CFG] [--data DIR]
+  python run_peers.py --whole REC.mcap --spanwatch BIN [--config CFG] [--data DIR] [--repeat N]
 times `spanwatch oma REC --json` end to end (decode, decimation, three SSI
-settings, selection; best of 3, wall and CPU of the child), then, in the same
-run, the same chain as a plain numpy/scipy script (read the /accel blocks,
-the two-stage Butterworth anti-alias decimation by 64 with sosfilt) and KOMA's
+settings, selection; wall and CPU of the child), then, in the same run, the
+same chain as a plain numpy/scipy script (read the /accel blocks, the
+two-stage Butterworth anti-alias decimation by 64 with sosfilt) and KOMA's
 covssi + clustering on the decimated data that script made, with spanwatch's
-base block rows and orders, one BLAS thread. Prints the ratios.
+base block rows and orders, one BLAS thread. spanwatch and KOMA run N times
+(default 3), alternating; prints each one's best, the ratios and the paired
+ratios (min, median, max).
 """
 import argparse
 import json
@@ -257,8 +259,7 @@ def scipy_decimate(x, fs, factor=64):
 def whole(a):
     import numpy as np
 
-    runs = []
-    for _ in range(3):
+    def spanwatch_once():
         c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         w0 = time.perf_counter()
         p = subprocess.run([a.spanwatch, "oma", a.whole, "--config", a.config, "--json", "--quiet"],
@@ -266,9 +267,9 @@ def whole(a):
         wall = time.perf_counter() - w0
         c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
-        runs.append((wall, cpu, json.loads(p.stdout)))
-    runs.sort(key=lambda r: r[0])
-    sw_wall, sw_cpu, rep = runs[0]
+        return wall, cpu, json.loads(p.stdout)
+
+    sw_wall, sw_cpu, rep = spanwatch_once()
     st = rep["settings"]
 
     c0, w0 = time.process_time(), time.perf_counter()
@@ -295,15 +296,24 @@ def whole(a):
     with open(os.path.join(a.data, "meta.json"), "w") as f:
         json.dump(meta, f)
     cmd = [sys.executable, os.path.abspath(__file__), "--worker", "koma", "--data", a.data]
-    p = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, **ONE_THREAD))
-    line = next((l for l in p.stdout.splitlines() if l.startswith("RESULT ")), None)
-    if p.returncode != 0 or line is None:
-        print(f"KOMA: FAILED (exit {p.returncode})\n{p.stderr[-3000:]}")
-        return
-    k = json.loads(line[len("RESULT "):])
-    krun = k["runs"][0]
-    k_cpu = k["ssi_cpu_s"] + krun.get("cpu_s", float("nan"))
-    k_wall = k["ssi_wall_s"] + krun.get("wall_s", float("nan"))
+    # spanwatch and KOMA alternate, so that each pair is measured in the same
+    # minute of a host whose speed drifts; each tool's best and the paired
+    # ratios are printed.
+    sw_runs, k_runs = [], []
+    for _ in range(a.repeat):
+        sw_runs.append(spanwatch_once())
+        p = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ, **ONE_THREAD))
+        line = next((l for l in p.stdout.splitlines() if l.startswith("RESULT ")), None)
+        if p.returncode != 0 or line is None:
+            print(f"KOMA: FAILED (exit {p.returncode})\n{p.stderr[-3000:]}")
+            return
+        k = json.loads(line[len("RESULT "):])
+        krun = k["runs"][0]
+        k_runs.append((k["ssi_wall_s"] + krun.get("wall_s", float("nan")),
+                       k["ssi_cpu_s"] + krun.get("cpu_s", float("nan")), k, krun))
+    ratios = sorted(kr[0] / sr[0] for sr, kr in zip(sw_runs, k_runs))
+    sw_wall, sw_cpu, rep = min(sw_runs, key=lambda r: r[0])
+    k_wall, k_cpu, k, krun = min(k_runs, key=lambda r: r[0])
 
     print(f"\nwhole command on {a.whole}: {n_raw} samples x {len(channels)} channels at {fs} Hz "
           f"-> {dec.shape[0]} rows at {fs_out} Hz; spanwatch's base setting i = {st['block_rows']}, "
@@ -313,11 +323,13 @@ def whole(a):
     hdr = f"{'what':64} {'wall s':>8} {'CPU s':>8} {'peer wall / spanwatch wall':>27}"
     print(hdr)
     print("-" * len(hdr))
-    print(f"{'spanwatch oma (decode, decimation, 3 x SSI, selection), best of 3':64} {sw_wall:8.3f} {sw_cpu:8.3f} {1.0:27.2f}")
+    print(f"{f'spanwatch oma (decode, decimation, 3 x SSI, selection), best of {a.repeat}':64} {sw_wall:8.3f} {sw_cpu:8.3f} {1.0:27.2f}")
     print(f"{'numpy/scipy: read /accel + sosfilt decimation (same design)':64} {py_wall:8.3f} {py_cpu:8.3f} {py_wall / sw_wall:27.2f}")
     print(f"{'  of which reading the blocks (mcap reader, hand CDR)':64} {read_s:8.3f} {'':8} {'':27}")
-    print(f"{'KOMA covssi + find_stable_poles + PoleClusterer on those rows':64} {k_wall:8.3f} {k_cpu:8.3f} {k_wall / sw_wall:27.2f}")
+    print(f"{f'KOMA covssi + find_stable_poles + PoleClusterer, best of {a.repeat}':64} {k_wall:8.3f} {k_cpu:8.3f} {k_wall / sw_wall:27.2f}")
     print(f"{'  of which covssi':64} {k['ssi_wall_s']:8.3f} {k['ssi_cpu_s']:8.3f} {'':27}")
+    print(f"KOMA / spanwatch wall, paired runs: min {ratios[0]:.2f}, median {ratios[len(ratios) // 2]:.2f}, "
+          f"max {ratios[-1]:.2f} ({len(ratios)} pairs)")
     print(f"spanwatch modes: " + ", ".join(f"{m['frequency_hz']:.3f} Hz {100 * m['damping_ratio']:.2f} %"
                                           for m in rep["modes"]))
     if "modes" in krun:
@@ -336,6 +348,8 @@ def main():
     ap.add_argument("--only", choices=["pyoma", "koma"])
     ap.add_argument("--worker", choices=["pyoma", "koma"], help=argparse.SUPPRESS)
     ap.add_argument("--whole", help="a recording: time `spanwatch oma` on it against KOMA")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="--whole: alternating runs of spanwatch and KOMA (default 3)")
     ap.add_argument("--spanwatch", default="target/release/spanwatch")
     ap.add_argument("--config", default="config/frp-footbridge.toml")
     a = ap.parse_args()

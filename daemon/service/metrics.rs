@@ -1,6 +1,34 @@
 //! `/metrics` in the Prometheus text exposition format (version 0.0.4).
 
-use super::state::{Counters, Shared};
+use super::state::{Counters, Shared, LATENCY_BUCKETS_S};
+
+/// Every fault kind the daemon reports (`service::run::fault_kind`, the
+/// sources' own, the stages'): their series exist from the start at 0, so
+/// that `increase()` in a rule sees the first fault.
+pub const FAULT_KINDS: &[&str] = &[
+    "bad_block",
+    "bad_input",
+    "bad_message",
+    "can",
+    "clipped",
+    "damaged_input",
+    "dead",
+    "environment_stale",
+    "gap",
+    "history",
+    "layout_change",
+    "nan",
+    "no_usable_data",
+    "prediction",
+    "recording",
+    "stuck",
+    "time_backwards",
+    "unusable_stream",
+];
+
+/// The kinds of alert (`state::Alert::kind`), each with a series from the
+/// start (`channel=""`; comfort alerts also one per channel).
+pub const ALERT_KINDS: &[&str] = &["comfort", "fault", "modal_shift", "prediction_exceeded"];
 use std::fmt::Write;
 
 /// Label values escaped as the format requires (backslash, quote, newline).
@@ -32,7 +60,7 @@ fn num(v: f64) -> String {
 pub fn render(s: &Shared) -> String {
     let c = &s.counters;
     let mut out = String::with_capacity(8192);
-    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 25] = [
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 24] = [
         (
             "spanwatch_blocks_total",
             &c.blocks,
@@ -134,11 +162,6 @@ pub fn render(s: &Shared) -> String {
             "Decimated blocks kept out of the OMA window as forced response (live.oma_ambient_only).",
         ),
         (
-            "spanwatch_alerts_total",
-            &c.alerts,
-            "Alerts raised (before hook filtering).",
-        ),
-        (
             "spanwatch_http_requests_total",
             &c.http_requests,
             "HTTP requests served.",
@@ -193,8 +216,35 @@ pub fn render(s: &Shared) -> String {
     }
     let l = s.live();
     head(&mut out, "spanwatch_faults_total", "counter", "Data faults by kind (gaps, non-finite samples, stuck/dead/clipped channels, source faults).");
+    let mut faults: std::collections::BTreeMap<&str, u64> =
+        FAULT_KINDS.iter().map(|k| (*k, 0)).collect();
     for (k, n) in &l.faults_by_kind {
+        *faults.entry(k.as_str()).or_default() += n;
+    }
+    for (k, n) in faults {
         let _ = writeln!(out, "spanwatch_faults_total{{kind=\"{}\"}} {n}", esc(k));
+    }
+    head(
+        &mut out,
+        "spanwatch_alerts_total",
+        "counter",
+        "Alerts raised (before hook filtering), by kind and channel (\"\" for an alert about no channel).",
+    );
+    let mut alerts: std::collections::BTreeMap<(&str, &str), u64> = ALERT_KINDS
+        .iter()
+        .map(|k| ((*k, ""), 0))
+        .chain(l.channels.iter().map(|c| (("comfort", c.as_str()), 0)))
+        .collect();
+    for ((k, ch), n) in &l.alerts_by {
+        *alerts.entry((k.as_str(), ch.as_str())).or_default() += n;
+    }
+    for ((k, ch), n) in alerts {
+        let _ = writeln!(
+            out,
+            "spanwatch_alerts_total{{kind=\"{}\",channel=\"{}\"}} {n}",
+            esc(k),
+            esc(ch)
+        );
     }
     for (name, help, get) in [
         (
@@ -238,14 +288,14 @@ pub fn render(s: &Shared) -> String {
     }
     head(
         &mut out,
-        "spanwatch_rms_mps2",
+        "spanwatch_rms_meters_per_second_squared",
         "gauge",
-        "Running RMS per channel now (band-passed, m/s^2).",
+        "Running RMS acceleration per channel now (band-passed, unweighted).",
     );
     for (ch, v) in l.channels.iter().zip(&l.rms) {
         let _ = writeln!(
             out,
-            "spanwatch_rms_mps2{{channel=\"{}\"}} {}",
+            "spanwatch_rms_meters_per_second_squared{{channel=\"{}\"}} {}",
             esc(ch),
             num(*v)
         );
@@ -265,43 +315,51 @@ pub fn render(s: &Shared) -> String {
     }
     head(
         &mut out,
-        "spanwatch_mode_frequency_hz",
-        "gauge",
-        "Latest frequency of each tracked mode.",
+        "spanwatch_comfort_class_seconds_total",
+        "counter",
+        "Data time each channel has spent in each comfort class (running-RMS steps; gaps not counted).",
     );
-    for m in &l.modes {
-        let _ = writeln!(
-            out,
-            "spanwatch_mode_frequency_hz{{track=\"{}\"}} {}",
-            m.track,
-            num(m.frequency_hz)
-        );
+    for (ch, secs) in l.channels.iter().zip(&l.class_seconds) {
+        for (k, v) in secs.iter().enumerate() {
+            let _ = writeln!(
+                out,
+                "spanwatch_comfort_class_seconds_total{{channel=\"{}\",class=\"CL{}\"}} {}",
+                esc(ch),
+                k + 1,
+                num(*v)
+            );
+        }
+    }
+    // Modes by the configured bridge mode they are (`mode="1"`..), a track
+    // near none by its track (`mode="track-7"`).
+    for (name, help, get) in [
+        (
+            "spanwatch_mode_frequency_hertz",
+            "Latest frequency of each tracked mode.",
+            (|m: &super::state::ModeRow| m.frequency_hz) as fn(&super::state::ModeRow) -> f64,
+        ),
+        (
+            "spanwatch_mode_damping_ratio",
+            "Latest damping ratio of each tracked mode.",
+            |m| m.damping_ratio,
+        ),
+    ] {
+        head(&mut out, name, "gauge", help);
+        for m in &l.modes {
+            let _ = writeln!(out, "{name}{{mode=\"{}\"}} {}", esc(&m.mode), num(get(m)));
+        }
     }
     head(
         &mut out,
-        "spanwatch_mode_damping_ratio",
-        "gauge",
-        "Latest damping ratio of each tracked mode.",
-    );
-    for m in &l.modes {
-        let _ = writeln!(
-            out,
-            "spanwatch_mode_damping_ratio{{track=\"{}\"}} {}",
-            m.track,
-            num(m.damping_ratio)
-        );
-    }
-    head(
-        &mut out,
-        "spanwatch_mode_reference_frequency_hz",
+        "spanwatch_mode_reference_frequency_hertz",
         "gauge",
         "Frequency each tracked mode's modal_shift is measured from (the configured mode, else its first value).",
     );
     for m in &l.modes {
         let _ = writeln!(
             out,
-            "spanwatch_mode_reference_frequency_hz{{track=\"{}\",reference=\"{}\"}} {}",
-            m.track,
+            "spanwatch_mode_reference_frequency_hertz{{mode=\"{}\",reference=\"{}\"}} {}",
+            esc(&m.mode),
             m.reference,
             num(m.reference_frequency_hz)
         );
@@ -316,18 +374,20 @@ pub fn render(s: &Shared) -> String {
     head(
         &mut out,
         "spanwatch_block_latency_seconds",
-        "summary",
-        "Block arrival to its RMS/comfort events (last 8192 blocks for the quantiles).",
+        "histogram",
+        "Block arrival to its RMS/comfort events.",
     );
-    for q in [0.5, 0.99] {
-        if let Some(v) = l.latency.quantile(q) {
-            let _ = writeln!(
-                out,
-                "spanwatch_block_latency_seconds{{quantile=\"{q}\"}} {}",
-                num(v)
-            );
-        }
+    for (n, le) in l.latency.buckets.iter().zip(LATENCY_BUCKETS_S) {
+        let _ = writeln!(
+            out,
+            "spanwatch_block_latency_seconds_bucket{{le=\"{le}\"}} {n}"
+        );
     }
+    let _ = writeln!(
+        out,
+        "spanwatch_block_latency_seconds_bucket{{le=\"+Inf\"}} {}",
+        l.latency.total_count
+    );
     let _ = writeln!(
         out,
         "spanwatch_block_latency_seconds_sum {}",
@@ -527,10 +587,13 @@ mod tests {
         assert_eq!(value(&t, "spanwatch_blocks_total"), Some(7.0));
         assert_eq!(value(&t, "spanwatch_faults_total{kind=\"gap\"}"), Some(2.0));
         assert_eq!(
-            value(&t, "spanwatch_rms_mps2{channel=\"A\\\"1\"}"),
+            value(
+                &t,
+                "spanwatch_rms_meters_per_second_squared{channel=\"A\\\"1\"}"
+            ),
             Some(0.25)
         );
-        assert!(t.contains("spanwatch_rms_mps2{channel=\"A02\"} NaN"));
+        assert!(t.contains("spanwatch_rms_meters_per_second_squared{channel=\"A02\"} NaN"));
         assert_eq!(
             value(&t, "spanwatch_comfort_class{channel=\"A\\\"1\"}"),
             Some(2.0)
@@ -557,9 +620,111 @@ mod tests {
                 declared.insert(r.split(' ').next().unwrap().to_string());
             } else if !l.starts_with('#') {
                 let name = l.split(['{', ' ']).next().unwrap();
-                let fam = name.trim_end_matches("_sum").trim_end_matches("_count");
+                let fam = name
+                    .trim_end_matches("_sum")
+                    .trim_end_matches("_count")
+                    .trim_end_matches("_bucket");
                 assert!(declared.contains(name) || declared.contains(fam), "{l}");
             }
         }
+    }
+
+    /// Prometheus conventions: fault and alert series exist at 0 before the
+    /// first one, alerts carry kind and channel, the latency histogram is
+    /// cumulative, modes are labelled by the configured mode, and time in
+    /// class adds up per channel.
+    #[test]
+    fn series_exist_from_the_start_and_carry_their_labels() {
+        let s = Shared::new();
+        {
+            let mut l = s.live();
+            l.channels = vec!["A11".into()];
+            l.class_seconds = vec![[3.0, 1.5, 0.0, 0.0]];
+        }
+        let t = render(&s);
+        for k in FAULT_KINDS {
+            assert_eq!(
+                value(&t, &format!("spanwatch_faults_total{{kind=\"{k}\"}}")),
+                Some(0.0),
+                "{k}"
+            );
+        }
+        for k in ALERT_KINDS {
+            let series = format!("spanwatch_alerts_total{{kind=\"{k}\",channel=\"\"}}");
+            assert_eq!(value(&t, &series), Some(0.0), "{k}");
+        }
+        let comfort = "spanwatch_alerts_total{kind=\"comfort\",channel=\"A11\"}";
+        assert_eq!(value(&t, comfort), Some(0.0));
+        assert_eq!(
+            value(
+                &t,
+                "spanwatch_comfort_class_seconds_total{channel=\"A11\",class=\"CL2\"}"
+            ),
+            Some(1.5)
+        );
+        assert_eq!(
+            value(&t, "spanwatch_block_latency_seconds_bucket{le=\"+Inf\"}"),
+            Some(0.0)
+        );
+        {
+            let mut l = s.live();
+            for _ in 0..2 {
+                l.push_alert(crate::service::state::Alert {
+                    kind: "comfort",
+                    subkind: "entered".into(),
+                    t_ns: 1,
+                    channel: Some("A11".into()),
+                    message: String::new(),
+                    detail: serde_json::Value::Null,
+                });
+            }
+            l.push_fault(FaultRow {
+                t_ns: 1,
+                kind: "a_new_kind".into(),
+                description: "x".into(),
+                channel: None,
+            });
+            for v in [0.00005, 0.003, 0.003, 4.0] {
+                l.latency.push(v);
+            }
+            let row = |track, mode: &str, f| crate::service::state::ModeRow {
+                track,
+                mode: mode.into(),
+                frequency_hz: f,
+                damping_ratio: 0.01,
+                first_frequency_hz: f,
+                reference_frequency_hz: 7.66,
+                reference: "config",
+                time_ns: 1,
+                baseline: None,
+            };
+            l.modes = vec![row(4, "1", 7.65), row(9, "track-9", 31.0)];
+        }
+        let t = render(&s);
+        assert_eq!(value(&t, comfort), Some(2.0));
+        assert_eq!(
+            value(&t, "spanwatch_faults_total{kind=\"a_new_kind\"}"),
+            Some(1.0)
+        );
+        let bucket = |le: &str| {
+            value(
+                &t,
+                &format!("spanwatch_block_latency_seconds_bucket{{le=\"{le}\"}}"),
+            )
+        };
+        assert_eq!(bucket("0.0001"), Some(1.0));
+        assert_eq!(bucket("0.0025"), Some(1.0));
+        assert_eq!(bucket("0.005"), Some(3.0));
+        assert_eq!(bucket("2.5"), Some(3.0));
+        assert_eq!(bucket("+Inf"), Some(4.0));
+        assert_eq!(
+            value(&t, "spanwatch_mode_frequency_hertz{mode=\"1\"}"),
+            Some(7.65)
+        );
+        assert_eq!(
+            value(&t, "spanwatch_mode_frequency_hertz{mode=\"track-9\"}"),
+            Some(31.0)
+        );
+        assert!(!t.contains("track=\""));
     }
 }

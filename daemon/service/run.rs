@@ -134,6 +134,10 @@ impl RecorderTx {
     }
 }
 
+/// Longest running-RMS step counted into the time in class: longer is a
+/// gap in the data, not time spent in a class.
+const MAX_CLASS_STEP_NS: u64 = 5_000_000_000;
+
 fn class_name(c: ComfortClass) -> String {
     format!("CL{}", c.0)
 }
@@ -372,6 +376,9 @@ impl Stages {
             l.channels = b.channels.to_vec();
             l.rms = vec![f64::NAN; b.n_channels()];
             l.comfort_class = vec![1; b.n_channels()];
+            if l.class_seconds.len() != b.n_channels() {
+                l.class_seconds = vec![[0.0; 4]; b.n_channels()];
+            }
         }
         let mut events = std::mem::take(&mut self.events);
         let skipped = self.pipeline.skipped_blocks();
@@ -416,6 +423,15 @@ impl Stages {
                     let mut l = self.shared.live();
                     if l.rms.len() == rms.len() {
                         l.rms.copy_from_slice(&rms);
+                    }
+                    let step_ns = t_ns.saturating_sub(l.rms_t_ns);
+                    if l.rms_t_ns > 0 && step_ns <= MAX_CLASS_STEP_NS {
+                        let l = &mut *l;
+                        for (secs, class) in l.class_seconds.iter_mut().zip(&l.comfort_class) {
+                            if let Some(s) = secs.get_mut(usize::from(class.saturating_sub(1))) {
+                                *s += step_ns as f64 * 1e-9;
+                            }
+                        }
                     }
                     l.rms_t_ns = t_ns;
                     if let Some(&v) = self.comfort_col.and_then(|c| rms.get(c)) {
@@ -903,6 +919,8 @@ fn oma_worker(
             }
             rows.push(ModeRow {
                 track: t.id,
+                mode: configured_mode(&cfg, reference_hz, reference)
+                    .map_or_else(|| format!("track-{}", t.id), |k| (k + 1).to_string()),
                 frequency_hz: p.frequency_hz,
                 damping_ratio: p.damping_ratio,
                 first_frequency_hz: watch.first(t.id).unwrap_or(p.frequency_hz),
@@ -961,6 +979,7 @@ fn oma_worker(
                 json!({"t_ns": job.t_ns, "modes": &rows}),
             );
         }
+        unique_mode_labels(&mut rows);
         shared.live().modes = rows;
         if let Some(h) = &history {
             h.send(crate::history::Entry::Oma(OmaEntry {
@@ -993,6 +1012,22 @@ fn oma_worker(
 
 /// The index of the configured mode a track's reference is (`watch.reference`),
 /// if it is one.
+/// One series per configured mode in `/metrics`: where two tracks are near
+/// the same configured mode, the nearer keeps its number and the other is
+/// labelled by its track.
+fn unique_mode_labels(rows: &mut [ModeRow]) {
+    let off = |r: &ModeRow| (r.frequency_hz - r.reference_frequency_hz).abs();
+    for k in 0..rows.len() {
+        let nearer = rows
+            .iter()
+            .enumerate()
+            .any(|(j, r)| j != k && r.mode == rows[k].mode && (off(r), j) < (off(&rows[k]), k));
+        if nearer {
+            rows[k].mode = format!("track-{}", rows[k].track);
+        }
+    }
+}
+
 fn configured_mode(cfg: &Config, reference_hz: f64, reference: &str) -> Option<u64> {
     if reference != "config" {
         return None;

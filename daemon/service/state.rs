@@ -91,6 +91,11 @@ pub struct HookCounts {
 #[derive(Debug, Clone, Serialize)]
 pub struct ModeRow {
     pub track: u64,
+    /// What `/metrics` labels the mode by: the number of the configured
+    /// bridge mode (`[[bridge.modes]]`, from 1) the track is nearest to, or
+    /// `track-N` for a track that matches none (or one another track is
+    /// nearer to).
+    pub mode: String,
     pub frequency_hz: f64,
     pub damping_ratio: f64,
     pub first_frequency_hz: f64,
@@ -135,10 +140,20 @@ pub struct Alert {
 pub struct Latency {
     ring: VecDeque<f64>,
     pub max_s: f64,
-    /// Over all blocks since the start (the Prometheus summary's _sum/_count).
+    /// Over all blocks since the start (the Prometheus histogram's _sum/_count).
     pub total_s: f64,
     pub total_count: u64,
+    /// Blocks at or below each of [`LATENCY_BUCKETS_S`] since the start
+    /// (cumulative, as the histogram's buckets are).
+    pub buckets: [u64; LATENCY_BUCKETS_S.len()],
 }
+
+/// Upper bounds of the block-latency histogram, seconds: a block is
+/// normally out in well under a millisecond; 0.5 s is half a running-RMS
+/// step, past which the comfort check lags visibly.
+pub const LATENCY_BUCKETS_S: [f64; 12] = [
+    0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.5, 2.5,
+];
 
 impl Latency {
     const CAP: usize = 8192;
@@ -150,6 +165,9 @@ impl Latency {
         self.max_s = self.max_s.max(s);
         self.total_s += s;
         self.total_count += 1;
+        for (n, le) in self.buckets.iter_mut().zip(LATENCY_BUCKETS_S) {
+            *n += u64::from(s <= le);
+        }
     }
     /// Quantile q of the kept latencies (nearest rank), seconds.
     pub fn quantile(&self, q: f64) -> Option<f64> {
@@ -185,6 +203,12 @@ pub struct Live {
     /// The source ended without a single usable sample.
     pub no_usable_data: bool,
     pub alerts: VecDeque<Alert>,
+    /// Alerts raised since the start by (kind, channel; "" for none).
+    pub alerts_by: BTreeMap<(String, String), u64>,
+    /// Data time each channel has spent in each comfort class (CL1..CL4)
+    /// since the start, seconds: the running RMS's steps, each counted in
+    /// the class it ended in (a step across a gap is not counted).
+    pub class_seconds: Vec<[f64; 4]>,
     pub hooks: BTreeMap<String, HookCounts>,
     pub latency: Latency,
     /// Wall-clock lag of the latest processed block behind its arrival.
@@ -333,6 +357,10 @@ impl Live {
         self.faults.push_back(f);
     }
     pub fn push_alert(&mut self, a: Alert) {
+        *self
+            .alerts_by
+            .entry((a.kind.to_string(), a.channel.clone().unwrap_or_default()))
+            .or_default() += 1;
         if self.alerts.len() == KEEP {
             self.alerts.pop_front();
         }
