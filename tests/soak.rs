@@ -379,13 +379,18 @@ fn soak(name: &str, hours: f64, rotate_mb: u64, keep_gb: f64) {
     );
     // Flat: past the warm-up (filters, windows, histories filled) memory
     // may move with the OMA window's matrices and the allocator, not with
-    // data time. 16 MB + 20 % of the warm figure is far below what one
-    // leaked block per second (7 KB) over 24 h would add (600 MB).
+    // data time. One sample can catch an analysis at its peak and the next
+    // miss it (the same binary gave 50 and 78 MB at the warm-up sample), so
+    // the later half's peak is held to the earlier half's: 16 MB + 20 % is
+    // far below what one leaked block per second (7 KB) over 24 h would
+    // add (600 MB).
+    let (early, late) = after.split_at(after.len() / 2);
+    let peak = |xs: &[Sample]| xs.iter().map(|x| x.rss_kb).max().unwrap_or(0);
     assert!(
-        max(|x| x.rss_kb) <= rss_warm + rss_warm / 5 + 16 * 1024,
-        "RSS grew: {} -> {} kB",
-        rss_warm,
-        max(|x| x.rss_kb)
+        peak(late) <= peak(early) + peak(early) / 5 + 16 * 1024,
+        "RSS grew: peak {} kB in the earlier half after warm-up, {} kB in the later",
+        peak(early),
+        peak(late)
     );
     // Descriptors: the recording file, the listener, polls and hook pipes
     // in flight come and go; nothing accumulates.
