@@ -16,6 +16,7 @@ pub mod figures;
 pub mod psd;
 pub mod running_rms;
 pub mod sos_filter;
+pub mod weighting;
 
 pub use butterworth::{butter, BandKind, Sos};
 pub use chain::{ChainConfig, ChainOutput, SignalChain};
@@ -24,6 +25,7 @@ pub use figures::{comfort_figures, ComfortProcessing, SignalFigures};
 pub use psd::{welch, Welch, WelchConfig, WelchPsd};
 pub use running_rms::{Mtvv, Peak, RunningRms, RunningRmsBank};
 pub use sos_filter::{FilterBank, SosFilter};
+pub use weighting::{vdv, Vdv, Weighting};
 
 /// Everything that can be wrong with a DSP request. All of it is bad
 /// configuration or mis-shaped input; nothing here fails at run time otherwise.
