@@ -81,6 +81,10 @@ pub struct SensorFigures {
     pub comfort_class: String,
     /// Peak of the unfiltered simulated acceleration.
     pub raw_peak_mps2: f64,
+    /// ISO 2631-1 Wk-weighted RMS, MTVV and VDV of the simulated
+    /// acceleration (beside the band-passed figures the paper uses); absent
+    /// below the weighting's lowest rate (1 kHz).
+    pub wk: Option<crate::dsp::WeightedFigures>,
 }
 
 /// Builds the walker model the CLI names from the configuration's walker.
@@ -227,6 +231,13 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
             mtvv_mps2: f.mtvv_mps2,
             comfort_class: verdict.class.to_string(),
             raw_peak_mps2: acc.iter().fold(0.0f64, |m, v| m.max(v.abs())),
+            wk: crate::dsp::weighted_figures(
+                acc,
+                pred.sample_rate_hz,
+                crate::dsp::Weighting::Wk,
+                proc.rms_window_s,
+            )
+            .ok(),
         });
         history.curve_step_s = f.curve_step_s;
         history.rms_curves.push(f.rms_curve);
@@ -317,13 +328,30 @@ pub fn predict(a: &PredictArgs) -> Result<(), CliError> {
         r.exit_s
     );
     println!(
-        "{:<8} {:>7} {:>7} {:>11} {:>11} {:>6} {:>15}",
-        "sensor", "x m", "y m", "peak m/s^2", "MTVV m/s^2", "class", "raw peak m/s^2"
+        "{:<8} {:>7} {:>7} {:>11} {:>11} {:>6} {:>15} {:>11} {:>11}",
+        "sensor",
+        "x m",
+        "y m",
+        "peak m/s^2",
+        "MTVV m/s^2",
+        "class",
+        "raw peak m/s^2",
+        "Wk MTVV",
+        "Wk VDV"
     );
     for s in &r.sensors {
+        let (wk_mtvv, wk_vdv) = s.wk.map_or((f64::NAN, f64::NAN), |w| (w.mtvv_mps2, w.vdv));
         println!(
-            "{:<8} {:>7.2} {:>7.2} {:>11.3} {:>11.3} {:>6} {:>15.3}",
-            s.id, s.x_m, s.y_m, s.peak_mps2, s.mtvv_mps2, s.comfort_class, s.raw_peak_mps2
+            "{:<8} {:>7.2} {:>7.2} {:>11.3} {:>11.3} {:>6} {:>15.3} {:>11.3} {:>11.3}",
+            s.id,
+            s.x_m,
+            s.y_m,
+            s.peak_mps2,
+            s.mtvv_mps2,
+            s.comfort_class,
+            s.raw_peak_mps2,
+            wk_mtvv,
+            wk_vdv
         );
     }
     println!(

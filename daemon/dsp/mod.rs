@@ -21,7 +21,9 @@ pub mod weighting;
 pub use butterworth::{butter, BandKind, Sos};
 pub use chain::{ChainConfig, ChainOutput, SignalChain};
 pub use decimate::{derived_factor, Decimator, DecimatorDesign};
-pub use figures::{comfort_figures, ComfortProcessing, SignalFigures};
+pub use figures::{
+    comfort_figures, weighted_figures, ComfortProcessing, SignalFigures, WeightedFigures,
+};
 pub use psd::{welch, Welch, WelchConfig, WelchPsd};
 pub use running_rms::{Mtvv, Peak, RunningRms, RunningRmsBank};
 pub use sos_filter::{FilterBank, SosFilter};
