@@ -22,6 +22,7 @@ mod history;
 mod http;
 mod live;
 mod locate;
+mod mqtt;
 mod oma;
 mod processing;
 mod recording;
@@ -38,6 +39,7 @@ pub use health::HealthConfig;
 pub use history::HistoryConfig;
 pub use http::HttpConfig;
 pub use live::LiveConfig;
+pub use mqtt::{parse_broker, MqttConfig};
 pub use oma::{OmaSection, MAX_BLOCK_ROWS, MAX_WINDOW_S};
 pub use processing::{
     ProcessingConfig, MAX_BANDPASS_ORDER, MAX_CORNER_OVER_FS, MIN_CORNER_OVER_FS,
@@ -121,6 +123,9 @@ pub struct Config {
     /// The daemon's live crossing comparison, OMA and modal-shift alerts.
     #[serde(default)]
     pub live: LiveConfig,
+    /// Events to an MQTT broker (`service::fleet`).
+    #[serde(default)]
+    pub mqtt: MqttConfig,
 }
 
 impl Config {
@@ -148,22 +153,24 @@ impl Config {
         cfg.bridge.prediction_model.as_mut().map(resolve);
         cfg.bridge.load_prediction_model(path)?;
         cfg.baseline.state_file.as_mut().map(resolve);
-        if cfg.history.db.is_relative() {
-            // systemd's StateDirectory= says where state belongs; else beside the file.
-            cfg.history.db = match std::env::var_os("STATE_DIRECTORY") {
-                // A colon-separated list when the unit names several; ours is the first.
-                Some(d) if !d.is_empty() => {
-                    let d = d
-                        .to_string_lossy()
-                        .split(':')
-                        .next()
-                        .unwrap_or("")
-                        .to_string();
-                    PathBuf::from(d).join(&cfg.history.db)
-                }
-                _ => base.join(&cfg.history.db),
-            };
+        // systemd's StateDirectory= says where state belongs; else beside the file.
+        let state_dir = match std::env::var_os("STATE_DIRECTORY") {
+            // A colon-separated list when the unit names several; ours is the first.
+            Some(d) if !d.is_empty() => PathBuf::from(
+                d.to_string_lossy()
+                    .split(':')
+                    .next()
+                    .unwrap_or("")
+                    .to_string(),
+            ),
+            _ => base.to_path_buf(),
+        };
+        for p in [&mut cfg.history.db, &mut cfg.mqtt.outbox] {
+            if p.is_relative() {
+                *p = state_dir.join(&*p);
+            }
         }
+        cfg.mqtt.password_file.as_mut().map(resolve);
         Ok(cfg)
     }
 
@@ -282,7 +289,8 @@ impl Config {
         self.environment.check()?;
         self.baseline.check()?;
         self.history.check()?;
-        self.live.check()
+        self.live.check()?;
+        self.mqtt.check(&self.bridge.name)
     }
 }
 
@@ -416,6 +424,12 @@ shape = { kind = "bending", half_waves = 1 }
             ("[environment]\nstale_s = 0.0\n", "environment.stale_s"),
             ("[baseline]\ntraining_s = 0.0\n", "baseline.training_s"),
             ("[history]\nkeep_days = -1.0\n", "history.keep_days"),
+            ("[mqtt]\nbroker = \"tcp://x\"\n", "mqtt.broker"),
+            ("[mqtt]\nsite = \"a/b\"\n", "mqtt.site"),
+            ("[mqtt]\nenabled = true\nbridge = \"#\"\n", "mqtt.bridge"),
+            ("[mqtt]\nkeep_alive_s = 1.0\n", "mqtt.keep_alive_s"),
+            ("[mqtt]\noutbox_max_mb = 0.0\n", "mqtt.outbox_max_mb"),
+            ("[mqtt]\npassword_file = \"pw\"\n", "mqtt.password_file"),
             ("[history]\nqueue = 1\n", "history.queue"),
             ("[history]\ndb = \"\"\n", "history.db"),
             ("[baseline]\nlag_candidates_h = [-1.0]\n", "baseline.lag_candidates_h[0]"),

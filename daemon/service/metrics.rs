@@ -214,6 +214,43 @@ pub fn render(s: &Shared) -> String {
         head(&mut out, name, "counter", help);
         let _ = writeln!(out, "{name} {}", Counters::get(v));
     }
+    let none = super::fleet::FleetStats::default();
+    let m = s.mqtt.get().map_or(&none, |m| m.as_ref());
+    for (name, kind, v, help) in [
+        (
+            "spanwatch_mqtt_connected",
+            "gauge",
+            &m.connected,
+            "1 while connected to the MQTT broker (0 when [mqtt] is off).",
+        ),
+        (
+            "spanwatch_mqtt_connects_total",
+            "counter",
+            &m.connects,
+            "Connections made to the MQTT broker.",
+        ),
+        (
+            "spanwatch_mqtt_acked_total",
+            "counter",
+            &m.acked,
+            "Fleet messages the broker acknowledged (QoS 1 PUBACK).",
+        ),
+        (
+            "spanwatch_mqtt_dropped_total",
+            "counter",
+            &m.dropped,
+            "Fleet messages lost: the queue to the client full, the outbox unwritable or over mqtt.outbox_max_mb.",
+        ),
+        (
+            "spanwatch_mqtt_outbox_messages",
+            "gauge",
+            &m.pending,
+            "Fleet messages in the outbox waiting for the broker.",
+        ),
+    ] {
+        head(&mut out, name, kind, help);
+        let _ = writeln!(out, "{name} {}", Counters::get(v));
+    }
     let l = s.live();
     head(&mut out, "spanwatch_faults_total", "counter", "Data faults by kind (gaps, non-finite samples, stuck/dead/clipped channels, source faults).");
     let mut faults: std::collections::BTreeMap<&str, u64> =

@@ -3,6 +3,7 @@
 pub mod baseline;
 pub mod compare;
 pub mod detect;
+pub mod fleet;
 pub mod hooks;
 pub mod http;
 pub mod live;
@@ -10,6 +11,7 @@ pub mod liveness;
 pub mod log;
 pub mod metrics;
 pub mod notify;
+pub mod outbox;
 pub mod reload;
 pub mod run;
 pub mod shift;

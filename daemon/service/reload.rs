@@ -83,6 +83,7 @@ pub fn merge(old: &Config, mut new: Config) -> (Config, Merge) {
     fixed!("baseline.state_file", baseline.state_file);
     fixed!("baseline.temperature_sensor", baseline.temperature_sensor);
     fixed!("history", history);
+    fixed!("mqtt", mqtt);
     live!("alerts", alerts);
     live!("comfort", comfort);
     live!("live", live);

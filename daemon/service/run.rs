@@ -18,6 +18,7 @@
 
 use super::compare::{compare, CrossingInput};
 use super::detect::{CrossingDetector, DetectedCrossing, DetectorConfig};
+use super::fleet::FleetTx;
 use super::hooks::AlertBus;
 use super::liveness::Part;
 use super::notify;
@@ -720,6 +721,7 @@ struct OmaOutputs {
     history: Option<HistoryTx>,
     /// The history database's baseline row, read when it was opened.
     stored_baseline: Option<BaselineRow>,
+    fleet: Option<FleetTx>,
 }
 
 fn oma_worker(
@@ -734,6 +736,7 @@ fn oma_worker(
         alerts,
         history,
         stored_baseline,
+        fleet,
     } = out;
     let _alive = shared.liveness.enter(Part::Oma);
     let cfg = cell.get();
@@ -971,13 +974,12 @@ fn oma_worker(
                 ));
             }
         }
+        let recorded = json!({"t_ns": job.t_ns, "modes": &rows});
+        if let Some(f) = &fleet {
+            f.modes(job.t_ns, recorded.clone());
+        }
         if let Some(r) = &rec {
-            r.json(
-                "/spanwatch/modes",
-                "spanwatch.Modes",
-                job.t_ns,
-                json!({"t_ns": job.t_ns, "modes": &rows}),
-            );
+            r.json("/spanwatch/modes", "spanwatch.Modes", job.t_ns, recorded);
         }
         unique_mode_labels(&mut rows);
         shared.live().modes = rows;
@@ -1077,6 +1079,7 @@ fn predict_worker(
     rec: Option<RecorderTx>,
     alerts: Arc<AlertBus>,
     history: Option<HistoryTx>,
+    fleet: Option<FleetTx>,
 ) {
     let _alive = shared.liveness.enter(Part::Predict);
     while let Some(PredictJob { input, tracked }) =
@@ -1099,13 +1102,12 @@ fn predict_worker(
                         detail: serde_json::to_value(&c).unwrap_or_default(),
                     }));
                 }
+                let recorded = serde_json::to_value(&c).unwrap_or_default();
+                if let Some(f) = &fleet {
+                    f.crossing(t_ns, recorded.clone());
+                }
                 if let Some(r) = &rec {
-                    r.json(
-                        "/spanwatch/crossings",
-                        "spanwatch.Crossing",
-                        t_ns,
-                        serde_json::to_value(&c).unwrap_or_default(),
-                    );
+                    r.json("/spanwatch/crossings", "spanwatch.Crossing", t_ns, recorded);
                 }
                 if c.exceeded {
                     Counters::inc(&shared.counters.predictions_exceeded);
@@ -1747,35 +1749,55 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     // the monitoring.
     let (history, stored_baseline, history_join) = start_history(&cfg, &shared);
 
+    // Fleet messages (MQTT): an outbox that cannot be opened costs them,
+    // never the monitoring.
+    let fleet = if cfg.mqtt.enabled {
+        match super::fleet::start(&cfg, &shared) {
+            Ok(f) => Some(f),
+            Err(e) => {
+                crate::log_err!("mqtt: {e}; no fleet messages are sent");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let fleet_tx = fleet.as_ref().map(|f| f.sender());
+
     let rec_for_alerts = recorder.clone();
     let history_for_alerts = history.clone();
+    let fleet_for_alerts = fleet_tx.clone();
     let record_alert: Option<super::hooks::RecordAlert> =
-        (rec_for_alerts.is_some() || history_for_alerts.is_some()).then(|| {
-            let r = std::sync::Mutex::new(rec_for_alerts);
-            Box::new(move |a: &Alert| {
-                let detail = serde_json::to_value(&a.detail).unwrap_or_default();
-                if let Some(h) = &history_for_alerts {
-                    h.send(crate::history::Entry::Alert(AlertRow {
-                        t_ns: a.t_ns,
-                        kind: a.kind.to_string(),
-                        subkind: a.subkind.clone(),
-                        channel: a.channel.clone(),
-                        message: a.message.clone(),
-                        detail,
-                    }));
-                }
-                if let Ok(r) = r.lock() {
-                    if let Some(r) = r.as_ref() {
-                        r.json(
-                            "/spanwatch/alerts",
-                            "spanwatch.Alert",
-                            a.t_ns,
-                            serde_json::to_value(a).unwrap_or_default(),
-                        );
+        (rec_for_alerts.is_some() || history_for_alerts.is_some() || fleet_for_alerts.is_some())
+            .then(|| {
+                let r = std::sync::Mutex::new(rec_for_alerts);
+                Box::new(move |a: &Alert| {
+                    if let Some(f) = &fleet_for_alerts {
+                        f.alert(a.kind, a.t_ns, serde_json::to_value(a).unwrap_or_default());
                     }
-                }
-            }) as super::hooks::RecordAlert
-        });
+                    let detail = serde_json::to_value(&a.detail).unwrap_or_default();
+                    if let Some(h) = &history_for_alerts {
+                        h.send(crate::history::Entry::Alert(AlertRow {
+                            t_ns: a.t_ns,
+                            kind: a.kind.to_string(),
+                            subkind: a.subkind.clone(),
+                            channel: a.channel.clone(),
+                            message: a.message.clone(),
+                            detail,
+                        }));
+                    }
+                    if let Ok(r) = r.lock() {
+                        if let Some(r) = r.as_ref() {
+                            r.json(
+                                "/spanwatch/alerts",
+                                "spanwatch.Alert",
+                                a.t_ns,
+                                serde_json::to_value(a).unwrap_or_default(),
+                            );
+                        }
+                    }
+                }) as super::hooks::RecordAlert
+            });
     let alerts = Arc::new(AlertBus::start(
         &cfg.alerts.hooks,
         shared.clone(),
@@ -1795,6 +1817,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             alerts: alerts.clone(),
             history: history.clone(),
             stored_baseline,
+            fleet: fleet_tx.clone(),
         };
         std::thread::Builder::new()
             .name("oma".into())
@@ -1806,16 +1829,17 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
     };
     let (predict_tx, prx) = sync_channel(PREDICT_QUEUE);
     {
-        let (c, s, r, a, h) = (
+        let (c, s, r, a, h, f) = (
             cell.clone(),
             shared.clone(),
             recorder.clone(),
             alerts.clone(),
             history.clone(),
+            fleet_tx.clone(),
         );
         std::thread::Builder::new()
             .name("predict".into())
-            .spawn(move || predict_worker(c, prx, s, r, a, h))
+            .spawn(move || predict_worker(c, prx, s, r, a, h, f))
             .map_err(|e| RunError::Internal(e.to_string()))?;
     }
 
@@ -2041,6 +2065,12 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
                 "the recorder thread panicked; its last file reads up to its last flush"
             ),
         }
+    }
+    drop(fleet_tx);
+    if let Some(f) = fleet {
+        // Last: the workers' messages are in; the broker gets a few seconds
+        // to take what is pending, the rest stays in the outbox.
+        let _ = tokio::task::spawn_blocking(move || f.stop()).await;
     }
     let c = &shared.counters;
     crate::log_notice!(

@@ -471,6 +471,8 @@ pub struct Shared {
     pub started: Instant,
     /// The history writer's counters, once it runs.
     pub history: std::sync::OnceLock<Arc<crate::history::WriterStats>>,
+    /// The MQTT client's counters, once it runs.
+    pub mqtt: std::sync::OnceLock<Arc<super::fleet::FleetStats>>,
 }
 
 impl Default for Shared {
@@ -492,6 +494,7 @@ impl Shared {
             live: Mutex::new(Live::default()),
             started,
             history: std::sync::OnceLock::new(),
+            mqtt: std::sync::OnceLock::new(),
         }
     }
 
