@@ -133,6 +133,10 @@ enum Command {
         /// Also write an HTML report (tables and figures) to DIR/index.html.
         #[arg(long, value_name = "DIR")]
         report: Option<PathBuf>,
+        /// Also the HIVOSS / Setra design check for crowds: a traffic class
+        /// (TC1-TC5), `all` of them, or a density in pedestrians per m².
+        #[arg(long, value_name = "DENSITY", allow_negative_numbers = true)]
+        crowd: Option<String>,
     },
     /// Generate a synthetic campaign (the truth simulator) from a recipe or
     /// scenario file, or a bundled recipe name (walking-1.9hz, ambient-10min).
@@ -441,6 +445,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             json,
             history,
             report,
+            crowd,
         } => cli::predict(&PredictArgs {
             model,
             mass_kg: mass,
@@ -454,6 +459,7 @@ fn dispatch(command: Command) -> Result<(), cli::CliError> {
             json,
             history,
             report,
+            crowd,
         }),
         Command::Synth {
             scenario,

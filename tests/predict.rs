@@ -487,3 +487,93 @@ fn the_updated_model_carries_the_fe_shapes_and_predicts_with_them() {
         "{with_fe} {rho:?}"
     );
 }
+
+/// `predict --crowd`: the HIVOSS / Setra check of the reference bridge at
+/// every traffic class, and of the same deck with its first mode moved
+/// (a hypothetical, SYNTHETIC configuration) into the walking range.
+#[test]
+fn the_crowd_check_gives_the_guides_class_and_says_what_it_misses() {
+    let out = spanwatch(&["predict", "--crowd", "all", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = json(&out);
+    let c = &v["crowd"];
+    let classes = c["classes"].as_array().unwrap();
+    let names: Vec<&str> = classes
+        .iter()
+        .map(|r| r["traffic_class"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["TC1", "TC2", "TC3", "TC4", "TC5"]);
+    // 7.66, 10.96 and 15.01 Hz: outside the guide's ranges at every density.
+    for r in classes {
+        assert_eq!(r["comfort_class"], "CL1", "{r}");
+        assert_eq!(num(r, "accel_mps2"), 0.0);
+        assert_eq!(r["modes"].as_array().unwrap().len(), 3);
+    }
+    // TC1 is 15 pedestrians whatever the deck: on 9.7 m x 1.5 m that is 1.03 P/m².
+    assert!((num(&classes[0], "density_per_m2") - 15.0 / 14.55).abs() < 1e-9);
+    // One walker's 4th harmonic does what the guide's crowd cannot.
+    assert_eq!(v["sensors"][0]["comfort_class"], "CL2");
+    let note = c["note"].as_str().expect("a note");
+    assert!(
+        note.contains("no harmonic above the second") && note.contains("CL2"),
+        "{note}"
+    );
+
+    let dir = tmp("predict-crowd");
+    std::fs::create_dir_all(&dir).unwrap();
+    let cfg = dir.join("lively.toml");
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/frp-footbridge.toml"
+    ))
+    .unwrap();
+    assert!(base.contains("frequency_hz = 7.66\n"));
+    std::fs::write(
+        &cfg,
+        base.replacen("frequency_hz = 7.66\n", "frequency_hz = 2.0\n", 1),
+    )
+    .unwrap();
+    let out = spanwatch(&[
+        "predict",
+        "--crowd",
+        "TC3",
+        "--json",
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v = json(&out);
+    let r = &v["crowd"]["classes"][0];
+    // By hand: 7.275 pedestrians, n' = 10.8 sqrt(0.014 x 7.275) / 14.55,
+    // 280 N each, on |sin| over the deck (2 L B / pi), 2 x 0.014 x 405 kg.
+    let s = 9.7 * 1.5;
+    let n_eq = 10.8 * (0.014f64 * 0.5 * s).sqrt() / s;
+    let want = 280.0 * n_eq * (2.0 * s / std::f64::consts::PI) / (2.0 * 0.014 * 405.0);
+    let got = num(&r["modes"][0], "accel_mps2");
+    assert!((got / want - 1.0).abs() < 1e-4, "{got} vs {want}");
+    assert_eq!(num(r, "accel_mps2"), got, "mode 1 governs");
+    let class = if want < 0.5 {
+        "CL1"
+    } else if want < 1.0 {
+        "CL2"
+    } else if want < 2.5 {
+        "CL3"
+    } else {
+        "CL4"
+    };
+    assert_eq!(r["comfort_class"], class, "{want}");
+    assert!(v["crowd"]["note"].is_null());
+    // Bad densities are usage errors with the range.
+    for bad in ["TC6", "-1", "100", "lots"] {
+        let out = spanwatch(&["predict", "--crowd", bad]);
+        assert_eq!(out.status.code(), Some(64), "{bad}");
+    }
+}

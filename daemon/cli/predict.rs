@@ -41,6 +41,8 @@ pub struct PredictArgs {
     pub history: Option<PathBuf>,
     /// Write an HTML report page to DIR/index.html.
     pub report: Option<PathBuf>,
+    /// The HIVOSS crowd check: `TC1`..`TC5`, `all`, or pedestrians per m².
+    pub crowd: Option<String>,
 }
 
 #[derive(Debug, Serialize)]
@@ -57,6 +59,105 @@ pub struct PredictReport {
     /// The signals behind the figures, for `--report` (not in the JSON).
     #[serde(skip)]
     pub history: PredictHistory,
+    /// `--crowd`: the HIVOSS / Setra design check for crowds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub crowd: Option<CrowdReport>,
+}
+
+/// The guide's check of every structural mode for each density asked for.
+#[derive(Debug, Serialize)]
+pub struct CrowdReport {
+    pub guide: &'static str,
+    pub width_m: f64,
+    pub area_m2: f64,
+    pub force_per_pedestrian_n: f64,
+    pub classes: Vec<CrowdRow>,
+    /// Said when the guide sees no resonance at all (every mode outside its
+    /// frequency ranges) while one walker's prediction leaves CL1.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub note: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct CrowdRow {
+    /// `TC1`..`TC5`, or `density` for a density given as a number.
+    pub traffic_class: String,
+    #[serde(flatten)]
+    pub check: model::crowd::CrowdCheck,
+    pub comfort_class: String,
+}
+
+/// Pedestrian densities the guide's model was written for, and beyond.
+pub const CROWD_DENSITY: (f64, f64) = (0.001, 6.0);
+
+fn crowd_report(
+    arg: &str,
+    cfg: &Config,
+    single: Option<&SensorFigures>,
+) -> Result<CrowdReport, CliError> {
+    use model::crowd::{crowd_check, TrafficClass};
+    let structure = cfg.structural_model();
+    let width = cfg.bridge.width_m.unwrap_or_else(|| {
+        2.0 * cfg
+            .sensor_layout()
+            .unwrap_or_else(|| crate::campaign::reference_layout(cfg.bridge.span_m))
+            .iter()
+            .map(|s| s.y_m.abs())
+            .fold(0.0, f64::max)
+    });
+    if !(width.is_finite() && width > 0.0) {
+        return Err(CliError::Usage(
+            "--crowd: the deck's width is unknown: set [bridge] width_m".into(),
+        ));
+    }
+    let area = structure.span_m * width;
+    let asked: Vec<(String, f64)> = if arg.eq_ignore_ascii_case("all") {
+        TrafficClass::ALL
+            .iter()
+            .map(|c| (format!("{c:?}"), c.density(area)))
+            .collect()
+    } else if let Some(c) = TrafficClass::parse(arg) {
+        vec![(format!("{c:?}"), c.density(area))]
+    } else {
+        let d: f64 = arg.parse().map_err(|_| {
+            CliError::Usage(format!(
+                "--crowd {arg:?}: expected TC1..TC5, all, or a density in pedestrians per m^2"
+            ))
+        })?;
+        in_range("--crowd", d, CROWD_DENSITY, "pedestrians per m^2")?;
+        vec![("density".into(), d)]
+    };
+    let limits = ComfortLimits::from_config(&cfg.comfort);
+    let classes: Vec<CrowdRow> = asked
+        .into_iter()
+        .map(|(name, d)| {
+            let check = crowd_check(&structure, width, d);
+            CrowdRow {
+                traffic_class: name,
+                comfort_class: limits.classify(check.accel_mps2).to_string(),
+                check,
+            }
+        })
+        .collect();
+    let unseen = classes
+        .iter()
+        .all(|c| c.check.modes.iter().all(|m| m.psi == 0.0));
+    let note = match single {
+        Some(s) if unseen && limits.classify(s.mtvv_mps2) != limits.classify(0.0) => Some(format!(
+            "every mode is outside the guide's frequency ranges (1.25-2.3 Hz, 2.5-4.6 Hz): it sees no resonance at any density. Its load has no harmonic above the second, yet one walker's prediction here reaches {} at {} (MTVV {:.3} m/s^2): a higher harmonic meets a mode the guide leaves out",
+            s.comfort_class, s.id, s.mtvv_mps2
+        )),
+        _ if unseen => Some("every mode is outside the guide's frequency ranges (1.25-2.3 Hz, 2.5-4.6 Hz): it sees no resonance at any density".into()),
+        _ => None,
+    };
+    Ok(CrowdReport {
+        guide: "HIVOSS design of footbridges (2008) / Setra (2006): vertical, steady resonance per mode",
+        width_m: width,
+        area_m2: area,
+        force_per_pedestrian_n: model::crowd::P_VERTICAL_N,
+        classes,
+        note,
+    })
 }
 
 /// Per sensor, in the order of [`PredictReport::sensors`].
@@ -261,6 +362,10 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
             &pred,
         )?;
     }
+    let crowd = match &a.crowd {
+        Some(arg) => Some(crowd_report(arg, &cfg, sensors.first())?),
+        None => None,
+    };
     Ok(PredictReport {
         model: a.model,
         walker,
@@ -271,6 +376,7 @@ pub fn run_predict(a: &PredictArgs) -> Result<PredictReport, CliError> {
         exit_s: pred.exit_s,
         sensors,
         history,
+        crowd,
     })
 }
 
@@ -357,5 +463,57 @@ pub fn predict(a: &PredictArgs) -> Result<(), CliError> {
     println!(
         "(peak, MTVV and class after the configured band-pass, as measured data are processed)"
     );
+    if let Some(c) = &r.crowd {
+        print_crowd(c);
+    }
     Ok(())
+}
+
+fn print_crowd(c: &CrowdReport) {
+    println!();
+    println!(
+        "crowd check, {}; deck {:.2} m wide, {:.1} m^2, {:.0} N per pedestrian",
+        c.guide, c.width_m, c.area_m2, c.force_per_pedestrian_n
+    );
+    println!(
+        "{:<8} {:>9} {:>6} {:>5} {:>8} {:>6} {:>9} {:>9} {:>11} {:>6}",
+        "class", "P/m^2", "n", "mode", "f Hz", "psi", "n'/m^2", "p N/m^2", "a m/s^2", "comfort"
+    );
+    for row in &c.classes {
+        for (k, m) in row.check.modes.iter().enumerate() {
+            let first = k == 0;
+            println!(
+                "{:<8} {:>9} {:>6} {:>5} {:>8.2} {:>6.3} {:>9.4} {:>9.2} {:>11.3} {:>6}",
+                if first {
+                    row.traffic_class.as_str()
+                } else {
+                    ""
+                },
+                if first {
+                    format!("{:.3}", row.check.density_per_m2)
+                } else {
+                    String::new()
+                },
+                if first {
+                    format!("{:.0}", row.check.pedestrians)
+                } else {
+                    String::new()
+                },
+                m.mode,
+                m.frequency_hz,
+                m.psi,
+                m.n_eq_per_m2,
+                m.load_n_per_m2,
+                m.accel_mps2,
+                if first {
+                    row.comfort_class.as_str()
+                } else {
+                    ""
+                },
+            );
+        }
+    }
+    if let Some(n) = &c.note {
+        println!("note: {n}");
+    }
 }

@@ -14,6 +14,7 @@
 //! Static weights are not modelled (eq. 5 "disregarding the static load
 //! term"): all outputs are dynamic parts about the static equilibrium.
 
+pub mod crowd;
 pub mod modal;
 pub mod naive;
 pub mod sim;

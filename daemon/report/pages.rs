@@ -1338,6 +1338,7 @@ mod tests {
             json: false,
             history: None,
             report: None,
+            crowd: None,
         };
         let r = crate::cli::predict::run_predict(&a).unwrap();
         assert_eq!(r.history.accel.len(), r.sensors.len());

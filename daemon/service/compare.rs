@@ -216,6 +216,7 @@ mod tests {
             json: false,
             history: None,
             report: None,
+            crowd: None,
         })
         .unwrap();
         let a11 = &cli.sensors[0];
