@@ -100,6 +100,13 @@ fn accelerated_replay_metrics_webhook_sigterm_and_the_recording() {
     )
     .unwrap();
     assert!(a11 < 0.01, "{a11}");
+    // Beside it the ISO 2631-1 Wk-weighted running RMS (5120 Hz: weighted).
+    let wk = metric(
+        &m,
+        "spanwatch_weighted_rms_meters_per_second_squared{channel=\"A11\",weighting=\"Wk\"}",
+    )
+    .unwrap();
+    assert!(wk.is_finite() && wk > 0.0 && wk < 0.02, "{wk}");
     promtool(&m);
 
     let st = status(d.addr);

@@ -473,7 +473,9 @@ pub fn replay_with_report(
                 p.push(rows, channels.len(), *fresh);
             }
         }
-        Event::Rms { t_ns, rms: values } => {
+        Event::Rms {
+            t_ns, rms: values, ..
+        } => {
             if let Some(v) = comfort_col.and_then(|c| values.get(c)) {
                 rms.push((*t_ns, *v));
             }
@@ -630,17 +632,40 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
         s.push('\n');
     }
     if r.trials.is_empty() || r.channels.len() <= 24 {
-        let _ = writeln!(
+        let weighted = r.channels.iter().any(|c| c.weighted.is_some());
+        let _ = write!(
             s,
             "{:<8} {:>11} {:>11} {:>11}",
             "channel", "RMS m/s^2", "peak m/s^2", "MTVV m/s^2"
         );
+        if weighted {
+            let _ = write!(
+                s,
+                " {:>4} {:>11} {:>11} {:>9}",
+                "w", "w RMS", "w MTVV", "VDV"
+            );
+        }
+        s.push('\n');
         for c in &r.channels {
-            let _ = writeln!(
+            let _ = write!(
                 s,
                 "{:<8} {:>11.4} {:>11.4} {:>11.4}",
                 c.id, c.rms_mps2, c.peak_mps2, c.mtvv_mps2
             );
+            if let Some(w) = &c.weighted {
+                let _ = write!(
+                    s,
+                    " {:>4} {:>11.4} {:>11.4} {:>9.4}",
+                    w.weighting.name(),
+                    w.rms_mps2,
+                    w.mtvv_mps2,
+                    w.vdv
+                );
+            }
+            s.push('\n');
+        }
+        if weighted {
+            s.push_str("(w: frequency-weighted, [processing] weighting; VDV in m/s^1.75; the comfort classes use the band-passed RMS)\n");
         }
         s.push('\n');
     }

@@ -1,7 +1,7 @@
 //! `[processing]`: the band-pass, running RMS and decimation every figure
 //! and every OMA window go through.
 
-use super::check::{bad, count, positive_up_to, within, Check};
+use super::check::{bad, count, one_of, positive_up_to, within, Check};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -24,6 +24,34 @@ pub struct ProcessingConfig {
     pub rms_window_s: f64,
     /// How often the running RMS is published as an event.
     pub rms_publish_hz: f64,
+    /// The frequency-weighted running RMS, MTVV and VDV beside the
+    /// band-passed figures: `iso2631` (ISO 2631-1 Wk on vertical channels,
+    /// Wd on horizontal ones), `bs6841` (BS 6841 Wb vertical, Wd
+    /// horizontal) or `off`. Streams below 1 kHz are not weighted.
+    #[serde(default = "default_weighting")]
+    pub weighting: String,
+}
+
+fn default_weighting() -> String {
+    "iso2631".into()
+}
+
+/// The weighting schemes `[processing] weighting` names.
+pub const WEIGHTINGS: &[&str] = &["iso2631", "bs6841", "off"];
+
+impl ProcessingConfig {
+    /// The weighting of a channel on `axis` (`z` vertical; `x`, `y`
+    /// horizontal; anything else is taken as vertical), or None when off.
+    pub fn weighting_for(&self, axis: &str) -> Option<crate::dsp::Weighting> {
+        use crate::dsp::Weighting;
+        let horizontal = matches!(axis, "x" | "y");
+        match (self.weighting.as_str(), horizontal) {
+            ("off", _) => None,
+            (_, true) => Some(Weighting::Wd),
+            ("bs6841", false) => Some(Weighting::Wb),
+            _ => Some(Weighting::Wk),
+        }
+    }
 }
 
 impl Default for ProcessingConfig {
@@ -36,6 +64,7 @@ impl Default for ProcessingConfig {
             decimation: None,
             rms_window_s: 1.0,
             rms_publish_hz: 10.0,
+            weighting: default_weighting(),
         }
     }
 }
@@ -99,6 +128,7 @@ impl ProcessingConfig {
                 );
             }
         }
+        one_of("processing.weighting", &self.weighting, WEIGHTINGS)?;
         positive_up_to("processing.rms_window_s", self.rms_window_s, 60.0, " s")?;
         positive_up_to(
             "processing.rms_publish_hz",

@@ -16,6 +16,7 @@ use super::decimate::PIECE_ROWS;
 use super::decimate::{Decimator, DecimatorDesign};
 use super::running_rms::{Mtvv, Peak, RunningRmsBank};
 use super::sos_filter::{fill_padded, padded, FilterBank};
+use super::weighting::Weighting;
 use super::{check_fs, check_shape, DspError};
 use crate::block::AccelBlock;
 
@@ -37,6 +38,11 @@ pub struct ChainConfig {
     /// Run the comfort branch (band-pass, running RMS, peak, MTVV). Off, the
     /// chain only decimates: `rms`, `block_peak` stay zero, no RMS ticks.
     pub comfort: bool,
+    /// The frequency weighting of each channel for the weighted running RMS
+    /// beside the band-passed one (ISO 2631-1 Wk / Wd, BS 6841 Wb); empty:
+    /// none. Needs the comfort branch and a rate of at least
+    /// [`super::weighting::MIN_RATE_HZ`].
+    pub weightings: Vec<Weighting>,
 }
 
 impl ChainConfig {
@@ -54,6 +60,7 @@ impl ChainConfig {
             decimation_factor: 64,
             decimator: DecimatorDesign::default(),
             comfort: true,
+            weightings: Vec::new(),
         }
     }
 }
@@ -86,6 +93,14 @@ pub struct ChainOutput {
     pub rms_tick_max: Vec<f64>,
     /// For each RMS row, the largest |band-passed a| since the previous row.
     pub abs_tick_max: Vec<f64>,
+    /// With weightings: the weighted running RMS at each RMS row, and its
+    /// largest value since the previous row (rows as `rms_ticks`).
+    pub weighted_ticks: Vec<f64>,
+    pub weighted_tick_max: Vec<f64>,
+    /// With weightings: the sum of the weighted a^4 dt per channel since
+    /// the last reset (the vibration dose value is its fourth root), summed
+    /// sample by sample so that it is the same whatever the blocks.
+    pub weighted_fourth: Vec<f64>,
 }
 
 impl ChainOutput {
@@ -120,6 +135,23 @@ pub struct SignalChain {
     // Maxima of mean square and |a| since the last report tick, per channel.
     iv_ms: Vec<f64>,
     iv_abs: Vec<f64>,
+    weighted: Option<Weighted>,
+}
+
+/// The weighted branch: one filter bank per weighting in use (over all
+/// channels: the common case is one), each channel's RMS taken from its own.
+#[derive(Debug, Clone)]
+struct Weighted {
+    banks: Vec<FilterBank>,
+    /// Channel -> its bank.
+    bank_of: Vec<usize>,
+    rms: RunningRmsBank,
+    /// Each bank's output for the piece (padded rows).
+    out: Vec<Vec<f64>>,
+    row: Vec<f64>,
+    iv_ms: Vec<f64>,
+    fourth: Vec<f64>,
+    dt: f64,
 }
 
 impl SignalChain {
@@ -138,6 +170,43 @@ impl SignalChain {
         let rms = RunningRmsBank::new(cfg.n_channels, cfg.rms_window_s, fs)?;
         let decimator =
             Decimator::with_design(fs, cfg.decimation_factor, cfg.n_channels, &cfg.decimator)?;
+        let weighted = if cfg.comfort && !cfg.weightings.is_empty() {
+            if cfg.weightings.len() != cfg.n_channels {
+                return Err(DspError::Parameter(format!(
+                    "{} weightings for {} channels",
+                    cfg.weightings.len(),
+                    cfg.n_channels
+                )));
+            }
+            let mut kinds: Vec<Weighting> = Vec::new();
+            let bank_of = cfg
+                .weightings
+                .iter()
+                .map(|w| match kinds.iter().position(|k| k == w) {
+                    Some(i) => i,
+                    None => {
+                        kinds.push(*w);
+                        kinds.len() - 1
+                    }
+                })
+                .collect();
+            let banks = kinds
+                .iter()
+                .map(|w| FilterBank::new(&w.sos(fs)?, cfg.n_channels))
+                .collect::<Result<Vec<_>, _>>()?;
+            Some(Weighted {
+                out: vec![Vec::new(); banks.len()],
+                banks,
+                bank_of,
+                rms: RunningRmsBank::new(cfg.n_channels, cfg.rms_window_s, fs)?,
+                row: vec![0.0; cfg.n_channels],
+                iv_ms: vec![0.0; cfg.n_channels],
+                fourth: vec![0.0; cfg.n_channels],
+                dt: 1.0 / fs,
+            })
+        } else {
+            None
+        };
         let every = (cfg.rms_report_interval_s * fs).round();
         if !(1.0..1e12).contains(&every) {
             return Err(DspError::Parameter(format!(
@@ -158,6 +227,7 @@ impl SignalChain {
             bp: Vec::new(),
             iv_ms: vec![0.0; cfg.n_channels],
             iv_abs: vec![0.0; cfg.n_channels],
+            weighted,
         })
     }
 
@@ -219,6 +289,17 @@ impl SignalChain {
         self.seen = 0;
         self.iv_ms.iter_mut().for_each(|v| *v = 0.0);
         self.iv_abs.iter_mut().for_each(|v| *v = 0.0);
+        if let Some(w) = self.weighted.as_mut() {
+            w.banks.iter_mut().for_each(FilterBank::reset);
+            w.rms.reset();
+            w.iv_ms.iter_mut().for_each(|v| *v = 0.0);
+            w.fourth.iter_mut().for_each(|v| *v = 0.0);
+        }
+    }
+
+    /// Whether the chain computes the weighted running RMS.
+    pub fn is_weighted(&self) -> bool {
+        self.weighted.is_some()
     }
 
     /// Processes an interleaved block of `n_channels` columns into `out`.
@@ -237,6 +318,9 @@ impl SignalChain {
         out.block_peak.clear();
         out.block_peak.resize(n, 0.0);
         out.rms.resize(n, 0.0);
+        out.weighted_ticks.clear();
+        out.weighted_tick_max.clear();
+        out.weighted_fourth.clear();
 
         let (mut raw, mut bp) = (std::mem::take(&mut self.raw), std::mem::take(&mut self.bp));
         for (i, piece) in data.chunks(PIECE_ROWS * n).enumerate() {
@@ -245,6 +329,12 @@ impl SignalChain {
             if self.cfg.comfort {
                 bp.resize(raw.len(), 0.0);
                 self.bandpass.process_padded_into(&raw, &mut bp);
+                if let Some(w) = self.weighted.as_mut() {
+                    for (bank, o) in w.banks.iter_mut().zip(w.out.iter_mut()) {
+                        o.resize(raw.len(), 0.0);
+                        bank.process_padded_into(&raw, o);
+                    }
+                }
                 self.comfort_rows(&bp, k0, out);
             }
             self.decimator.process_padded(
@@ -259,6 +349,9 @@ impl SignalChain {
         self.seen += (data.len() / n) as u64;
         if self.cfg.comfort {
             self.rms.rms_into(&mut out.rms);
+        }
+        if let Some(w) = &self.weighted {
+            out.weighted_fourth.extend_from_slice(&w.fourth);
         }
         Ok(())
     }
@@ -286,7 +379,19 @@ impl SignalChain {
     #[inline(always)]
     fn comfort_rows_generic(&mut self, bp: &[f64], k0: usize, out: &mut ChainOutput) {
         let n = self.cfg.n_channels;
-        for (r, row) in bp.chunks_exact(padded(n)).enumerate() {
+        let stride = padded(n);
+        for (r, row) in bp.chunks_exact(stride).enumerate() {
+            if let Some(w) = self.weighted.as_mut() {
+                for (c, (x, b)) in w.row.iter_mut().zip(&w.bank_of).enumerate() {
+                    *x = w.out[*b][r * stride + c];
+                }
+                for (f, x) in w.fourth.iter_mut().zip(&w.row) {
+                    let x2 = x * x;
+                    *f += x2 * x2 * w.dt;
+                }
+                w.rms.push_row(&w.row);
+                w.rms.max_mean_square_into(&mut w.iv_ms);
+            }
             self.comfort_row(&row[..n], k0 + r, out);
         }
     }
@@ -319,6 +424,14 @@ impl SignalChain {
             out.abs_tick_max.extend_from_slice(&self.iv_abs);
             self.iv_ms.iter_mut().for_each(|v| *v = 0.0);
             self.iv_abs.iter_mut().for_each(|v| *v = 0.0);
+            if let Some(w) = self.weighted.as_mut() {
+                let at = out.weighted_ticks.len();
+                out.weighted_ticks.resize(at + n, 0.0);
+                w.rms.rms_into(&mut out.weighted_ticks[at..]);
+                out.weighted_tick_max
+                    .extend(w.iv_ms.iter().map(|m| m.sqrt()));
+                w.iv_ms.iter_mut().for_each(|v| *v = 0.0);
+            }
         }
     }
 
@@ -579,5 +692,87 @@ mod tests {
         assert!(SignalChain::new(&bad).is_err());
         bad = ChainConfig::new(0);
         assert!(SignalChain::new(&bad).is_err());
+    }
+
+    /// The weighted branch: a sine's weighted running RMS is the sine's RMS
+    /// times the weighting's gain (Wk on one channel, Wd on the other); the
+    /// VDV integrand sums to the offline `vdv` of the same filter's output;
+    /// all of it bit-identical whatever the block size; the band-passed
+    /// figures unchanged by it.
+    #[test]
+    fn the_weighted_branch_gives_the_weightings_gain_and_the_dose() {
+        use crate::dsp::{vdv, SosFilter};
+        let fs = 5120.0;
+        let (f, amp) = (8.0, 0.6);
+        let rows = 20 * 5120;
+        let x: Vec<f32> = (0..rows)
+            .flat_map(|k| {
+                let v = (amp * (2.0 * std::f64::consts::PI * f * k as f64 / fs).sin()) as f32;
+                [v, v]
+            })
+            .collect();
+        let mut cfg = ChainConfig::new(2);
+        cfg.weightings = vec![Weighting::Wk, Weighting::Wd];
+        let plain = run(&ChainConfig::new(2), &x, 4096);
+        let collect = |block: usize| {
+            let mut chain = SignalChain::new(&cfg).unwrap();
+            assert!(chain.is_weighted());
+            let mut out = ChainOutput::new();
+            let (mut ticks, mut tmax, mut fourth, mut bp) = (vec![], vec![], [0.0f64; 2], vec![]);
+            for r in chunks(rows, block) {
+                chain.process(&x[r.start * 2..r.end * 2], &mut out).unwrap();
+                ticks.extend_from_slice(&out.weighted_ticks);
+                tmax.extend_from_slice(&out.weighted_tick_max);
+                bp.extend_from_slice(&out.rms_ticks);
+                fourth.copy_from_slice(&out.weighted_fourth);
+            }
+            (ticks, tmax, fourth, bp)
+        };
+        let want = collect(rows);
+        assert_eq!(want.3, plain.2, "the band-passed ticks do not change");
+        assert_eq!(want.0.len(), plain.2.len());
+        for block in [1usize, 7, 512] {
+            let got = collect(block);
+            let first_diff = |a: &[f64], b: &[f64]| a.iter().zip(b).position(|(x, y)| x != y);
+            assert_eq!(
+                first_diff(&got.0, &want.0),
+                None,
+                "weighted ticks, block {block}"
+            );
+            assert_eq!(
+                first_diff(&got.1, &want.1),
+                None,
+                "weighted maxima, block {block}"
+            );
+            assert_eq!(got.2, want.2, "the dose, block {block}");
+            assert_eq!(
+                first_diff(&got.3, &want.3),
+                None,
+                "band-passed ticks, block {block}"
+            );
+        }
+        let last = &want.0[want.0.len() - 2..];
+        for (c, w) in [Weighting::Wk, Weighting::Wd].into_iter().enumerate() {
+            let expect = amp / 2f64.sqrt() * w.analog_gain(f);
+            assert!(
+                (last[c] / expect - 1.0).abs() < 0.01,
+                "{w:?}: {} vs {expect}",
+                last[c]
+            );
+            let mut filt = SosFilter::new(&w.sos(fs).unwrap());
+            let y: Vec<f64> = x
+                .iter()
+                .step_by(2)
+                .map(|v| filt.process_sample(*v as f64))
+                .collect();
+            let offline = vdv(&y, fs);
+            let online = want.2[c].powf(0.25);
+            assert!(
+                (online / offline - 1.0).abs() < 1e-9,
+                "{online} vs {offline}"
+            );
+        }
+        // Wk passes 8 Hz nearly whole, Wd weights it down (ISO 2631-1 Table 3).
+        assert!(last[0] > 2.0 * last[1]);
     }
 }

@@ -42,6 +42,9 @@ pub enum Event {
     Rms {
         t_ns: u64,
         rms: Arc<[f64]>,
+        /// The frequency-weighted running RMS (`[processing] weighting`),
+        /// when the stream is weighted.
+        weighted: Option<WeightedRms>,
     },
     /// A channel entered another comfort class.
     Comfort {
@@ -83,6 +86,28 @@ pub struct ChannelStats {
     pub peak_mps2: f64,
     pub mtvv_mps2: f64,
     pub seconds: f64,
+    /// Frequency-weighted figures, when the stream was weighted.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weighted: Option<WeightedStats>,
+}
+
+/// The weighted running RMS of each channel at one tick, and each
+/// channel's weighting.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WeightedRms {
+    pub weightings: Arc<[crate::dsp::Weighting]>,
+    pub rms: Arc<[f64]>,
+}
+
+/// A channel's frequency-weighted figures over a stream.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct WeightedStats {
+    pub weighting: crate::dsp::Weighting,
+    pub rms_mps2: f64,
+    /// Max of the weighted 1 s running RMS.
+    pub mtvv_mps2: f64,
+    /// Vibration dose value (m/s^1.75).
+    pub vdv: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -134,6 +159,12 @@ struct Stream {
     /// Crossings whose figures are complete but whose capture is not yet.
     waiting: Vec<CrossingFigures>,
     captures_on: bool,
+    /// Per channel, when the stream is weighted.
+    weightings: Arc<[crate::dsp::Weighting]>,
+    w_sum_ms: Vec<f64>,
+    w_mtvv: Vec<f64>,
+    /// The VDV integrand at the end of the warm-up, taken off the total.
+    w_fourth_warm: Option<Vec<f64>>,
 }
 
 pub struct Pipeline {
@@ -155,6 +186,8 @@ pub struct Pipeline {
     used_samples: u64,
     /// Streams that ended with a layout change, kept for the final report.
     finished: Vec<Vec<ChannelStats>>,
+    /// Each configured sensor's axis, for its weighting.
+    axes: std::collections::HashMap<String, String>,
     /// Trials announced before the first block of their stream.
     pending_trials: Vec<Trial>,
     fault_buf: Vec<Fault>,
@@ -184,6 +217,12 @@ impl Pipeline {
             skipped_blocks: 0,
             used_samples: 0,
             finished: Vec::new(),
+            axes: cfg
+                .sensor_layout()
+                .unwrap_or_default()
+                .into_iter()
+                .map(|s| (s.id, s.axis))
+                .collect(),
             pending_trials: Vec::new(),
             fault_buf: Vec::new(),
         }
@@ -389,6 +428,24 @@ impl Pipeline {
                         }
                         a.peak_mps2 = a.peak_mps2.max(st.peak_mps2);
                         a.mtvv_mps2 = a.mtvv_mps2.max(st.mtvv_mps2);
+                        a.weighted = match (a.weighted, st.weighted) {
+                            (Some(x), Some(y)) if x.weighting == y.weighting => {
+                                Some(WeightedStats {
+                                    rms_mps2: if t > 0.0 {
+                                        ((x.rms_mps2.powi(2) * a.seconds
+                                            + y.rms_mps2.powi(2) * st.seconds)
+                                            / t)
+                                            .sqrt()
+                                    } else {
+                                        x.rms_mps2
+                                    },
+                                    mtvv_mps2: x.mtvv_mps2.max(y.mtvv_mps2),
+                                    vdv: (x.vdv.powi(4) + y.vdv.powi(4)).powf(0.25),
+                                    ..x
+                                })
+                            }
+                            (x, y) => x.or(y),
+                        };
                         a.seconds = t;
                     }
                     None => all.push(st),
@@ -416,6 +473,18 @@ impl Pipeline {
         cc.sample_rate_hz = block.sample_rate_hz;
         cc.decimation_factor = self.processing.decimation_for(block.sample_rate_hz);
         cc.comfort = self.opts.comfort;
+        if cc.comfort && block.sample_rate_hz >= crate::dsp::weighting::MIN_RATE_HZ {
+            // A channel not in the layout is taken as vertical.
+            cc.weightings = block
+                .channels
+                .iter()
+                .map(|c| {
+                    self.processing
+                        .weighting_for(self.axes.get(c).map_or("z", String::as_str))
+                })
+                .collect::<Option<Vec<_>>>()
+                .unwrap_or_default();
+        }
         let chain = SignalChain::new(&cc)?;
         let comfort_channel = block
             .channels
@@ -460,7 +529,17 @@ impl Pipeline {
             warm_until_ns: 0,
             warm_ns: ((crate::dsp::butterworth::settle_s(cc.band_low_hz, cc.band_order)
                 + cc.rms_window_s)
+                .max(if cc.weightings.is_empty() {
+                    0.0
+                } else {
+                    // The weightings' 0.4 Hz band limit settles more slowly.
+                    crate::dsp::butterworth::settle_s(0.4, 1) + cc.rms_window_s
+                })
                 * 1e9) as u64,
+            w_sum_ms: vec![0.0; if cc.weightings.is_empty() { 0 } else { n }],
+            w_mtvv: vec![0.0; if cc.weightings.is_empty() { 0 } else { n }],
+            w_fourth_warm: None,
+            weightings: cc.weightings.clone().into(),
             chain,
         })
     }
@@ -496,6 +575,7 @@ impl Pipeline {
                     peak_mps2: s.peak[c],
                     mtvv_mps2: s.mtvv[c],
                     seconds,
+                    weighted: s.weighted_stats(c),
                 })
                 .collect(),
         );
@@ -510,6 +590,25 @@ fn take_capture(caps: &mut Vec<TrialCapture>, trial: &Trial) -> Option<TrialCapt
 }
 
 impl Stream {
+    fn weighted_stats(&self, c: usize) -> Option<WeightedStats> {
+        let w = *self.weightings.get(c)?;
+        let total = self.out.weighted_fourth.get(c).copied().unwrap_or(0.0);
+        let warm = self
+            .w_fourth_warm
+            .as_ref()
+            .map_or(total, |v| v.get(c).copied().unwrap_or(0.0));
+        Some(WeightedStats {
+            weighting: w,
+            rms_mps2: if self.ticks > 0 {
+                (self.w_sum_ms[c] / self.ticks as f64).sqrt()
+            } else {
+                0.0
+            },
+            mtvv_mps2: self.w_mtvv[c],
+            vdv: (total - warm).max(0.0).powf(0.25),
+        })
+    }
+
     /// Whether `block` continues this stream's layout.
     fn carries(&self, block: &AccelBlock) -> bool {
         self.rate == block.sample_rate_hz && self.channels[..] == block.channels[..]
@@ -561,9 +660,15 @@ impl Stream {
             let abs_max = &self.out.abs_tick_max[j * n..(j + 1) * n];
             let end_ns = t_at(off + 1);
             let start_ns = self.interval_start_ns.replace(end_ns).unwrap_or(end_ns);
+            let weighted =
+                (!self.weightings.is_empty()).then(|| &self.out.weighted_ticks[j * n..(j + 1) * n]);
             events.push(Event::Rms {
                 t_ns: end_ns,
                 rms: Arc::from(rms),
+                weighted: weighted.map(|w| WeightedRms {
+                    weightings: self.weightings.clone(),
+                    rms: Arc::from(w),
+                }),
             });
             if end_ns < self.warm_until_ns {
                 continue;
@@ -572,6 +677,18 @@ impl Stream {
             for c in 0..n {
                 self.sum_ms[c] += rms[c] * rms[c];
                 self.mtvv[c] = self.mtvv[c].max(rms_max[c]);
+            }
+            if let Some(w) = weighted {
+                let w_max = &self.out.weighted_tick_max[j * n..(j + 1) * n];
+                for c in 0..n {
+                    self.w_sum_ms[c] += w[c] * w[c];
+                    self.w_mtvv[c] = self.w_mtvv[c].max(w_max[c]);
+                }
+                if self.w_fourth_warm.is_none() {
+                    // The dose counts from the end of the warm-up (to the
+                    // block's end: within one block of the tick).
+                    self.w_fourth_warm = Some(self.out.weighted_fourth.clone());
+                }
             }
             let t_s = end_ns as f64 * 1e-9;
             for (c, tr) in self.comfort.iter_mut().enumerate() {
@@ -669,6 +786,71 @@ mod tests {
             channels: vec!["A".to_string(), "B".into(), "C".into()].into(),
             data,
         }
+    }
+
+    /// The weighted figures of a steady sine: Wk on a vertical channel, Wd
+    /// on the horizontal ones (by the configured axes), each the sine's RMS
+    /// times the weighting's gain, the VDV that of a sine over the counted
+    /// time; `weighting = "off"` and a rate below 1 kHz leave them out.
+    #[test]
+    fn channels_are_weighted_by_their_axis_and_give_the_sines_figures() {
+        use crate::config::SensorEntry;
+        use crate::dsp::Weighting;
+        let mut cfg = config();
+        cfg.sensors.layout = "list".into();
+        cfg.sensors.comfort_channel = "A".into();
+        cfg.sensors.channels = ["z", "y", "x"]
+            .iter()
+            .zip(["A", "B", "C"])
+            .map(|(axis, id)| SensorEntry {
+                id: id.into(),
+                x_m: 4.85,
+                y_m: 0.0,
+                axis: axis.to_string(),
+            })
+            .collect();
+        let secs = 20.0;
+        let blocks: Vec<AccelBlock> = (0..(secs * FS / 256.0) as u64)
+            .map(|k| block(k, FS))
+            .collect();
+        let (_, faults, stats) = run(&cfg, &blocks);
+        assert!(faults.is_empty(), "{faults:?}");
+        let want_w = [Weighting::Wk, Weighting::Wd, Weighting::Wd];
+        for (st, w) in stats.iter().zip(want_w) {
+            let ws = st.weighted.expect("weighted");
+            assert_eq!(ws.weighting, w, "{}", st.id);
+            let a_w = 0.2 * w.analog_gain(5.0);
+            assert!(
+                (ws.rms_mps2 / (a_w / 2f64.sqrt()) - 1.0).abs() < 0.01,
+                "{}: {ws:?}",
+                st.id
+            );
+            assert!(
+                (ws.mtvv_mps2 / (a_w / 2f64.sqrt()) - 1.0).abs() < 0.01,
+                "{}: {ws:?}",
+                st.id
+            );
+            // Counted from the end of the warm-up (3.0 s: the band-pass's).
+            let t = secs - 3.0;
+            let vdv = (3.0 / 8.0 * a_w.powi(4) * t).powf(0.25);
+            assert!(
+                (ws.vdv / vdv - 1.0).abs() < 0.01,
+                "{}: {} vs {vdv}",
+                st.id,
+                ws.vdv
+            );
+        }
+        // Wk passes 5 Hz nearly whole, Wd weights it down.
+        assert!(stats[0].weighted.unwrap().rms_mps2 > 2.0 * stats[1].weighted.unwrap().rms_mps2);
+        cfg.processing.weighting = "off".into();
+        assert!(run(&cfg, &blocks).2.iter().all(|s| s.weighted.is_none()));
+        cfg.processing.weighting = "bs6841".into();
+        assert_eq!(
+            run(&cfg, &blocks).2[0].weighted.unwrap().weighting,
+            Weighting::Wb
+        );
+        let slow: Vec<AccelBlock> = (0..40).map(|k| block(k, 800.0)).collect();
+        assert!(run(&config(), &slow).2.iter().all(|s| s.weighted.is_none()));
     }
 
     /// Faults and per-channel figures of `blocks` through one pipeline.

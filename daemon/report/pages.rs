@@ -1256,6 +1256,7 @@ mod tests {
                 peak_mps2: 1.2345,
                 mtvv_mps2: 0.6543,
                 seconds: 321.5,
+                weighted: None,
             }],
             comfort_changes: 2,
             faults: vec![FaultRow {

@@ -455,7 +455,7 @@ channels = [{ id = "A11", x_m = 4.85, y_m = 0.0 }]
                         fresh,
                         ..
                     } => d.samples(first_t_ns, sample_rate_hz, rows.into_iter(), fresh),
-                    Event::Rms { t_ns, rms } => found.extend(d.rms(t_ns, rms[0])),
+                    Event::Rms { t_ns, rms, .. } => found.extend(d.rms(t_ns, rms[0])),
                     _ => {}
                 }
             }

@@ -252,6 +252,23 @@ pub fn render(s: &Shared) -> String {
         let _ = writeln!(out, "{name} {}", Counters::get(v));
     }
     let l = s.live();
+    head(
+        &mut out,
+        "spanwatch_weighted_rms_meters_per_second_squared",
+        "gauge",
+        "Frequency-weighted 1 s running RMS (ISO 2631-1 Wk / Wd, BS 6841 Wb: [processing] weighting) at the latest tick; absent below 1 kHz or when off.",
+    );
+    if let Some(w) = &l.weighted_rms {
+        for ((ch, wt), v) in l.channels.iter().zip(w.weightings.iter()).zip(w.rms.iter()) {
+            let _ = writeln!(
+                out,
+                "spanwatch_weighted_rms_meters_per_second_squared{{channel=\"{}\",weighting=\"{}\"}} {}",
+                esc(ch),
+                wt.name(),
+                num(*v)
+            );
+        }
+    }
     head(&mut out, "spanwatch_faults_total", "counter", "Data faults by kind (gaps, non-finite samples, stuck/dead/clipped channels, source faults).");
     let mut faults: std::collections::BTreeMap<&str, u64> =
         FAULT_KINDS.iter().map(|k| (*k, 0)).collect();

@@ -418,12 +418,20 @@ impl Stages {
 
     fn event(&mut self, e: Event) {
         match e {
-            Event::Rms { t_ns, rms } => {
+            Event::Rms {
+                t_ns,
+                rms,
+                weighted,
+            } => {
                 Counters::inc(&self.shared.counters.rms_events);
                 {
                     let mut l = self.shared.live();
                     if l.rms.len() == rms.len() {
                         l.rms.copy_from_slice(&rms);
+                    }
+                    match weighted {
+                        Some(w) if w.rms.len() == rms.len() => l.weighted_rms = Some(w),
+                        _ => l.weighted_rms = None,
                     }
                     let step_ns = t_ns.saturating_sub(l.rms_t_ns);
                     if l.rms_t_ns > 0 && step_ns <= MAX_CLASS_STEP_NS {

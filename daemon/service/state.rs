@@ -190,6 +190,9 @@ pub struct Live {
     pub source_done: bool,
     pub channels: Vec<String>,
     pub rms: Vec<f64>,
+    /// The frequency-weighted running RMS at the latest tick, when the
+    /// stream is weighted (`[processing] weighting`, 1 kHz and up).
+    pub weighted_rms: Option<crate::pipeline::WeightedRms>,
     pub comfort_class: Vec<u8>,
     pub rms_t_ns: u64,
     pub modes: Vec<ModeRow>,
