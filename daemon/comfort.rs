@@ -190,6 +190,75 @@ impl ComfortTracker {
     }
 }
 
+/// Data time spent in each comfort class, per UTC day and channel: the
+/// per-day time-in-class statistics. Each running-RMS step counts in the
+/// class it ended in, on the day it ended.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ClassDays {
+    /// (day since 1970-01-01 UTC, channel) -> seconds in CL1..CL4 (a
+    /// fifth class and above counts as CL4).
+    pub seconds: std::collections::BTreeMap<(i64, String), [f64; 4]>,
+}
+
+const DAY_NS: u64 = 86_400_000_000_000;
+
+impl ClassDays {
+    pub fn add(&mut self, end_ns: u64, step_s: f64, channel: &str, class: ComfortClass) {
+        let day = (end_ns / DAY_NS) as i64;
+        let k = usize::from(class.0.clamp(1, 4) - 1);
+        match self.seconds.get_mut(&(day, channel.to_string())) {
+            Some(v) => v[k] += step_s,
+            None => {
+                let mut v = [0.0; 4];
+                v[k] = step_s;
+                self.seconds.insert((day, channel.to_string()), v);
+            }
+        }
+    }
+
+    /// Adds another's totals (a later stream, a restart's history).
+    pub fn merge(&mut self, other: &ClassDays) {
+        for (k, v) in &other.seconds {
+            let e = self.seconds.entry(k.clone()).or_insert([0.0; 4]);
+            for (a, b) in e.iter_mut().zip(v) {
+                *a += b;
+            }
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.seconds.is_empty()
+    }
+
+    /// One row per day and channel, days in order.
+    pub fn rows(&self) -> Vec<ClassDayRow> {
+        self.seconds
+            .iter()
+            .map(|((day, ch), v)| ClassDayRow {
+                day: day_name(*day),
+                channel: ch.clone(),
+                seconds: *v,
+            })
+            .collect()
+    }
+}
+
+/// `YYYY-MM-DD` of a day since 1970-01-01 (UTC).
+pub fn day_name(day: i64) -> String {
+    let (y, m, d) = crate::utc::civil_from_days(day);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+/// A day's time in each class for one channel.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassDayRow {
+    /// UTC date, `YYYY-MM-DD`.
+    pub day: String,
+    pub channel: String,
+    /// Seconds in CL1, CL2, CL3, CL4.
+    pub seconds: [f64; 4],
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

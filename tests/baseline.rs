@@ -197,6 +197,33 @@ fn a_hidden_stiffness_loss_is_found_once_against_the_temperature_swing() {
         "the air readings (one a minute)"
     );
     assert!(h["baseline"]["epoch"] == 0, "{}", h["baseline"]);
+    // The time in each comfort class per day: every channel's days add up
+    // to the recording's 6 h (but the few seconds of warm-up), all in CL1
+    // (ambient).
+    let days = h["history"]["time_in_class"].as_array().unwrap();
+    let channels: std::collections::BTreeSet<&str> = days
+        .iter()
+        .map(|r| r["channel"].as_str().unwrap())
+        .collect();
+    assert_eq!(channels.len(), 6, "{days:?}");
+    for ch in channels {
+        let secs: Vec<f64> = (0..4)
+            .map(|k| {
+                days.iter()
+                    .filter(|r| r["channel"] == ch)
+                    .map(|r| r["seconds"][k].as_f64().unwrap())
+                    .sum()
+            })
+            .collect();
+        let total: f64 = secs.iter().sum();
+        assert!((21_590.0..=21_600.0).contains(&total), "{ch}: {secs:?}");
+        assert_eq!(secs[0], total, "{ch}: ambient is CL1: {secs:?}");
+    }
+    let day0 = days[0]["day"].as_str().unwrap();
+    assert_eq!(
+        day0,
+        spanwatch::comfort::day_name((start_ns / 86_400_000_000_000) as i64)
+    );
     // The report: frequency against temperature with the model, the control chart.
     let out = spanwatch(&[
         "history",

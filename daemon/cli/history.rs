@@ -126,7 +126,8 @@ pub fn history(a: &HistoryArgs) -> Result<(), CliError> {
         println!("{doc}");
         return Ok(());
     }
-    print!("{}", text(&db, &h, &summary, baseline.as_ref()));
+    let comfort = cfg.as_ref().map(|c| c.sensors.comfort_channel.as_str());
+    print!("{}", text(&db, &h, &summary, baseline.as_ref(), comfort));
     Ok(())
 }
 
@@ -227,6 +228,7 @@ fn text(
     h: &History,
     s: &Summary,
     baseline: Option<&crate::history::BaselineRow>,
+    comfort_channel: Option<&str>,
 ) -> String {
     use std::fmt::Write;
     let mut o = String::new();
@@ -256,6 +258,32 @@ fn text(
         }
         None => {
             let _ = writeln!(o, "baseline: none stored");
+        }
+    }
+    // The comfort channel's days (every channel's with --json), else all.
+    let days: Vec<_> = h
+        .time_in_class
+        .iter()
+        .filter(|r| comfort_channel.is_none_or(|c| r.channel == c))
+        .collect();
+    if !days.is_empty() {
+        let _ = writeln!(
+            o,
+            "\ntime in comfort class per day (UTC; hours of data):\n{:<10} {:<8} {:>8} {:>8} {:>8} {:>8}",
+            "day", "channel", "CL1", "CL2", "CL3", "CL4"
+        );
+        for r in days {
+            let h = |k: usize| r.seconds[k] / 3600.0;
+            let _ = writeln!(
+                o,
+                "{:<10} {:<8} {:>8.3} {:>8.3} {:>8.3} {:>8.3}",
+                r.day,
+                r.channel,
+                h(0),
+                h(1),
+                h(2),
+                h(3)
+            );
         }
     }
     if !s.modes.is_empty() {

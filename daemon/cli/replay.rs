@@ -32,6 +32,9 @@ pub struct ReplayReport {
     pub duration_s: f64,
     pub trials: Vec<TrialRow>,
     pub channels: Vec<ChannelStats>,
+    /// Data time in each comfort class per UTC day and channel (the
+    /// running RMS after the warm-up, each step in the class it ended in).
+    pub time_in_class: Vec<crate::comfort::ClassDayRow>,
     pub comfort_changes: u64,
     pub faults: Vec<FaultRow>,
     /// Set when the file is damaged: what was read before it was used.
@@ -282,6 +285,7 @@ pub fn process_recording_tapped(
         duration_s: 0.0,
         trials: Vec::new(),
         channels: Vec::new(),
+        time_in_class: Vec::new(),
         comfort_changes: 0,
         faults: Vec::new(),
         damage: None,
@@ -361,6 +365,7 @@ pub fn process_recording_tapped(
         }
     }
     report.channels = pipeline.finish(&mut events);
+    report.time_in_class = pipeline.take_class_days().rows();
     report.skipped_blocks = pipeline.skipped_blocks();
     report.used_samples = pipeline.used_samples();
     report.environment = pipeline.environment().sensors().values().cloned().collect();
@@ -668,6 +673,17 @@ pub fn render(r: &ReplayReport, cfg: &Config) -> String {
             s.push_str("(w: frequency-weighted, [processing] weighting; VDV in m/s^1.75; the comfort classes use the band-passed RMS)\n");
         }
         s.push('\n');
+    }
+    for d in r
+        .time_in_class
+        .iter()
+        .filter(|d| d.channel == r.comfort_channel)
+    {
+        let _ = writeln!(
+            s,
+            "time in class on {} ({}): CL1 {:.1} s, CL2 {:.1} s, CL3 {:.1} s, CL4 {:.1} s",
+            d.day, d.channel, d.seconds[0], d.seconds[1], d.seconds[2], d.seconds[3]
+        );
     }
     for e in &r.environment {
         let _ = writeln!(

@@ -83,6 +83,15 @@ pub const MIGRATIONS: &[&str] = &[
         training_started_ns INTEGER,
         state TEXT NOT NULL
     );",
+    // 1 -> 2: time in each comfort class per UTC day (days since 1970-01-01)
+    // and channel, added to as the daemon runs.
+    "CREATE TABLE class_time (
+        day INTEGER NOT NULL,
+        channel TEXT NOT NULL,
+        class INTEGER NOT NULL,
+        seconds REAL NOT NULL,
+        PRIMARY KEY (day, channel, class)
+    );",
 ];
 
 /// The version this build writes.

@@ -105,6 +105,8 @@ pub struct History {
     pub environment: Vec<EnvRow>,
     pub crossings: Vec<CrossingRow>,
     pub alerts: Vec<AlertRow>,
+    /// Time in each comfort class per day and channel, days in order.
+    pub time_in_class: Vec<crate::comfort::ClassDayRow>,
 }
 
 pub struct Store {
@@ -169,6 +171,11 @@ impl Store {
         for table in ["oma_runs", "environment", "crossings", "alerts"] {
             n += tx.execute(&format!("DELETE FROM {table} WHERE t_ns < ?1"), [t])?;
         }
+        // Whole days only: a day goes once all of it is older.
+        n += tx.execute(
+            "DELETE FROM class_time WHERE day < ?1",
+            [t.div_euclid(86_400_000_000_000)],
+        )?;
         tx.commit()?;
         Ok(n)
     }
@@ -300,11 +307,35 @@ impl Store {
                 })
             })?
             .collect::<Result<_, _>>()?;
+        let mut days = crate::comfort::ClassDays::default();
+        {
+            let day = |t: i64| t.div_euclid(86_400_000_000_000);
+            let mut q = self.conn.prepare(
+                "SELECT day, channel, class, seconds FROM class_time
+                 WHERE day BETWEEN ?1 AND ?2 ORDER BY day, channel, class",
+            )?;
+            let rows = q.query_map(params![day(lo), day(hi)], |r| {
+                Ok((
+                    r.get::<_, i64>(0)?,
+                    r.get::<_, String>(1)?,
+                    r.get::<_, i64>(2)?,
+                    r.get::<_, f64>(3)?,
+                ))
+            })?;
+            for row in rows {
+                let (d, ch, class, secs) = row?;
+                let v = days.seconds.entry((d, ch)).or_insert([0.0; 4]);
+                if let Some(x) = usize::try_from(class - 1).ok().and_then(|k| v.get_mut(k)) {
+                    *x += secs;
+                }
+            }
+        }
         Ok(History {
             analyses,
             environment,
             crossings,
             alerts,
+            time_in_class: days.rows(),
         })
     }
 
@@ -439,6 +470,22 @@ impl Batch<'_> {
                 a.message,
                 json_text(&a.detail)
             ])?;
+        Ok(())
+    }
+
+    /// Adds a stretch's time in class to its days' totals.
+    pub fn class_time(&mut self, d: &crate::comfort::ClassDays) -> Result<(), HistoryError> {
+        let mut st = self.tx.prepare_cached(
+            "INSERT INTO class_time (day, channel, class, seconds) VALUES (?1, ?2, ?3, ?4)
+             ON CONFLICT(day, channel, class) DO UPDATE SET seconds = seconds + excluded.seconds",
+        )?;
+        for ((day, ch), v) in &d.seconds {
+            for (k, secs) in v.iter().enumerate() {
+                if *secs > 0.0 {
+                    st.execute(params![day, ch, k as i64 + 1, secs])?;
+                }
+            }
+        }
         Ok(())
     }
 

@@ -25,6 +25,8 @@ pub enum Entry {
     Crossing(CrossingRow),
     Alert(AlertRow),
     Baseline(BaselineRow),
+    /// Time in each comfort class since the last such entry.
+    ClassTime(crate::comfort::ClassDays),
 }
 
 impl Entry {
@@ -34,7 +36,7 @@ impl Entry {
             Entry::Environment(e) => e.t_ns,
             Entry::Crossing(e) => e.t_ns,
             Entry::Alert(e) => e.t_ns,
-            Entry::Baseline(_) => 0,
+            Entry::Baseline(_) | Entry::ClassTime(_) => 0,
         }
     }
 }
@@ -121,6 +123,7 @@ pub fn run(
                     Entry::Crossing(e) => b.crossing(e)?,
                     Entry::Alert(e) => b.alert(e)?,
                     Entry::Baseline(e) => b.baseline(e)?,
+                    Entry::ClassTime(e) => b.class_time(e)?,
                 }
             }
             Ok(())
@@ -275,5 +278,52 @@ mod tests {
             (b.epoch, b.saved_ns, b.state.as_str()),
             (3, 13, "{\"e\":3}")
         );
+    }
+
+    /// Time in class adds up per day, channel and class across entries (and
+    /// so across restarts), reads back by day, and goes by whole days.
+    #[test]
+    fn time_in_class_adds_up_per_day_and_is_pruned_by_whole_days() {
+        use crate::comfort::{ClassDays, ComfortClass};
+        let p = path("class-time");
+        let mut s = Store::open(&p).unwrap();
+        let day = 86_400_000_000_000u64;
+        let mut a = ClassDays::default();
+        a.add(3 * day + 10, 0.1, "A11", ComfortClass(1));
+        a.add(3 * day + 20, 0.1, "A11", ComfortClass(3));
+        a.add(4 * day - 1, 0.5, "A11", ComfortClass(2));
+        let mut b = ClassDays::default();
+        b.add(3 * day + 30, 0.25, "A11", ComfortClass(1));
+        b.add(4 * day, 2.0, "A11", ComfortClass(4));
+        b.add(4 * day, 1.0, "A02", ComfortClass(6));
+        s.write(|w| w.class_time(&a)).unwrap();
+        s.write(|w| w.class_time(&b)).unwrap();
+        let rows = s.read(Range::default()).unwrap().time_in_class;
+        let got: Vec<(String, String, [f64; 4])> = rows
+            .into_iter()
+            .map(|r| (r.day, r.channel, r.seconds))
+            .collect();
+        assert_eq!(
+            got,
+            vec![
+                ("1970-01-04".into(), "A11".into(), [0.35, 0.5, 0.1, 0.0]),
+                ("1970-01-05".into(), "A02".into(), [0.0, 0.0, 0.0, 1.0]),
+                ("1970-01-05".into(), "A11".into(), [0.0, 0.0, 0.0, 2.0]),
+            ]
+        );
+        // A range within day 5 reads day 5 only.
+        let d5 = s
+            .read(Range {
+                from_ns: Some(4 * day + 100),
+                to_ns: Some(4 * day + 200),
+            })
+            .unwrap()
+            .time_in_class;
+        assert_eq!(d5.len(), 2);
+        // Pruning at the middle of day 5 keeps day 5 whole.
+        s.prune(4 * day + day / 2).unwrap();
+        let left = s.read(Range::default()).unwrap().time_in_class;
+        assert!(left.iter().all(|r| r.day == "1970-01-05"), "{left:?}");
+        assert_eq!(left.len(), 2);
     }
 }

@@ -165,6 +165,7 @@ struct Stream {
     w_mtvv: Vec<f64>,
     /// The VDV integrand at the end of the warm-up, taken off the total.
     w_fourth_warm: Option<Vec<f64>>,
+    class_days: crate::comfort::ClassDays,
 }
 
 pub struct Pipeline {
@@ -188,6 +189,9 @@ pub struct Pipeline {
     finished: Vec<Vec<ChannelStats>>,
     /// Each configured sensor's axis, for its weighting.
     axes: std::collections::HashMap<String, String>,
+    /// Time in each comfort class per day and channel since the last
+    /// [`Pipeline::take_class_days`].
+    class_days: crate::comfort::ClassDays,
     /// Trials announced before the first block of their stream.
     pending_trials: Vec<Trial>,
     fault_buf: Vec<Fault>,
@@ -223,6 +227,7 @@ impl Pipeline {
                 .into_iter()
                 .map(|s| (s.id, s.axis))
                 .collect(),
+            class_days: crate::comfort::ClassDays::default(),
             pending_trials: Vec::new(),
             fault_buf: Vec::new(),
         }
@@ -539,15 +544,26 @@ impl Pipeline {
             w_sum_ms: vec![0.0; if cc.weightings.is_empty() { 0 } else { n }],
             w_mtvv: vec![0.0; if cc.weightings.is_empty() { 0 } else { n }],
             w_fourth_warm: None,
+            class_days: crate::comfort::ClassDays::default(),
             weightings: cc.weightings.clone().into(),
             chain,
         })
+    }
+
+    /// Time in each comfort class per day and channel since the last call
+    /// (the daemon stores it in the history; `replay` reports it).
+    pub fn take_class_days(&mut self) -> crate::comfort::ClassDays {
+        if let Some(s) = self.stream.as_mut() {
+            self.class_days.merge(&std::mem::take(&mut s.class_days));
+        }
+        std::mem::take(&mut self.class_days)
     }
 
     fn close_stream(&mut self, events: &mut Vec<Event>) {
         let Some(mut s) = self.stream.take() else {
             return;
         };
+        self.class_days.merge(&std::mem::take(&mut s.class_days));
         let mut done = std::mem::take(&mut s.waiting);
         s.crossings.finish(&mut done);
         let mut caps = s.capture.finish();
@@ -691,6 +707,7 @@ impl Stream {
                 }
             }
             let t_s = end_ns as f64 * 1e-9;
+            let step_s = end_ns.saturating_sub(start_ns) as f64 * 1e-9;
             for (c, tr) in self.comfort.iter_mut().enumerate() {
                 if let Some(change) = tr.update(t_s, rms[c]) {
                     events.push(Event::Comfort {
@@ -699,6 +716,8 @@ impl Stream {
                         t_ns: end_ns,
                     });
                 }
+                self.class_days
+                    .add(end_ns, step_s, &self.channels[c], tr.class());
             }
             self.crossings.interval(
                 IntervalStats {
@@ -813,8 +832,17 @@ mod tests {
         let blocks: Vec<AccelBlock> = (0..(secs * FS / 256.0) as u64)
             .map(|k| block(k, FS))
             .collect();
-        let (_, faults, stats) = run(&cfg, &blocks);
+        let (mut p, faults, stats) = run(&cfg, &blocks);
         assert!(faults.is_empty(), "{faults:?}");
+        // The time in class: the counted 17 s, all in CL1 (RMS 0.14 m/s^2), on 1970-01-01.
+        let days = p.take_class_days().rows();
+        assert_eq!(days.len(), 3);
+        for r in &days {
+            assert_eq!(r.day, "1970-01-01");
+            assert!((r.seconds[0] - (secs - 3.0)).abs() < 0.15, "{r:?}");
+            assert_eq!(&r.seconds[1..], &[0.0; 3]);
+        }
+        assert!(p.take_class_days().is_empty(), "taken once");
         let want_w = [Weighting::Wk, Weighting::Wd, Weighting::Wd];
         for (st, w) in stats.iter().zip(want_w) {
             let ws = st.weighted.expect("weighted");

@@ -1258,6 +1258,7 @@ mod tests {
                 seconds: 321.5,
                 weighted: None,
             }],
+            time_in_class: Vec::new(),
             comfort_changes: 2,
             faults: vec![FaultRow {
                 t_s: Some(12.5),

@@ -135,6 +135,17 @@ impl RecorderTx {
     }
 }
 
+/// The time in class since the last flush, to the history database.
+fn flush_class_time(pipeline: &mut Pipeline, history: Option<&HistoryTx>) {
+    let d = pipeline.take_class_days();
+    if let (Some(h), false) = (history, d.is_empty()) {
+        h.send(crate::history::Entry::ClassTime(d));
+    }
+}
+
+/// How often (data time) the time in each comfort class goes to the history.
+const CLASS_FLUSH_NS: u64 = 60_000_000_000;
+
 /// Longest running-RMS step counted into the time in class: longer is a
 /// gap in the data, not time spent in a class.
 const MAX_CLASS_STEP_NS: u64 = 5_000_000_000;
@@ -217,6 +228,8 @@ struct Stages {
     air_sensor: Option<String>,
     air_pending: std::collections::VecDeque<(u64, f64)>,
     history: Option<HistoryTx>,
+    /// Data time at which the time in class goes to the history next.
+    next_class_flush_ns: u64,
 }
 
 impl Stages {
@@ -384,6 +397,10 @@ impl Stages {
         let mut events = std::mem::take(&mut self.events);
         let skipped = self.pipeline.skipped_blocks();
         self.pipeline.push(&b, &mut events);
+        if b.first_sample_ns >= self.next_class_flush_ns {
+            self.next_class_flush_ns = b.first_sample_ns.saturating_add(CLASS_FLUSH_NS);
+            flush_class_time(&mut self.pipeline, self.history.as_ref());
+        }
         if self.pipeline.skipped_blocks() > skipped {
             Counters::inc(&c.skipped_blocks);
         } else {
@@ -681,6 +698,7 @@ impl Stages {
     fn finish(&mut self, end: Result<String, String>) -> Result<String, String> {
         let mut events = Vec::new();
         self.pipeline.finish(&mut events);
+        flush_class_time(&mut self.pipeline, self.history.as_ref());
         for e in events {
             self.event(e);
         }
@@ -1929,6 +1947,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             predict_tx,
             air_sensor: None,
             air_pending: std::collections::VecDeque::new(),
+            next_class_flush_ns: 0,
             history,
             generation: cell.generation(),
             cell: cell.clone(),
