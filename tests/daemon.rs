@@ -437,6 +437,13 @@ fn prediction_exceeded_only_when_the_bridge_outgrows_the_model() {
             .iter()
             .map(|c| c["ratio"].as_f64().unwrap())
             .collect();
+        // Each walker takes the deck above the CL1 the HIVOSS crowd check
+        // allows for such traffic (TC1): the 4th harmonic the guide leaves out.
+        for c in st["crossings"].as_array().unwrap() {
+            let d = &c["design_check"];
+            assert_eq!(d["guide_class"], "CL1", "{d}");
+            assert_eq!(d["beyond_guide"], d["measured_class"] != "CL1", "{d}");
+        }
         if !hsi {
             wait_for("two prediction_exceeded alerts", 10.0, || {
                 alerts_of(&alerts, "prediction_exceeded").len() == 2

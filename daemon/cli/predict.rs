@@ -97,14 +97,7 @@ fn crowd_report(
 ) -> Result<CrowdReport, CliError> {
     use model::crowd::{crowd_check, TrafficClass};
     let structure = cfg.structural_model();
-    let width = cfg.bridge.width_m.unwrap_or_else(|| {
-        2.0 * cfg
-            .sensor_layout()
-            .unwrap_or_else(|| crate::campaign::reference_layout(cfg.bridge.span_m))
-            .iter()
-            .map(|s| s.y_m.abs())
-            .fold(0.0, f64::max)
-    });
+    let width = cfg.deck_width_m();
     if !(width.is_finite() && width > 0.0) {
         return Err(CliError::Usage(
             "--crowd: the deck's width is unknown: set [bridge] width_m".into(),

@@ -272,6 +272,19 @@ impl Config {
         self.sensors.layout(self.bridge.span_m)
     }
 
+    /// The deck's width: `[bridge] width_m`, else twice the sensors'
+    /// outermost transverse position.
+    pub fn deck_width_m(&self) -> f64 {
+        self.bridge.width_m.unwrap_or_else(|| {
+            2.0 * self
+                .sensor_layout()
+                .unwrap_or_else(|| crate::campaign::reference_layout(self.bridge.span_m))
+                .iter()
+                .map(|s| s.y_m.abs())
+                .fold(0.0, f64::max)
+        })
+    }
+
     fn validate(&self) -> check::Check {
         self.bridge.check()?;
         self.sensors.check(&self.bridge)?;

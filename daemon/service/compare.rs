@@ -51,6 +51,54 @@ pub struct Comparison {
     /// measured / predicted on the configured crossing metric.
     pub ratio: f64,
     pub exceeded: bool,
+    /// The crossing against the HIVOSS / Setra design check for its traffic.
+    pub design_check: DesignCheck,
+}
+
+/// What the guide's crowd check allows for the traffic a crossing is, and
+/// what the deck did: one walker, or a group under the guide's 15
+/// pedestrians, is traffic class TC1 (`model::crowd`).
+#[derive(Debug, Clone, Serialize)]
+pub struct DesignCheck {
+    pub traffic_class: &'static str,
+    /// The guide's acceleration for that class (every configured mode).
+    pub guide_accel_mps2: f64,
+    pub guide_class: String,
+    /// The class of the measured crossing (the configured crossing metric).
+    pub measured_class: String,
+    /// Measured above the guide's class: the deck responds to this traffic
+    /// beyond what the design check allows (on the reference bridge, the
+    /// 4th harmonic the guide's load leaves out).
+    pub beyond_guide: bool,
+}
+
+/// The design check of a crossing measured at `measured_mps2`.
+pub fn design_check(cfg: &Config, measured_mps2: f64) -> DesignCheck {
+    use crate::model::crowd::{crowd_check, TrafficClass};
+    let limits = crate::comfort::ComfortLimits::from_config(&cfg.comfort);
+    let structure = cfg.structural_model();
+    let width = cfg.deck_width_m();
+    let measured = limits.classify(measured_mps2);
+    if !(width.is_finite() && width > 0.0) {
+        // No deck width known ([bridge] width_m, sensors off the axis).
+        return DesignCheck {
+            traffic_class: "TC1",
+            guide_accel_mps2: f64::NAN,
+            guide_class: "unknown".into(),
+            measured_class: measured.to_string(),
+            beyond_guide: false,
+        };
+    }
+    let tc = TrafficClass::TC1;
+    let c = crowd_check(&structure, width, tc.density(structure.span_m * width));
+    let guide = limits.classify(c.accel_mps2);
+    DesignCheck {
+        traffic_class: "TC1",
+        guide_accel_mps2: c.accel_mps2,
+        guide_class: guide.to_string(),
+        measured_class: measured.to_string(),
+        beyond_guide: measured_mps2.is_finite() && measured > guide,
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -166,7 +214,9 @@ pub fn compare(
         _ => (input.measured_mtvv_mps2, f.mtvv_mps2),
     };
     let ratio = measured / predicted;
+    let design_check = design_check(cfg, measured);
     Ok(Comparison {
+        design_check,
         exceeded: ratio > 1.0 + cfg.live.exceed_margin,
         ratio,
         predicted_peak_mps2: f.peak_mps2,
@@ -261,5 +311,26 @@ mod tests {
             &[],
         );
         assert!(matches!(e, Err(CompareError::Input { .. })));
+    }
+
+    /// The reference bridge passes the guide's check at TC1 (CL1: its modes
+    /// are outside the guide's ranges), so a measured CL2 crossing is
+    /// beyond it and a CL1 crossing is not.
+    #[test]
+    fn a_crossing_above_the_guides_class_is_beyond_the_design_check() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
+        let cfg = Config::load(&path).unwrap();
+        let d = design_check(&cfg, 0.75);
+        assert_eq!(
+            (d.guide_class.as_str(), d.measured_class.as_str()),
+            ("CL1", "CL2")
+        );
+        assert_eq!(d.guide_accel_mps2, 0.0);
+        assert!(d.beyond_guide);
+        assert!(!design_check(&cfg, 0.3).beyond_guide);
+        assert!(!design_check(&cfg, f64::NAN).beyond_guide);
+        let c = compare(&cfg, input(0.75), &[]).unwrap();
+        assert!(c.design_check.beyond_guide);
     }
 }

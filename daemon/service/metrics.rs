@@ -60,7 +60,7 @@ fn num(v: f64) -> String {
 pub fn render(s: &Shared) -> String {
     let c = &s.counters;
     let mut out = String::with_capacity(8192);
-    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 24] = [
+    let counters: [(&str, &std::sync::atomic::AtomicU64, &str); 25] = [
         (
             "spanwatch_blocks_total",
             &c.blocks,
@@ -115,6 +115,11 @@ pub fn render(s: &Shared) -> String {
             "spanwatch_oma_runs_total",
             &c.oma_runs,
             "OMA analyses of the sliding window.",
+        ),
+        (
+            "spanwatch_crossings_beyond_design_check_total",
+            &c.crossings_beyond_guide,
+            "Crossings measured above the comfort class the HIVOSS / Setra crowd check allows for their traffic (TC1).",
         ),
         (
             "spanwatch_oma_failures_total",

@@ -1128,6 +1128,9 @@ fn predict_worker(
                         detail: serde_json::to_value(&c).unwrap_or_default(),
                     }));
                 }
+                if c.design_check.beyond_guide {
+                    Counters::inc(&shared.counters.crossings_beyond_guide);
+                }
                 let recorded = serde_json::to_value(&c).unwrap_or_default();
                 if let Some(f) = &fleet {
                     f.crossing(t_ns, recorded.clone());

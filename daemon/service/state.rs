@@ -24,6 +24,9 @@ pub struct Counters {
     pub crossings: AtomicU64,
     pub predictions: AtomicU64,
     pub predictions_exceeded: AtomicU64,
+    /// Crossings measured above the class the HIVOSS crowd check allows
+    /// for their traffic (`compare::DesignCheck`).
+    pub crossings_beyond_guide: AtomicU64,
     /// Comparisons not run because the prediction worker's queue was full.
     pub predictions_dropped: AtomicU64,
     pub oma_runs: AtomicU64,
@@ -582,6 +585,13 @@ mod tests {
             model_from_oma: false,
             ratio: 1.05,
             exceeded: false,
+            design_check: super::super::compare::DesignCheck {
+                traffic_class: "TC1",
+                guide_accel_mps2: 0.0,
+                guide_class: "CL1".into(),
+                measured_class: "CL1".into(),
+                beyond_guide: false,
+            },
         });
         l.source_done = true;
         l.recorder_down = Some(RecorderDown {
