@@ -115,6 +115,18 @@ pub fn parse_url(url: &str) -> Result<(String, u16, String), String> {
         Some(i) => (&rest[..i], &rest[i..]),
         None => (rest, "/"),
     };
+    let (host, port) = host_port(url, auth, 80)?;
+    if path.contains(|c: char| c.is_whitespace() || c.is_control()) {
+        return Err(format!(
+            "{url:?}: the path has spaces or control characters"
+        ));
+    }
+    Ok((host, port, path.to_string()))
+}
+
+/// `host[:port]` of `url`'s authority `auth` (an IPv6 host in brackets), the
+/// port `default` when it names none: what the webhook and broker URLs share.
+pub(super) fn host_port(url: &str, auth: &str, default: u16) -> Result<(String, u16), String> {
     let (host, port) = match auth.rsplit_once(':') {
         Some((h, p)) if !h.ends_with(']') || auth.starts_with('[') => (
             h,
@@ -123,7 +135,7 @@ pub fn parse_url(url: &str) -> Result<(String, u16, String), String> {
                 .filter(|&p| p != 0)
                 .ok_or_else(|| format!("{url:?}: bad port {p:?}"))?,
         ),
-        _ => (auth, 80),
+        _ => (auth, default),
     };
     let host = host.trim_start_matches('[').trim_end_matches(']');
     if host.is_empty() {
@@ -132,10 +144,5 @@ pub fn parse_url(url: &str) -> Result<(String, u16, String), String> {
     if host.contains(|c: char| c.is_whitespace() || c.is_control() || c == '@') {
         return Err(format!("{url:?}: bad host {host:?}"));
     }
-    if path.contains(|c: char| c.is_whitespace() || c.is_control()) {
-        return Err(format!(
-            "{url:?}: the path has spaces or control characters"
-        ));
-    }
-    Ok((host.to_string(), port, path.to_string()))
+    Ok((host.to_string(), port))
 }

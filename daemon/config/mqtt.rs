@@ -55,23 +55,12 @@ pub fn parse_broker(url: &str) -> Result<(String, u16), String> {
         format!("{url:?}: expected mqtt://HOST[:PORT] (TLS: bridge through a local broker)")
     })?;
     let rest = rest.strip_suffix('/').unwrap_or(rest);
-    let (host, port) = match rest.rsplit_once(':') {
-        Some((h, p)) if !h.ends_with(']') || rest.starts_with('[') => (
-            h,
-            p.parse::<u16>()
-                .ok()
-                .filter(|&p| p != 0)
-                .ok_or_else(|| format!("{url:?}: bad port {p:?}"))?,
-        ),
-        _ => (rest, 1883),
-    };
-    let host = host.trim_start_matches('[').trim_end_matches(']');
-    if host.is_empty()
-        || host.contains(|c: char| c.is_whitespace() || c.is_control() || "@/?#".contains(c))
-    {
-        return Err(format!("{url:?}: bad host {host:?}"));
+    if let Some(c) = rest.chars().find(|c| "/?#".contains(*c)) {
+        return Err(format!(
+            "{url:?}: {c:?} after the host (a broker URL has no path)"
+        ));
     }
-    Ok((host.to_string(), port))
+    super::alerts::host_port(url, rest, 1883)
 }
 
 /// Whether `s` can be one MQTT topic level.

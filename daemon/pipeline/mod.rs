@@ -425,25 +425,21 @@ impl Pipeline {
                 match all.iter_mut().find(|a| a.id == st.id) {
                     Some(a) => {
                         let t = a.seconds + st.seconds;
-                        if t > 0.0 {
-                            a.rms_mps2 = ((a.rms_mps2.powi(2) * a.seconds
-                                + st.rms_mps2.powi(2) * st.seconds)
-                                / t)
-                                .sqrt();
-                        }
+                        // The RMS over both streams, each weighted by its time.
+                        let pooled = |x: f64, y: f64| {
+                            if t > 0.0 {
+                                ((x * x * a.seconds + y * y * st.seconds) / t).sqrt()
+                            } else {
+                                x
+                            }
+                        };
+                        a.rms_mps2 = pooled(a.rms_mps2, st.rms_mps2);
                         a.peak_mps2 = a.peak_mps2.max(st.peak_mps2);
                         a.mtvv_mps2 = a.mtvv_mps2.max(st.mtvv_mps2);
                         a.weighted = match (a.weighted, st.weighted) {
                             (Some(x), Some(y)) if x.weighting == y.weighting => {
                                 Some(WeightedStats {
-                                    rms_mps2: if t > 0.0 {
-                                        ((x.rms_mps2.powi(2) * a.seconds
-                                            + y.rms_mps2.powi(2) * st.seconds)
-                                            / t)
-                                            .sqrt()
-                                    } else {
-                                        x.rms_mps2
-                                    },
+                                    rms_mps2: pooled(x.rms_mps2, y.rms_mps2),
                                     mtvv_mps2: x.mtvv_mps2.max(y.mtvv_mps2),
                                     vdv: (x.vdv.powi(4) + y.vdv.powi(4)).powf(0.25),
                                     ..x

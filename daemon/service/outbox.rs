@@ -374,25 +374,6 @@ impl Outbox {
     }
 }
 
-/// Reads every message still in an outbox directory, acknowledged or not
-/// (for tests and inspection).
-pub fn read_all(dir: &Path) -> Result<Vec<Entry>, OutboxError> {
-    let mut names: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| io(dir, e))?
-        .filter_map(|e| {
-            let p = e.ok()?.path();
-            let n = p.file_name()?.to_str()?;
-            (n.starts_with("seg-") && n.ends_with(".log")).then_some(p)
-        })
-        .collect();
-    names.sort();
-    let mut out = Vec::new();
-    for p in names {
-        out.extend(scan(&p)?.0);
-    }
-    Ok(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
