@@ -100,7 +100,6 @@ fn hammer_record_of_three_channels_at_7314_hz_gives_the_true_modes_and_nothing_e
     let (file, truth) = synth("hammer3", &scenario_text(), 1);
     assert_eq!(truth["scenario"]["sample_rate_hz"].as_f64(), Some(7314.3));
     let tf = f64s(&truth["modes_at_channels"], "frequency_hz");
-    let tz = f64s(&truth["modes_at_channels"], "damping_ratio");
     assert!(tf.len() >= 3, "truth: {tf:?}");
     let r = oma(&file);
     assert_eq!(r["channels"].as_array().unwrap().len(), 3);
@@ -118,10 +117,17 @@ fn hammer_record_of_three_channels_at_7314_hz_gives_the_true_modes_and_nothing_e
         "{warnings:?}"
     );
     assert_ne!(r["reliability"]["verdict"], "insufficient");
+    assert_true_modes_only(&r, &truth, "hammer record");
+}
+
+/// Every true mode of `truth` once in `r`, within 1 % in frequency and 25 %
+/// in damping, and no reported mode left over.
+fn assert_true_modes_only(r: &Value, truth: &Value, what: &str) {
+    let tf = f64s(&truth["modes_at_channels"], "frequency_hz");
+    let tz = f64s(&truth["modes_at_channels"], "damping_ratio");
     let f = f64s(&r["modes"], "frequency_hz");
     let z = f64s(&r["modes"], "damping_ratio");
-    eprintln!("SYNTHETIC hammer record: true {tf:?} / {tz:?}, found {f:?} / {z:?}");
-    // Every true mode once, within 1 % in frequency and 25 % in damping.
+    eprintln!("SYNTHETIC {what}: true {tf:?} / {tz:?}, found {f:?} / {z:?}");
     let mut used = vec![false; f.len()];
     for (t, zt) in tf.iter().zip(&tz) {
         let k = (0..f.len())
@@ -141,6 +147,70 @@ fn hammer_record_of_three_channels_at_7314_hz_gives_the_true_modes_and_nothing_e
         used.iter().all(|&u| u),
         "spurious modes in {f:?} (true {tf:?})"
     );
+}
+
+/// The hammer scenario with `stuck` as its stuck-channel faults (TOML array).
+fn with_stuck(stuck: &str) -> String {
+    let text = scenario_text();
+    assert!(text.trim_end().ends_with(']'), "[faults] is last");
+    format!("{}\nstuck = {stuck}\n", text.trim_end())
+}
+
+fn warning<'a>(r: &'a Value, code: &str) -> Option<&'a Value> {
+    r["reliability"]["warnings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|w| w["code"] == code)
+}
+
+/// A converter that stops updating repeats its last word: channel health
+/// (the pipeline's stuck check, run on the raw samples beside the
+/// decimation) names it, its stretch is cut from every channel, or the
+/// channel is left out when it is stuck over most of the record. Before,
+/// the frozen stretch went into SSI (a C1-only duplicate of two modes and
+/// two true modes lost) and a channel frozen throughout was called clipped.
+#[test]
+fn a_stuck_channel_is_named_and_kept_out_of_the_analysis() {
+    let (file, truth) = synth(
+        "stuck-stretch",
+        &with_stuck(r#"[{ channel = "C1", t_s = 3.0, duration_s = 3.0 }]"#),
+        1,
+    );
+    let r = oma(&file);
+    let w = warning(&r, "stuck").unwrap_or_else(|| panic!("{:#}", r["reliability"]));
+    let msg = w["message"].as_str().unwrap();
+    assert!(msg.starts_with("C1 stuck for 3.0 s"), "{msg}");
+    assert_eq!(r["channels"].as_array().unwrap().len(), 3);
+    // 12 s less the 3 s stretch, its filter memory and the clipped hits.
+    let seconds = r["seconds"].as_f64().unwrap();
+    assert!(seconds < 12.0 - 3.0, "{seconds} s analysed");
+    assert_true_modes_only(&r, &truth, "hammer record, C1 stuck 3-6 s");
+
+    let (file, _) = synth(
+        "stuck-channel",
+        &with_stuck(r#"[{ channel = "C3", t_s = 0.0, duration_s = 1e6 }]"#),
+        1,
+    );
+    let r = oma(&file);
+    let w =
+        warning(&r, "stuck_channel_dropped").unwrap_or_else(|| panic!("{:#}", r["reliability"]));
+    assert!(
+        w["message"].as_str().unwrap().starts_with("C3 stuck"),
+        "{w}"
+    );
+    assert!(
+        warning(&r, "clipped_channel_dropped").is_none(),
+        "a stuck channel is not clipped"
+    );
+    let channels: Vec<&str> = r["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    assert_eq!(channels, ["C1", "C2"]);
+    assert!(!r["modes"].as_array().unwrap().is_empty());
 }
 
 #[test]

@@ -6,9 +6,11 @@
 //! offset makes it a step response), the raw samples are scanned for
 //! clipping and the clipped stretches (widened by the filter's memory) are
 //! cut out of every channel, or the clipped channel is left out when its
-//! stretches cover more than half the record; the band is kept inside the
-//! decimated data's flat passband. Each of these is stated in the
-//! report's `reliability.warnings`.
+//! stretches cover more than half the record; channel health (stuck and
+//! dead channels, `pipeline::health`) is judged on the same raw samples and
+//! its stretches are cut or the channel left out by the same rule; the band
+//! is kept inside the decimated data's flat passband. Each of these is
+//! stated in the report's `reliability.warnings`.
 
 use super::replay::process_recording_tapped;
 use super::CliError;
@@ -16,6 +18,8 @@ use crate::block::AccelBlock;
 use crate::config::Config;
 use crate::oma::prep::{record_from_segments, ClipRun, ClipScan, Exclusions, TimedSegment};
 use crate::oma::{run_oma, OmaResult, Record, Verdict, Warning};
+use crate::pipeline::faults::Fault;
+use crate::pipeline::health::{ChannelHealth, HealthKind};
 use crate::pipeline::{Event, PipelineOptions};
 use serde::Serialize;
 use std::path::Path;
@@ -56,9 +60,21 @@ pub struct DecimatedRecording {
     /// The factor the raw stream was decimated by.
     pub decimation: usize,
     pub clips: Vec<Vec<ClipRun>>,
+    /// Stuck and dead stretches of every channel (raw channel order).
+    pub health: Vec<Vec<HealthEpisode>>,
     pub faults: u64,
     /// The walking trials' windows (`/campaign/trial`: enter, exit), ns.
     pub trials: Vec<(String, u64, u64)>,
+}
+
+/// A stretch a channel spent stuck or dead: from the fault's time less the
+/// threshold that had to pass before it was raised (`stuck_s`, `dead_s`) to
+/// its recovery, or to the end of the data.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HealthEpisode {
+    pub kind: HealthKind,
+    pub first_ns: u64,
+    pub end_ns: u64,
 }
 
 /// Forced response kept out around a walking trial, before its entry and
@@ -82,13 +98,17 @@ pub fn decimated_recording(
         comfort: false,
         ..PipelineOptions::default()
     };
-    // The clip scan reads every raw sample once more; on a thread of its own
-    // it runs beside the decimation instead of after it.
+    // The clip scan and channel health read every raw sample once more; on
+    // a thread of their own they run beside the decimation instead of on
+    // its path (the pipeline's own health stage is off here: same checks,
+    // same blocks, other thread).
+    let mut decimating = cfg.clone();
+    decimating.health.enabled = false;
     let (report, raw) = std::thread::scope(|scope| {
-        let mut raw = RawScan::on_thread(scope);
+        let mut raw = RawScan::on_thread(scope, cfg);
         let report = process_recording_tapped(
             file,
-            cfg,
+            &decimating,
             opts,
             progress,
             &mut |e: &Event| match e {
@@ -106,6 +126,7 @@ pub fn decimated_recording(
                         raw_rate_hz: 0.0,
                         decimation: 1,
                         clips: Vec::new(),
+                        health: Vec::new(),
                         faults: 0,
                         trials: Vec::new(),
                     });
@@ -126,16 +147,28 @@ pub fn decimated_recording(
         )?;
         Ok::<_, CliError>((report, raw.finish()))
     })?;
-    let (scan, raw_rate) = raw;
+    let RawScanState {
+        scan,
+        raw_rate,
+        health_faults,
+        next_ns,
+        ..
+    } = raw;
     let mut out = out.ok_or_else(|| CliError::Data {
         path: file.to_path_buf(),
         reason: "no usable accelerations in the recording".into(),
     })?;
     let dt_ns = (1e9 / raw_rate.max(1e-9)).round() as u64;
     out.clips = scan.map(|s| s.finish(dt_ns)).unwrap_or_default();
+    out.health = health_episodes(
+        &health_faults,
+        &out.channels,
+        &cfg.health,
+        next_ns.unwrap_or(0),
+    );
     out.raw_rate_hz = raw_rate;
     out.decimation = cfg.decimation_for(raw_rate);
-    out.faults = faults;
+    out.faults = faults + health_faults.len() as u64;
     out.trials = report
         .trial_messages
         .iter()
@@ -148,17 +181,81 @@ pub fn decimated_recording(
 /// 16 blocks rather than per block.
 const SCAN_BATCH: usize = 16;
 
-/// [`ClipScan`] over the raw blocks, its runs broken at every gap, and the
-/// raw rate.
+/// Stuck and dead stretches per channel of `channels` from the health
+/// faults in time order; clipping is left to [`ClipScan`], which keeps the
+/// runs themselves.
+fn health_episodes(
+    faults: &[Fault],
+    channels: &[String],
+    cfg: &crate::config::HealthConfig,
+    end_ns: u64,
+) -> Vec<Vec<HealthEpisode>> {
+    let mut out = vec![Vec::new(); channels.len()];
+    let mut open: Vec<(usize, HealthKind, u64)> = Vec::new();
+    for f in faults {
+        let (kind, channel, active, t_ns, threshold_s) = match f {
+            Fault::ChannelStuck {
+                t_ns,
+                channel,
+                active,
+            } => (HealthKind::Stuck, channel, *active, *t_ns, cfg.stuck_s),
+            Fault::ChannelDead {
+                t_ns,
+                channel,
+                active,
+            } => (HealthKind::Dead, channel, *active, *t_ns, cfg.dead_s),
+            _ => continue,
+        };
+        let Some(c) = channels.iter().position(|x| x == channel) else {
+            continue;
+        };
+        let at = open.iter().position(|&(oc, ok, _)| oc == c && ok == kind);
+        match (active, at) {
+            (true, None) => open.push((c, kind, t_ns.saturating_sub((threshold_s * 1e9) as u64))),
+            (false, Some(k)) => {
+                let (_, _, first_ns) = open.remove(k);
+                out[c].push(HealthEpisode {
+                    kind,
+                    first_ns,
+                    end_ns: t_ns,
+                });
+            }
+            _ => {}
+        }
+    }
+    for (c, kind, first_ns) in open {
+        out[c].push(HealthEpisode {
+            kind,
+            first_ns,
+            end_ns: end_ns.max(first_ns),
+        });
+    }
+    out
+}
+
+/// [`ClipScan`] and channel health over the raw blocks, the clip runs broken
+/// at every gap, and the raw rate.
 #[derive(Default)]
 struct RawScanState {
     scan: Option<ClipScan>,
+    health: Option<ChannelHealth>,
+    health_faults: Vec<Fault>,
     raw_rate: f64,
     next_ns: Option<u64>,
 }
 
 impl RawScanState {
+    fn new(cfg: &Config) -> RawScanState {
+        RawScanState {
+            health: cfg.health.enabled.then(|| ChannelHealth::new(&cfg.health)),
+            ..RawScanState::default()
+        }
+    }
+
     fn push(&mut self, b: &AccelBlock) {
+        if let Some(h) = self.health.as_mut() {
+            h.push(b, &mut self.health_faults);
+        }
         let l = b.n_channels();
         let dt_ns = (1e9 / b.sample_rate_hz).round() as u64;
         let s = self
@@ -193,12 +290,17 @@ struct RawScan<'scope> {
 }
 
 impl<'scope> RawScan<'scope> {
-    fn on_thread<'env>(scope: &'scope std::thread::Scope<'scope, 'env>) -> RawScan<'scope> {
+    fn on_thread<'env>(
+        scope: &'scope std::thread::Scope<'scope, 'env>,
+        cfg: &Config,
+    ) -> RawScan<'scope> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<AccelBlock>>(4);
+        let state = RawScanState::new(cfg);
+        let inline = RawScanState::new(cfg);
         let worker = std::thread::Builder::new()
             .name("clip-scan".into())
             .spawn_scoped(scope, move || {
-                let mut state = RawScanState::default();
+                let mut state = state;
                 for batch in rx {
                     batch.iter().for_each(|b| state.push(b));
                 }
@@ -208,7 +310,7 @@ impl<'scope> RawScan<'scope> {
         RawScan {
             batch: Vec::with_capacity(SCAN_BATCH),
             worker: worker.map(|w| (tx, w)),
-            inline: RawScanState::default(),
+            inline,
         }
     }
 
@@ -225,9 +327,9 @@ impl<'scope> RawScan<'scope> {
         }
     }
 
-    /// The scan and the raw rate, once every block has been pushed.
-    fn finish(mut self) -> (Option<ClipScan>, f64) {
-        let state = match self.worker.take() {
+    /// The scans, once every block has been pushed.
+    fn finish(mut self) -> RawScanState {
+        match self.worker.take() {
             None => self.inline,
             Some((tx, worker)) => {
                 if !self.batch.is_empty() {
@@ -238,8 +340,7 @@ impl<'scope> RawScan<'scope> {
                     .join()
                     .unwrap_or_else(|p| std::panic::resume_unwind(p))
             }
-        };
-        (state.scan, state.raw_rate)
+        }
     }
 }
 
@@ -288,12 +389,75 @@ pub fn prepared_record(
     let mut exclude = Exclusions::default();
     let mut drop: Vec<usize> = Vec::new();
     let guard_ns = (memory * 1e9) as u64 + (2e9 / fs) as u64;
-    for (c, runs) in d.clips.iter().enumerate() {
-        if runs.is_empty() || c >= d.channels.len() {
+    for (c, episodes) in d.health.iter().enumerate() {
+        if episodes.is_empty() || c >= d.channels.len() || drop.contains(&c) {
             continue;
         }
         let mut mine = Exclusions::default();
-        for r in runs {
+        for e in episodes {
+            mine.add(e.first_ns, e.end_ns + guard_ns);
+        }
+        let cut_s = mine.total_ns() as f64 * 1e-9;
+        let kinds = {
+            let mut k: Vec<&str> = episodes.iter().map(|e| e.kind.as_str()).collect();
+            k.dedup();
+            k.join(" and ")
+        };
+        let kind = episodes[0].kind.as_str();
+        let held_s: f64 = episodes
+            .iter()
+            .map(|e| e.end_ns.saturating_sub(e.first_ns) as f64 * 1e-9)
+            .sum();
+        if cut_s > CLIP_DROP_FRACTION * total_s && d.channels.len() - drop.len() > 1 {
+            drop.push(c);
+            warnings.push(Warning::new(
+                &format!("{kind}_channel_dropped"),
+                format!(
+                    "{} {kinds} for {held_s:.1} s ({}) of {total_s:.0} s: left out of OMA",
+                    d.channels[c],
+                    stretches(episodes.len())
+                ),
+            ));
+        } else {
+            for &(a, b) in &mine.merged() {
+                exclude.add(a, b);
+            }
+            warnings.push(Warning::new(
+                kind,
+                format!(
+                    "{} {kinds} for {held_s:.1} s ({}): {cut_s:.2} s around them cut from every channel",
+                    d.channels[c],
+                    stretches(episodes.len())
+                ),
+            ));
+        }
+    }
+    for (c, runs) in d.clips.iter().enumerate() {
+        if c >= d.channels.len() || drop.contains(&c) {
+            continue;
+        }
+        // A stuck channel sits at its own extreme: those runs are the stuck
+        // stretch (said above), not clipping.
+        let stuck: Vec<&HealthEpisode> = d
+            .health
+            .get(c)
+            .into_iter()
+            .flatten()
+            .filter(|e| e.kind == HealthKind::Stuck)
+            .collect();
+        let runs: Vec<&ClipRun> = runs
+            .iter()
+            .filter(|r| {
+                !stuck
+                    .iter()
+                    .any(|e| r.first_ns >= e.first_ns && r.end_ns <= e.end_ns)
+            })
+            .collect();
+        if runs.is_empty() {
+            continue;
+        }
+        let mut mine = Exclusions::default();
+        for r in &runs {
             mine.add(
                 r.first_ns.saturating_sub((1e9 / fs) as u64),
                 r.end_ns + guard_ns,
@@ -355,6 +519,14 @@ pub fn prepared_record(
         }
     }
     Ok((rec, warnings))
+}
+
+fn stretches(n: usize) -> String {
+    if n == 1 {
+        "1 stretch".into()
+    } else {
+        format!("{n} stretches")
+    }
 }
 
 /// Decimated segments of a recording, split at every gap (no cleaning).
@@ -682,4 +854,58 @@ pub fn render(r: &OmaReport) -> String {
         );
     }
     o
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::HealthConfig;
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn health_faults_become_stretches_from_their_onset() {
+        let cfg = HealthConfig {
+            stuck_s: 2.0,
+            dead_s: 10.0,
+            ..HealthConfig::default()
+        };
+        let channels: Vec<String> = ["A", "B", "C"].map(String::from).to_vec();
+        let stuck = |channel: &str, active, t| Fault::ChannelStuck {
+            t_ns: t * S,
+            channel: channel.into(),
+            active,
+        };
+        let dead = |channel: &str, active, t| Fault::ChannelDead {
+            t_ns: t * S,
+            channel: channel.into(),
+            active,
+        };
+        let faults = vec![
+            stuck("A", true, 5),
+            Fault::ChannelClipped {
+                t_ns: 6 * S,
+                channel: "B".into(),
+                active: true,
+            },
+            stuck("A", false, 9),
+            dead("C", true, 30),
+            stuck("Z", true, 31), // not a channel of the record
+            stuck("A", true, 40),
+        ];
+        let e = health_episodes(&faults, &channels, &cfg, 100 * S);
+        let ep = |kind, a: u64, b: u64| HealthEpisode {
+            kind,
+            first_ns: a * S,
+            end_ns: b * S,
+        };
+        // Stuck is raised stuck_s after the last change, dead dead_s after
+        // the channel went quiet; a state still on at the end runs to it.
+        assert_eq!(
+            e[0],
+            vec![ep(HealthKind::Stuck, 3, 9), ep(HealthKind::Stuck, 38, 100)]
+        );
+        assert!(e[1].is_empty(), "clipping is the clip scan's: {:?}", e[1]);
+        assert_eq!(e[2], vec![ep(HealthKind::Dead, 20, 100)]);
+    }
 }

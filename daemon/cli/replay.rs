@@ -257,9 +257,10 @@ pub fn process_recording_with(
     process_recording_tapped(path, cfg, opts, progress, tap, &mut |_| {})
 }
 
-/// [`process_recording_with`], also handing every raw `/accel` block to
-/// `blocks` once the pipeline has seen it (OMA scans the raw samples for
-/// clipping this way, on a thread of its own: the block is given, not lent).
+/// [`process_recording_with`], also handing every raw `/accel` block the
+/// pipeline processed (well formed, of a usable stream) to `blocks` once it
+/// has seen it (OMA scans the raw samples for clipping and channel health
+/// this way, on a thread of its own: the block is given, not lent).
 pub fn process_recording_tapped(
     path: &Path,
     cfg: &Config,
@@ -307,8 +308,13 @@ pub fn process_recording_tapped(
                 first_ns.get_or_insert(b.first_sample_ns);
                 last_end_ns = last_end_ns.max(b.end_ns());
                 report.blocks += 1;
+                let skipped = pipeline.skipped_blocks();
                 pipeline.push(&b, &mut events);
-                blocks(b);
+                if pipeline.skipped_blocks() == skipped
+                    && crate::pipeline::bounds::check_block(&b).is_ok()
+                {
+                    blocks(b);
+                }
             }
             Item::Trial(t) => {
                 report.trial_messages.push(t.clone());
