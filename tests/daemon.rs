@@ -443,6 +443,10 @@ fn prediction_exceeded_only_when_the_bridge_outgrows_the_model() {
             let d = &c["design_check"];
             assert_eq!(d["guide_class"], "CL1", "{d}");
             assert_eq!(d["beyond_guide"], d["measured_class"] != "CL1", "{d}");
+            // One walker at a time, counted from the logged trial windows.
+            assert_eq!(d["walkers"], 1, "{d}");
+            assert_eq!(d["walkers_from"], "trials", "{d}");
+            assert_eq!(d["traffic_class"], "TC1", "{d}");
         }
         if !hsi {
             wait_for("two prediction_exceeded alerts", 10.0, || {

@@ -62,6 +62,31 @@ impl TrafficClass {
         }
     }
 
+    /// The class of `walkers` on a deck of `area_m2`: up to the guide's
+    /// group of 15 it is TC1; above, the least dense class at or above their
+    /// density (TC5 beyond 1.5 P/m²).
+    pub fn of_walkers(walkers: usize, area_m2: f64) -> TrafficClass {
+        if walkers <= 15 {
+            return TrafficClass::TC1;
+        }
+        let d = walkers as f64 / area_m2;
+        Self::ALL[1..]
+            .iter()
+            .copied()
+            .find(|c| c.density(area_m2) >= d)
+            .unwrap_or(TrafficClass::TC5)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            TrafficClass::TC1 => "TC1",
+            TrafficClass::TC2 => "TC2",
+            TrafficClass::TC3 => "TC3",
+            TrafficClass::TC4 => "TC4",
+            TrafficClass::TC5 => "TC5",
+        }
+    }
+
     pub fn parse(s: &str) -> Option<TrafficClass> {
         Self::ALL
             .into_iter()
@@ -279,6 +304,27 @@ mod tests {
         // A hand figure: 280 N x 0.06235 /m² = 17.46 N/m² on 95.49 m² of
         // |sine|, over 2 x 0.01 x 50 000 kg: 1.667 m/s².
         assert!((c.accel_mps2 - 1.667).abs() < 0.002, "{}", c.accel_mps2);
+    }
+
+    #[test]
+    fn walkers_on_the_deck_take_the_class_of_their_density() {
+        use TrafficClass::*;
+        // The reference deck, 9.7 m x 1.5 m: up to the guide's group of 15
+        // it is TC1; 16 walkers are 1.10 P/m², past TC4's 1.0.
+        let a = 9.7 * 1.5;
+        assert_eq!(TrafficClass::of_walkers(1, a), TC1);
+        assert_eq!(TrafficClass::of_walkers(15, a), TC1);
+        assert_eq!(TrafficClass::of_walkers(16, a), TC5);
+        // A 100 m x 4 m deck: 60 walkers 0.15 P/m² (TC2), 200 0.5 (TC3),
+        // 201 just above (TC4), 1000 2.5 (beyond TC5's 1.5: TC5).
+        let a = 400.0;
+        assert_eq!(TrafficClass::of_walkers(60, a), TC2);
+        assert_eq!(TrafficClass::of_walkers(200, a), TC3);
+        assert_eq!(TrafficClass::of_walkers(201, a), TC4);
+        assert_eq!(TrafficClass::of_walkers(1000, a), TC5);
+        for c in TrafficClass::ALL {
+            assert_eq!(TrafficClass::parse(c.name()), Some(c));
+        }
     }
 
     #[test]

@@ -36,6 +36,12 @@ pub struct CrossingInput {
     pub forward: bool,
     pub measured_peak_mps2: f64,
     pub measured_mtvv_mps2: f64,
+    /// Walkers on the deck during the crossing, this one included, when
+    /// the logged trials tell (`/campaign/trial` windows that overlap its
+    /// own); `None` for a crossing found in the response, which cannot
+    /// count them.
+    #[serde(skip)]
+    pub walkers: Option<usize>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -57,10 +63,17 @@ pub struct Comparison {
 
 /// What the guide's crowd check allows for the traffic a crossing is, and
 /// what the deck did: one walker, or a group under the guide's 15
-/// pedestrians, is traffic class TC1 (`model::crowd`).
+/// pedestrians, is traffic class TC1; more walkers on the deck at once
+/// (overlapping logged trials) the class of their density
+/// (`model::crowd::TrafficClass::of_walkers`).
 #[derive(Debug, Clone, Serialize)]
 pub struct DesignCheck {
     pub traffic_class: &'static str,
+    /// Walkers on the deck during the crossing (1 when not counted).
+    pub walkers: usize,
+    /// `trials` (counted from overlapping trial windows) or `assumed` (a
+    /// crossing found in the response: one walker is assumed).
+    pub walkers_from: &'static str,
     /// The guide's acceleration for that class (every configured mode).
     pub guide_accel_mps2: f64,
     pub guide_class: String,
@@ -72,28 +85,38 @@ pub struct DesignCheck {
     pub beyond_guide: bool,
 }
 
-/// The design check of a crossing measured at `measured_mps2`.
-pub fn design_check(cfg: &Config, measured_mps2: f64) -> DesignCheck {
+/// The design check of a crossing measured at `measured_mps2` with
+/// `walkers` on the deck (`None`: not counted, one assumed).
+pub fn design_check(cfg: &Config, measured_mps2: f64, walkers: Option<usize>) -> DesignCheck {
     use crate::model::crowd::{crowd_check, TrafficClass};
     let limits = crate::comfort::ComfortLimits::from_config(&cfg.comfort);
     let structure = cfg.structural_model();
     let width = cfg.deck_width_m();
     let measured = limits.classify(measured_mps2);
+    let (n, walkers_from) = match walkers {
+        Some(n) => (n.max(1), "trials"),
+        None => (1, "assumed"),
+    };
     if !(width.is_finite() && width > 0.0) {
         // No deck width known ([bridge] width_m, sensors off the axis).
         return DesignCheck {
             traffic_class: "TC1",
+            walkers: n,
+            walkers_from,
             guide_accel_mps2: f64::NAN,
             guide_class: "unknown".into(),
             measured_class: measured.to_string(),
             beyond_guide: false,
         };
     }
-    let tc = TrafficClass::TC1;
-    let c = crowd_check(&structure, width, tc.density(structure.span_m * width));
+    let area = structure.span_m * width;
+    let tc = TrafficClass::of_walkers(n, area);
+    let c = crowd_check(&structure, width, tc.density(area));
     let guide = limits.classify(c.accel_mps2);
     DesignCheck {
-        traffic_class: "TC1",
+        traffic_class: tc.name(),
+        walkers: n,
+        walkers_from,
         guide_accel_mps2: c.accel_mps2,
         guide_class: guide.to_string(),
         measured_class: measured.to_string(),
@@ -214,7 +237,7 @@ pub fn compare(
         _ => (input.measured_mtvv_mps2, f.mtvv_mps2),
     };
     let ratio = measured / predicted;
-    let design_check = design_check(cfg, measured);
+    let design_check = design_check(cfg, measured, input.walkers);
     Ok(Comparison {
         design_check,
         exceeded: ratio > 1.0 + cfg.live.exceed_margin,
@@ -245,6 +268,7 @@ mod tests {
             forward: true,
             measured_peak_mps2: f64::NAN,
             measured_mtvv_mps2: measured_mtvv,
+            walkers: None,
         }
     }
 
@@ -321,16 +345,62 @@ mod tests {
         let path =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
         let cfg = Config::load(&path).unwrap();
-        let d = design_check(&cfg, 0.75);
+        let d = design_check(&cfg, 0.75, None);
         assert_eq!(
             (d.guide_class.as_str(), d.measured_class.as_str()),
             ("CL1", "CL2")
         );
         assert_eq!(d.guide_accel_mps2, 0.0);
         assert!(d.beyond_guide);
-        assert!(!design_check(&cfg, 0.3).beyond_guide);
-        assert!(!design_check(&cfg, f64::NAN).beyond_guide);
+        assert_eq!(
+            (d.traffic_class, d.walkers, d.walkers_from),
+            ("TC1", 1, "assumed")
+        );
+        assert!(!design_check(&cfg, 0.3, None).beyond_guide);
+        assert!(!design_check(&cfg, f64::NAN, None).beyond_guide);
         let c = compare(&cfg, input(0.75), &[]).unwrap();
         assert!(c.design_check.beyond_guide);
+    }
+
+    /// Walkers counted on the deck set the traffic class and so the guide's
+    /// figure: on a deck like the reference one with its first mode moved to
+    /// 2 Hz (inside the guide's range), 16 walkers (1.10 P/m², TC5) give the
+    /// guide's TC5 figure, a group of 15 or fewer its TC1 figure.
+    #[test]
+    fn walkers_counted_on_the_deck_set_the_traffic_class() {
+        use crate::model::crowd::{crowd_check, TrafficClass};
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/frp-footbridge.toml");
+        let mut cfg = Config::load(&path).unwrap();
+        cfg.bridge.modes[0].frequency_hz = 2.0;
+        let (s, w) = (cfg.structural_model(), cfg.deck_width_m());
+        let a = s.span_m * w;
+        let tc1 = crowd_check(&s, w, TrafficClass::TC1.density(a)).accel_mps2;
+        let tc5 = crowd_check(&s, w, TrafficClass::TC5.density(a)).accel_mps2;
+        assert!(tc5 > tc1 && tc1 > 0.0, "{tc1} {tc5}");
+        let d = design_check(&cfg, 0.1, Some(16));
+        assert_eq!(
+            (d.traffic_class, d.walkers, d.walkers_from),
+            ("TC5", 16, "trials")
+        );
+        assert_eq!(d.guide_accel_mps2, tc5);
+        for n in [Some(2), Some(15), None] {
+            let d = design_check(&cfg, 0.1, n);
+            assert_eq!(d.traffic_class, "TC1");
+            assert_eq!(d.guide_accel_mps2, tc1);
+        }
+        let c = compare(
+            &cfg,
+            CrossingInput {
+                walkers: Some(3),
+                ..input(0.1)
+            },
+            &[],
+        )
+        .unwrap();
+        assert_eq!(
+            (c.design_check.walkers, c.design_check.walkers_from),
+            (3, "trials")
+        );
     }
 }

@@ -194,6 +194,25 @@ struct PredictJob {
 /// resonant response to the on threshold (a few seconds at 1.9 Hz).
 const OMA_FORCED_LEAD_NS: u64 = 5_000_000_000;
 
+/// Walkers on the deck during [enter, exit): the logged trial windows that
+/// overlap it (the crossing's own among them; at least 1).
+fn walkers_during<'a>(
+    trials: impl IntoIterator<Item = &'a (u64, u64)>,
+    enter_ns: u64,
+    exit_ns: u64,
+) -> usize {
+    trials
+        .into_iter()
+        .filter(|&&(enter, exit)| enter < exit_ns && exit > enter_ns)
+        .count()
+        .max(1)
+}
+
+/// Logged trial windows kept to count walkers on the deck: a crowd of
+/// this many crossings at once is beyond every traffic class's density on
+/// any deck the daemon watches.
+const RECENT_TRIALS: usize = 1024;
+
 /// Everything on the pipeline thread.
 struct Stages {
     /// The running configuration; `cfg` is its value at `generation`.
@@ -203,6 +222,9 @@ struct Stages {
     pipeline: Pipeline,
     detector: CrossingDetector,
     trials_seen: bool,
+    /// The latest logged trials' windows (enter, exit), to count the
+    /// walkers on the deck during a crossing (the design check's traffic).
+    recent_trials: std::collections::VecDeque<(u64, u64)>,
     window: Option<OmaWindow>,
     /// Whether the comfort channel shows a forced (walking) response now:
     /// with `live.oma_ambient_only` such data are kept out of the OMA window.
@@ -302,6 +324,10 @@ impl Stages {
             SourceItem::Block(b) => self.block(b, arrived),
             SourceItem::Trial(t) => {
                 self.trials_seen = true;
+                if self.recent_trials.len() == RECENT_TRIALS {
+                    self.recent_trials.pop_front();
+                }
+                self.recent_trials.push_back((t.enter_ns, t.exit_ns));
                 if let Some(r) = &self.recorder {
                     r.send(RecMsg::Trial(t.clone()));
                 }
@@ -546,7 +572,9 @@ impl Stages {
                 if c.figures.interrupted || !mtvv.is_finite() {
                     return;
                 }
+                let walkers = walkers_during(&self.recent_trials, t.enter_ns, t.exit_ns);
                 let input = CrossingInput {
+                    walkers: Some(walkers),
                     source: "trial",
                     id: t.trial.clone(),
                     t_ns: t.enter_ns,
@@ -665,6 +693,7 @@ impl Stages {
             forward: true,
             measured_peak_mps2: d.peak_mps2,
             measured_mtvv_mps2: d.mtvv_mps2,
+            walkers: None,
         };
         self.predict(input);
     }
@@ -1934,6 +1963,7 @@ async fn main(file: PathBuf, cfg: Arc<Config>, src: SourceConfig) -> Result<(), 
             detector: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             oma_gate: CrossingDetector::new(DetectorConfig::from_config(&cfg)),
             trials_seen: false,
+            recent_trials: std::collections::VecDeque::new(),
             window: None,
             comfort_col: None,
             channels: None,
@@ -2164,5 +2194,28 @@ impl Sink for DaemonSink {
 
     fn idle(&mut self) {
         self.shared.liveness.beat(Part::Source);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::walkers_during;
+
+    #[test]
+    fn walkers_are_the_trial_windows_that_overlap_the_crossing() {
+        const S: u64 = 1_000_000_000;
+        // A crossing 10-20 s; a walker before it, two during it (one
+        // entering before, one leaving after), one just after.
+        let trials = [
+            (0, 10 * S),
+            (10 * S, 20 * S),
+            (8 * S, 12 * S),
+            (19 * S, 30 * S),
+            (20 * S, 25 * S),
+        ];
+        assert_eq!(walkers_during(&trials, 10 * S, 20 * S), 3);
+        assert_eq!(walkers_during(&trials[..2], 10 * S, 20 * S), 1);
+        // Its own message not seen (a crossing from a lost message): 1.
+        assert_eq!(walkers_during(&[], 10 * S, 20 * S), 1);
     }
 }

@@ -577,6 +577,7 @@ mod tests {
                 forward: true,
                 measured_peak_mps2: 1.0,
                 measured_mtvv_mps2: 0.42,
+                walkers: None,
             },
             predicted_peak_mps2: 1.0,
             predicted_mtvv_mps2: 0.4,
@@ -587,6 +588,8 @@ mod tests {
             exceeded: false,
             design_check: super::super::compare::DesignCheck {
                 traffic_class: "TC1",
+                walkers: 1,
+                walkers_from: "assumed",
                 guide_accel_mps2: 0.0,
                 guide_class: "CL1".into(),
                 measured_class: "CL1".into(),
