@@ -354,7 +354,10 @@ fn physical_of(r: &DiagnoseReport) -> &spanwatch::identify::diagnose::PhysicalCa
         .physical
         .as_ref()
         .expect("stage 2 found the decay frequency off");
-    eprintln!("[physical] {} | {}", p.verdict, p.summary);
+    eprintln!(
+        "[physical] {} | {} | FE sd {:?}",
+        p.verdict, p.summary, p.fe_sd
+    );
     for c in &p.candidates {
         eprintln!(
             "[physical]   {:<26} value {:?} ci {:?} J2 {:.2} shape {:.2} consistent {}",
@@ -387,7 +390,7 @@ fn outer_stringer_stiffness_loss_is_named_as_that_stringer() {
     let [lo, hi] = p.ci_pct.unwrap();
     let truth = 100.0 * (factor - 1.0);
     assert!((c - truth).abs() < 5.0, "{c} vs {truth}");
-    assert!(lo <= c && c <= hi, "{lo} {c} {hi}");
+    assert!(lo <= truth && truth <= hi, "{lo} {truth} {hi}");
     assert!(p.held_out_after < p.held_out_before, "{p:?}");
 }
 
@@ -455,7 +458,17 @@ fn added_deck_mass_is_named_as_mass() {
     let v = p.value.unwrap();
     let [lo, hi] = p.ci.unwrap();
     assert!((v - dm).abs() < 0.25 * dm, "{v} vs {dm}");
-    assert!(lo <= v && v <= hi);
+    // The interval holds the FE model's uncertainty (table 3 draws), not
+    // only the scatter of the decay frequency over the folds, which on a
+    // synthetic campaign is nearly nil.
+    let sd = p
+        .fe_sd
+        .expect("the named value was solved on drawn FE models");
+    assert!(
+        sd > 0.0 && (hi - lo) / 2.0 >= 2.0 * sd - 1e-12,
+        "{sd} {lo} {hi}"
+    );
+    assert!(lo <= dm && dm <= hi, "{lo} {dm} {hi}");
     check_physical_on_page(&r);
 }
 
@@ -507,7 +520,7 @@ fn softened_support_is_named_as_support() {
     let v = p.value.unwrap();
     let [lo, hi] = p.ci.unwrap();
     assert!((v / k - 1.0).abs() < 0.25, "{v} vs {k}");
-    assert!(lo <= v && v <= hi);
+    assert!(lo <= k && k <= hi, "{lo} {k} {hi}");
 }
 
 #[test]

@@ -50,7 +50,8 @@
 //!    the configured deck, or the reference, with table 3's values) fitted per
 //!    fold to the decay frequency and scored held-out on the comfort J2 and on
 //!    the mode-1 shape at the sensors; one consistent candidate is named with
-//!    its size and a jackknife interval, several are `ambiguous`. Reported in
+//!    its size and an interval (the folds' jackknife and the spread over FE
+//!    models drawn from table 3), several are `ambiguous`. Reported in
 //!    [`DiagnoseReport::physical`]; it does not change `causes` or the
 //!    extended model.
 //! 3. Build-up, only when the model of stage 2 still misfits (overall J2 >

@@ -204,6 +204,19 @@ impl Localiser {
         n_modes: usize,
         cfg: &LocaliseConfig,
     ) -> Result<Localiser, UpdatingError> {
+        Self::new_for(model, params, points, n_modes, cfg, None)
+    }
+
+    /// [`Localiser::new`] with the table of `only` alone (every candidate
+    /// when `None`).
+    pub fn new_for(
+        model: &FeModel,
+        params: &FeParams,
+        points: &[(f64, f64)],
+        n_modes: usize,
+        cfg: &LocaliseConfig,
+        only: Option<PhysicalParam>,
+    ) -> Result<Localiser, UpdatingError> {
         let g = cfg.grid_points;
         if g < 3 || cfg.n_fe_modes < n_modes.max(1) {
             return Err(UpdatingError::Config(format!(
@@ -303,6 +316,7 @@ impl Localiser {
             PhysicalParam::DeckMass,
             PhysicalParam::SupportVertical,
         ]);
+        params_list.retain(|p| only.is_none_or(|o| o == *p));
         let mut tables = Vec::new();
         for param in params_list {
             let (id, unit, before, values) = match param {

@@ -41,13 +41,19 @@
 //! `margin_rel` x it), is named; several are reported as `ambiguous` with the others as
 //! alternatives (with mode 1 alone a softer centre stringer and a uniform
 //! change look the same); none as `unexplained`. The size is the value
-//! fitted on all trials, its uncertainty a jackknife over the folds:
-//! +- 2 sqrt((n-1)/n sum (v_i - mean v)^2).
+//! fitted on all trials, its interval +- 2 sqrt(SE^2 + sd_FE^2): SE the
+//! jackknife over the folds, sqrt((n-1)/n sum (v_i - mean v)^2), sd_FE
+//! the value's spread over FE models with table 3's properties drawn
+//! (`PhysicalConfig::fe_draws`): the decay scatter and the FE model's own
+//! uncertainty.
 
 use super::{median, Candidate, DiagnoseError, Engine, Pred};
 use crate::fe::{FeModel, FeParams};
 use crate::updating::localise::{LocaliseConfig, Localiser};
 use serde::{Deserialize, Serialize};
+
+/// Seed of the FE draws of [`PhysicalConfig::fe_draws`].
+const FE_DRAW_SEED: u64 = 14;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PhysicalConfig {
@@ -60,6 +66,12 @@ pub struct PhysicalConfig {
     /// base model's held-out shape deviation exceeds this.
     pub shape_trigger_pp: f64,
     pub localise: LocaliseConfig,
+    /// The named candidate is solved again on this many FE models whose
+    /// table 3 properties are drawn from their distributions (a seeded
+    /// Latin hypercube, `updating::sensitivity::design`): the spread of its
+    /// value is the FE model's own uncertainty, added to the interval. 0:
+    /// the interval holds the decay scatter only.
+    pub fe_draws: usize,
     /// The deck's FE description (`None`: the reference deck); the CLI
     /// passes the configuration's (`[bridge] structure`). Table 3's nominal
     /// properties.
@@ -74,6 +86,7 @@ impl Default for PhysicalConfig {
             shape_margin_pp: 0.5,
             shape_trigger_pp: 1.0,
             localise: LocaliseConfig::default(),
+            fe_draws: 8,
             structure: None,
         }
     }
@@ -93,9 +106,13 @@ pub struct PhysicalCandidate {
     pub value: Option<f64>,
     /// Relative change (stiffness only).
     pub change_pct: Option<f64>,
-    /// Jackknife interval over the folds, in `unit`.
+    /// Jackknife interval over the folds, in `unit` (for the named
+    /// candidate widened by the FE model's spread, `PhysicalCause::fe_sd`).
     pub ci: Option<[f64; 2]>,
     pub ci_pct: Option<[f64; 2]>,
+    /// The value's standard deviation over FE models drawn from table 3
+    /// (named and ambiguous-consistent candidates; `None` otherwise).
+    pub fe_sd: Option<f64>,
     /// Mode-1 modal mass over the unchanged model's at `value`.
     pub modal_mass_ratio: f64,
     /// Held-out comfort J2 (%) and shape score.
@@ -114,8 +131,13 @@ pub struct PhysicalCause {
     pub unit: Option<String>,
     pub value: Option<f64>,
     pub change_pct: Option<f64>,
+    /// +- 2 sqrt(jackknife SE^2 + fe_sd^2): the decay scatter and the FE
+    /// model's uncertainty.
     pub ci: Option<[f64; 2]>,
     pub ci_pct: Option<[f64; 2]>,
+    /// The named value's standard deviation over FE models drawn from table
+    /// 3 (`PhysicalConfig::fe_draws`), in `unit`; `None` when not drawn.
+    pub fe_sd: Option<f64>,
     /// Held-out J2 (%) of the model before stage 2, and of the named (or
     /// best) candidate.
     pub held_out_before: f64,
@@ -209,6 +231,36 @@ impl Engine<'_> {
             .collect()
     }
 
+    /// The standard deviation of `param`'s value that moves mode 1 by
+    /// `ratio`, over `fe_draws` FE models with table 3's properties drawn
+    /// (seeded: the same campaign gives the same interval); `None` when
+    /// fewer than two draws reach the ratio.
+    fn fe_spread(
+        &self,
+        param: crate::updating::localise::PhysicalParam,
+        ratio: f64,
+        points: &[(f64, f64)],
+        pc: &PhysicalConfig,
+    ) -> Option<f64> {
+        let fe = match &pc.structure {
+            None => FeModel::reference(),
+            Some(spec) => FeModel::new(spec.clone(), FeParams::nominal()).ok()?,
+        };
+        let values: Vec<f64> = crate::updating::sensitivity::design(pc.fe_draws, FE_DRAW_SEED)
+            .into_iter()
+            .filter_map(|(p, _slip)| {
+                let loc = Localiser::new_for(&fe, &p, points, 1, &pc.localise, Some(param)).ok()?;
+                loc.tables.first()?.solve_frequency(ratio)
+            })
+            .collect();
+        if values.len() < 2 {
+            return None;
+        }
+        let m = super::mean(values.iter().copied());
+        let var = values.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (values.len() - 1) as f64;
+        Some(var.sqrt())
+    }
+
     /// Stage 2b (see the module docs). `adopted` are the candidates adopted
     /// so far (`Frequency` among them or not); `before` is the held-out J2
     /// of the model stage 2 started from.
@@ -244,6 +296,7 @@ impl Engine<'_> {
                     change_pct: None,
                     ci: None,
                     ci_pct: None,
+                    fe_sd: None,
                     held_out_before: before,
                     held_out_after: f64::NAN,
                     shape_before: f64::NAN,
@@ -317,6 +370,7 @@ impl Engine<'_> {
                 change_pct: value.and_then(|v| table.change_pct(v)),
                 ci,
                 ci_pct: ci.and_then(|[a, b]| Some([table.change_pct(a)?, table.change_pct(b)?])),
+                fe_sd: None,
                 modal_mass_ratio: value.map_or(f64::NAN, |v| table.at(v).mass_ratio),
                 held_out_j2: j2,
                 held_out_shape: sh,
@@ -346,19 +400,44 @@ impl Engine<'_> {
                     && (c.held_out_j2 <= b.held_out_j2 + j2_margin || same_mass);
             }
         }
-        let consistent: Vec<&PhysicalCandidate> = cands.iter().filter(|c| c.consistent).collect();
         let best = best.as_ref();
         let shape_gain = |b: &PhysicalCandidate| {
             shape_before - b.held_out_shape
                 > pc.shape_margin_pp.max(self.cfg.margin_rel * shape_before)
         };
-        let (verdict, named) = match (consistent.len(), best) {
-            (1, Some(b)) if self.improves(before, b.held_out_j2) || shape_gain(b) => {
-                ("named", Some(b))
-            }
+        let n_consistent = cands.iter().filter(|c| c.consistent).count();
+        let (verdict, named_k) = match (n_consistent, best) {
+            (1, Some(b)) if self.improves(before, b.held_out_j2) || shape_gain(b) => (
+                "named",
+                cands.iter().position(|c| c.parameter == b.parameter),
+            ),
             (k, Some(_)) if k >= 2 => ("ambiguous", None),
             _ => ("unexplained", None),
         };
+        // The named value, or each consistent one of an ambiguous verdict,
+        // again on FE models drawn from table 3: how much its size depends
+        // on properties the data do not pin down.
+        if let (Some(r), true) = (all_ratio, pc.fe_draws >= 2 && verdict != "unexplained") {
+            for (k, c) in cands.iter_mut().enumerate() {
+                if !c.consistent || named_k.is_some_and(|n| n != k) {
+                    continue;
+                }
+                let table = &loc.tables[k];
+                c.fe_sd = self.fe_spread(table.param, r, &points, pc);
+                let se = c.ci.zip(c.value).map(|([a, _], v)| (v - a) / 2.0);
+                if let (Some(v), Some(se), Some(sd)) = (c.value, se, c.fe_sd) {
+                    let h = 2.0 * (se * se + sd * sd).sqrt();
+                    c.ci = Some([v - h, v + h]);
+                    c.ci_pct = table
+                        .change_pct(v - h)
+                        .zip(table.change_pct(v + h))
+                        .map(|(a, b)| [a, b]);
+                }
+            }
+        }
+        let fe_sd = named_k.and_then(|k| cands[k].fe_sd);
+        let consistent: Vec<&PhysicalCandidate> = cands.iter().filter(|c| c.consistent).collect();
+        let named = named_k.map(|k| &cands[k]);
         let alternatives: Vec<String> = consistent
             .iter()
             .filter(|c| named.is_none_or(|n| n.parameter != c.parameter))
@@ -404,6 +483,7 @@ impl Engine<'_> {
             change_pct: named.and_then(|c| c.change_pct),
             ci: named.and_then(|c| c.ci),
             ci_pct: named.and_then(|c| c.ci_pct),
+            fe_sd,
             held_out_before: before,
             held_out_after: shown.map_or(f64::NAN, |c| c.held_out_j2),
             shape_before,
