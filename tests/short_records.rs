@@ -149,11 +149,12 @@ fn assert_true_modes_only(r: &Value, truth: &Value, what: &str) {
     );
 }
 
-/// The hammer scenario with `stuck` as its stuck-channel faults (TOML array).
-fn with_stuck(stuck: &str) -> String {
+/// The hammer scenario with `faults` (a TOML array) as its `kind` faults
+/// (`stuck`, `dead`).
+fn with_faults(kind: &str, faults: &str) -> String {
     let text = scenario_text();
     assert!(text.trim_end().ends_with(']'), "[faults] is last");
-    format!("{}\nstuck = {stuck}\n", text.trim_end())
+    format!("{}\n{kind} = {faults}\n", text.trim_end())
 }
 
 fn warning<'a>(r: &'a Value, code: &str) -> Option<&'a Value> {
@@ -174,7 +175,10 @@ fn warning<'a>(r: &'a Value, code: &str) -> Option<&'a Value> {
 fn a_stuck_channel_is_named_and_kept_out_of_the_analysis() {
     let (file, truth) = synth(
         "stuck-stretch",
-        &with_stuck(r#"[{ channel = "C1", t_s = 3.0, duration_s = 3.0 }]"#),
+        &with_faults(
+            "stuck",
+            r#"[{ channel = "C1", t_s = 3.0, duration_s = 3.0 }]"#,
+        ),
         1,
     );
     let r = oma(&file);
@@ -189,7 +193,10 @@ fn a_stuck_channel_is_named_and_kept_out_of_the_analysis() {
 
     let (file, _) = synth(
         "stuck-channel",
-        &with_stuck(r#"[{ channel = "C3", t_s = 0.0, duration_s = 1e6 }]"#),
+        &with_faults(
+            "stuck",
+            r#"[{ channel = "C3", t_s = 0.0, duration_s = 1e6 }]"#,
+        ),
         1,
     );
     let r = oma(&file);
@@ -211,6 +218,27 @@ fn a_stuck_channel_is_named_and_kept_out_of_the_analysis() {
         .collect();
     assert_eq!(channels, ["C1", "C2"]);
     assert!(!r["modes"].as_array().unwrap().is_empty());
+
+    // An unpowered sensor (its offset and a few LSB, `synth` fault `dead`)
+    // over the whole record: left out the same way, as dead.
+    let (file, _) = synth(
+        "dead-channel",
+        &with_faults(
+            "dead",
+            r#"[{ channel = "C3", t_s = 0.0, duration_s = 1e6 }]"#,
+        ),
+        1,
+    );
+    let r = oma(&file);
+    let w = warning(&r, "dead_channel_dropped").unwrap_or_else(|| panic!("{:#}", r["reliability"]));
+    assert!(w["message"].as_str().unwrap().starts_with("C3 dead"), "{w}");
+    let channels: Vec<&str> = r["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_str().unwrap())
+        .collect();
+    assert_eq!(channels, ["C1", "C2"]);
 }
 
 #[test]

@@ -400,6 +400,7 @@ pub fn prepared_record(
         let cut_s = mine.total_ns() as f64 * 1e-9;
         let kinds = {
             let mut k: Vec<&str> = episodes.iter().map(|e| e.kind.as_str()).collect();
+            k.sort_unstable();
             k.dedup();
             k.join(" and ")
         };

@@ -1,6 +1,6 @@
 //! What a synthetic recording can be given on purpose besides its physics:
 //! sensor noise, a miscalibrated channel, and data faults (lost blocks, NaN
-//! runs, a stuck channel, a clipped channel). Applied to finished blocks, so
+//! runs, a stuck channel, a dead channel, a clipped channel). Applied to finished blocks, so
 //! the faults look to readers exactly as real ones would.
 
 use crate::block::AccelBlock;
@@ -22,6 +22,11 @@ pub struct FaultPlan {
     /// Freeze one channel at its value at t, from t on for duration.
     #[serde(default)]
     pub stuck: Vec<ChannelFault>,
+    /// An unpowered sensor: one channel reads its value at t plus a few
+    /// LSB ([`DEAD_LSB_MPS2`] times -1, 0, +1 in turn), from t on for
+    /// duration.
+    #[serde(default)]
+    pub dead: Vec<ChannelFault>,
     /// Saturate one channel at +-level from t on for duration.
     #[serde(default)]
     pub clipped: Vec<ClipFault>,
@@ -56,6 +61,7 @@ impl FaultPlan {
         self.gaps.is_empty()
             && self.nan_runs.is_empty()
             && self.stuck.is_empty()
+            && self.dead.is_empty()
             && self.clipped.is_empty()
     }
 
@@ -67,20 +73,27 @@ impl FaultPlan {
     }
 
     /// Applies the channel faults to one block whose first sample is at
-    /// `t0_s` (s from the recording's start). `stuck_values` carries the frozen
-    /// value of each stuck fault across blocks.
-    pub fn apply(&self, b: &mut AccelBlock, t0_s: f64, stuck_values: &mut Vec<Option<f32>>) {
+    /// `t0_s` (s from the recording's start). `held` carries the frozen value
+    /// of each stuck fault, then of each dead one, across blocks.
+    pub fn apply(&self, b: &mut AccelBlock, t0_s: f64, held: &mut Vec<Option<f32>>) {
         let nch = b.n_channels();
         let dt = 1.0 / b.sample_rate_hz;
         let col = |id: &str| b.channels.iter().position(|c| c == id);
-        stuck_values.resize(self.stuck.len(), None);
-        for (k, f) in self.stuck.iter().enumerate() {
+        held.resize(self.stuck.len() + self.dead.len(), None);
+        let frozen = self.stuck.iter().map(|f| (f, false));
+        let dead = self.dead.iter().map(|f| (f, true));
+        for (k, (f, is_dead)) in frozen.chain(dead).enumerate() {
             let Some(c) = col(&f.channel) else { continue };
             for r in 0..b.n_samples() {
                 let t = t0_s + r as f64 * dt;
                 if t >= f.t_s && t < f.t_s + f.duration_s {
-                    let v = *stuck_values[k].get_or_insert(b.data[r * nch + c]);
-                    b.data[r * nch + c] = v;
+                    let v = *held[k].get_or_insert(b.data[r * nch + c]);
+                    let lsb = if is_dead {
+                        DEAD_LSB_MPS2 * ((r % 3) as f32 - 1.0)
+                    } else {
+                        0.0
+                    };
+                    b.data[r * nch + c] = v + lsb;
                 }
             }
         }
@@ -106,6 +119,11 @@ impl FaultPlan {
         }
     }
 }
+
+/// The few LSB a dead channel still moves by (m/s^2): RMS 0.4 um/s^2,
+/// below the health check's `dead_floor_mps2` (1 um/s^2), and resolved in
+/// f32 at offsets up to about 1 m/s^2.
+pub const DEAD_LSB_MPS2: f32 = 5e-7;
 
 /// Adds white Gaussian sensor noise of standard deviation `sigma` (m/s^2).
 pub fn add_noise(signal: &mut [f64], sigma: f64, rng: &mut ChaCha8Rng) {
@@ -198,6 +216,42 @@ mod tests {
                 assert_eq!(a, orig.data[2 * r]);
             }
         }
+    }
+
+    /// A dead channel keeps its value at t and moves by a few LSB only: not
+    /// stuck (its samples differ), RMS below the health check's dead floor,
+    /// held across blocks.
+    #[test]
+    fn a_dead_channel_reads_its_offset_and_a_few_lsb() {
+        let plan = FaultPlan {
+            dead: vec![ChannelFault {
+                channel: "B".into(),
+                t_s: 0.495,
+                duration_s: 10.0,
+            }],
+            ..Default::default()
+        };
+        let orig = block(100);
+        let (mut b, mut held) = (orig.clone(), Vec::new());
+        plan.apply(&mut b, 0.0, &mut held);
+        let mut next = orig.clone();
+        plan.apply(&mut next, 1.0, &mut held);
+        let offset = orig.data[101];
+        let dead: Vec<f32> = (50..100)
+            .map(|r| b.data[2 * r + 1])
+            .chain((0..100).map(|r| next.data[2 * r + 1]))
+            .collect();
+        for r in 0..100 {
+            assert_eq!(b.data[2 * r], orig.data[2 * r], "A untouched");
+        }
+        assert!((0..50).all(|r| b.data[2 * r + 1] == orig.data[2 * r + 1]));
+        assert!(dead.iter().any(|&v| v != dead[0]), "not stuck");
+        let mean = dead.iter().map(|&v| v as f64).sum::<f64>() / dead.len() as f64;
+        let rms = (dead.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>()
+            / dead.len() as f64)
+            .sqrt();
+        assert!((mean - offset as f64).abs() < 1e-6, "{mean} vs {offset}");
+        assert!(rms > 1e-7 && rms < 1e-6, "{rms}");
     }
 
     #[test]
