@@ -173,33 +173,17 @@ fn warning<'a>(r: &'a Value, code: &str) -> Option<&'a Value> {
 /// two true modes lost) and a channel frozen throughout was called clipped.
 #[test]
 fn a_stuck_channel_is_named_and_kept_out_of_the_analysis() {
-    let (file, truth) = synth(
-        "stuck-stretch",
-        &with_faults(
-            "stuck",
-            r#"[{ channel = "C1", t_s = 3.0, duration_s = 3.0 }]"#,
-        ),
-        1,
-    );
-    let r = oma(&file);
+    let (r, truth) = oma_with_faults("stuck-stretch", "stuck", "C1", 3.0, 3.0);
     let w = warning(&r, "stuck").unwrap_or_else(|| panic!("{:#}", r["reliability"]));
     let msg = w["message"].as_str().unwrap();
     assert!(msg.starts_with("C1 stuck for 3.0 s"), "{msg}");
-    assert_eq!(r["channels"].as_array().unwrap().len(), 3);
+    assert_eq!(channels(&r), ["C1", "C2", "C3"]);
     // 12 s less the 3 s stretch, its filter memory and the clipped hits.
     let seconds = r["seconds"].as_f64().unwrap();
     assert!(seconds < 12.0 - 3.0, "{seconds} s analysed");
     assert_true_modes_only(&r, &truth, "hammer record, C1 stuck 3-6 s");
 
-    let (file, _) = synth(
-        "stuck-channel",
-        &with_faults(
-            "stuck",
-            r#"[{ channel = "C3", t_s = 0.0, duration_s = 1e6 }]"#,
-        ),
-        1,
-    );
-    let r = oma(&file);
+    let (r, _) = oma_with_faults("stuck-channel", "stuck", "C3", 0.0, 1e6);
     let w =
         warning(&r, "stuck_channel_dropped").unwrap_or_else(|| panic!("{:#}", r["reliability"]));
     assert!(
@@ -210,35 +194,38 @@ fn a_stuck_channel_is_named_and_kept_out_of_the_analysis() {
         warning(&r, "clipped_channel_dropped").is_none(),
         "a stuck channel is not clipped"
     );
-    let channels: Vec<&str> = r["channels"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|c| c.as_str().unwrap())
-        .collect();
-    assert_eq!(channels, ["C1", "C2"]);
+    assert_eq!(channels(&r), ["C1", "C2"]);
     assert!(!r["modes"].as_array().unwrap().is_empty());
 
     // An unpowered sensor (its offset and a few LSB, `synth` fault `dead`)
     // over the whole record: left out the same way, as dead.
-    let (file, _) = synth(
-        "dead-channel",
-        &with_faults(
-            "dead",
-            r#"[{ channel = "C3", t_s = 0.0, duration_s = 1e6 }]"#,
-        ),
-        1,
-    );
-    let r = oma(&file);
+    let (r, _) = oma_with_faults("dead-channel", "dead", "C3", 0.0, 1e6);
     let w = warning(&r, "dead_channel_dropped").unwrap_or_else(|| panic!("{:#}", r["reliability"]));
     assert!(w["message"].as_str().unwrap().starts_with("C3 dead"), "{w}");
-    let channels: Vec<&str> = r["channels"]
+    assert_eq!(channels(&r), ["C1", "C2"]);
+}
+
+/// `oma` of the hammer record with one `kind` fault on `channel` from
+/// `t_s` for `duration_s`: the report and the truth.
+fn oma_with_faults(
+    name: &str,
+    kind: &str,
+    channel: &str,
+    t_s: f64,
+    duration_s: f64,
+) -> (Value, Value) {
+    let fault = format!("[{{ channel = \"{channel}\", t_s = {t_s}, duration_s = {duration_s} }}]");
+    let (file, truth) = synth(name, &with_faults(kind, &fault), 1);
+    (oma(&file), truth)
+}
+
+fn channels(r: &Value) -> Vec<&str> {
+    r["channels"]
         .as_array()
         .unwrap()
         .iter()
         .map(|c| c.as_str().unwrap())
-        .collect();
-    assert_eq!(channels, ["C1", "C2"]);
+        .collect()
 }
 
 #[test]
