@@ -10,6 +10,7 @@ pub mod history;
 pub mod identify;
 pub mod oma;
 pub mod predict;
+mod raw_scan;
 pub mod replay;
 pub mod run;
 pub mod synth;

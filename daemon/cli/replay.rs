@@ -308,11 +308,7 @@ pub fn process_recording_tapped(
                 first_ns.get_or_insert(b.first_sample_ns);
                 last_end_ns = last_end_ns.max(b.end_ns());
                 report.blocks += 1;
-                let skipped = pipeline.skipped_blocks();
-                pipeline.push(&b, &mut events);
-                if pipeline.skipped_blocks() == skipped
-                    && crate::pipeline::bounds::check_block(&b).is_ok()
-                {
+                if pipeline.push(&b, &mut events) {
                     blocks(b);
                 }
             }

@@ -317,8 +317,9 @@ impl Pipeline {
     }
 
     /// Processes one block; events are appended to `events`. Never fails:
-    /// what cannot be processed is reported as a fault and skipped.
-    pub fn push(&mut self, block: &AccelBlock, events: &mut Vec<Event>) {
+    /// what cannot be processed is reported as a fault and skipped. Returns
+    /// whether the block was processed (well formed, of a usable stream).
+    pub fn push(&mut self, block: &AccelBlock, events: &mut Vec<Event>) -> bool {
         let well_formed = bounds::check_block(block).is_ok();
         let mut opened = None;
         if well_formed && !self.stream.as_ref().is_some_and(|s| s.carries(block)) {
@@ -328,7 +329,7 @@ impl Pipeline {
                 .is_some_and(|(r, c)| *r == block.sample_rate_hz && c[..] == block.channels[..])
             {
                 self.skip(block);
-                return;
+                return false;
             }
             match self.open_stream(block) {
                 Ok(s) => opened = Some(s),
@@ -343,7 +344,7 @@ impl Pipeline {
                     }));
                     self.skipping = Some((block.sample_rate_hz, block.channels.clone()));
                     self.skip(block);
-                    return;
+                    return false;
                 }
             }
         }
@@ -359,7 +360,7 @@ impl Pipeline {
             events.push(Event::Fault(f));
         }
         if !well_formed {
-            return;
+            return false;
         }
         if let Some(s) = opened {
             self.close_stream(events);
@@ -405,6 +406,7 @@ impl Pipeline {
             self.used_samples += (seg.end - seg.start) as u64;
             s.emit_complete(&self.limits, events);
         }
+        true
     }
 
     /// A block that is not processed: counted, and continuity is broken.

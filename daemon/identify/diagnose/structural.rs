@@ -236,20 +236,16 @@ impl Engine<'_> {
     /// (seeded: the same campaign gives the same interval); `None` when
     /// fewer than two draws reach the ratio.
     fn fe_spread(
-        &self,
+        fe: &FeModel,
         param: crate::updating::localise::PhysicalParam,
         ratio: f64,
         points: &[(f64, f64)],
         pc: &PhysicalConfig,
     ) -> Option<f64> {
-        let fe = match &pc.structure {
-            None => FeModel::reference(),
-            Some(spec) => FeModel::new(spec.clone(), FeParams::nominal()).ok()?,
-        };
         let values: Vec<f64> = crate::updating::sensitivity::design(pc.fe_draws, FE_DRAW_SEED)
             .into_iter()
             .filter_map(|(p, _slip)| {
-                let loc = Localiser::new_for(&fe, &p, points, 1, &pc.localise, Some(param)).ok()?;
+                let loc = Localiser::new_for(fe, &p, points, 1, &pc.localise, Some(param)).ok()?;
                 loc.tables.first()?.solve_frequency(ratio)
             })
             .collect();
@@ -281,10 +277,13 @@ impl Engine<'_> {
             None => Ok(FeModel::reference()),
             Some(spec) => FeModel::new(spec.clone(), FeParams::nominal()),
         };
-        let loc = match fe
+        let fe_loc = fe
             .map_err(crate::updating::UpdatingError::from)
-            .and_then(|fe| Localiser::new(&fe, &FeParams::nominal(), &points, 1, &pc.localise))
-        {
+            .and_then(|fe| {
+                let loc = Localiser::new(&fe, &FeParams::nominal(), &points, 1, &pc.localise)?;
+                Ok((fe, loc))
+            });
+        let (fe, loc) = match fe_loc {
             Ok(l) => l,
             // The FE model failing is no reason to lose the diagnosis.
             Err(e) => {
@@ -417,13 +416,14 @@ impl Engine<'_> {
         // The named value, or each consistent one of an ambiguous verdict,
         // again on FE models drawn from table 3: how much its size depends
         // on properties the data do not pin down.
-        if let (Some(r), true) = (all_ratio, pc.fe_draws >= 2 && verdict != "unexplained") {
+        let spread = pc.fe_draws >= 2 && verdict != "unexplained";
+        if let Some(r) = all_ratio.filter(|_| spread) {
             for (k, c) in cands.iter_mut().enumerate() {
                 if !c.consistent || named_k.is_some_and(|n| n != k) {
                     continue;
                 }
                 let table = &loc.tables[k];
-                c.fe_sd = self.fe_spread(table.param, r, &points, pc);
+                c.fe_sd = Self::fe_spread(&fe, table.param, r, &points, pc);
                 let se = c.ci.zip(c.value).map(|([a, _], v)| (v - a) / 2.0);
                 if let (Some(v), Some(se), Some(sd)) = (c.value, se, c.fe_sd) {
                     let h = 2.0 * (se * se + sd * sd).sqrt();
